@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>haps_bringup</name>
+  <version>0.1.0</version>
+  <description>Mission configuration, the MCAP recorder and replayer, the single-process mission runner, reports and figures.</description>
+  <maintainer email="haps-sar@example.org">HAPs-SAR team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>haps_model</exec_depend>
+  <exec_depend>haps_planner</exec_depend>
+  <exec_depend>haps_sim</exec_depend>
+  <exec_depend>ground_station</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,29 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "haps_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="HAPs-SAR team",
+    maintainer_email="haps-sar@example.org",
+    description="Mission configuration, the MCAP recorder and replayer, the single-process mission runner, reports and figures.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            'recorder = haps_bringup.recorder_node:main',
+            'haps-mission = haps_bringup.mission:main',
+            'haps-replay = haps_bringup.replay:main'
+        ],
+    },
+)

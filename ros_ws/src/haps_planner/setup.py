@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "haps_planner"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="HAPs-SAR team",
+    maintainer_email="haps-sar@example.org",
+    description="Algorithm 1 of the paper (SCA for P5/P7, finite search over N), an exact reference solver and the planner node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            'planner = haps_planner.planner_node:main',
+            'haps-plan = haps_planner.cli:main'
+        ],
+    },
+)

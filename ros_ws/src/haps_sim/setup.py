@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "haps_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="HAPs-SAR team",
+    maintainer_email="haps-sar@example.org",
+    description="Platform simulator: flies the plan on sim time, battery and solar harvest, raw SAR echo synthesis and a rate-limited downlink; the platform_sim node.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            'platform_sim = haps_sim.platform_sim_node:main'
+        ],
+    },
+)

@@ -1,0 +1,49 @@
+# Source this file (". scripts/bootstrap.sh"): it makes the checkout ready to run and sets the
+# environment. Idempotent: the venv is reinstalled only when requirements.txt changes and the
+# workspace is rebuilt only when a package's layout (setup files, file list) changes; with
+# nothing changed it returns in about a second.
+_haps_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+_haps_venv="$_haps_root/.venv"
+_haps_ws="$_haps_root/ros_ws"
+_haps_python="${HAPS_PYTHON:-python3.11}"
+
+_haps_hash() { sha256sum | cut -c1-16; }
+
+if [ ! -x "$_haps_venv/bin/python" ]; then
+  echo "[bootstrap] creating virtual environment in $_haps_venv" >&2
+  "$_haps_python" -m venv "$_haps_venv" || return 1 2>/dev/null || exit 1
+fi
+
+_haps_req_stamp="$(_haps_hash < "$_haps_root/requirements.txt")"
+if [ "$(cat "$_haps_venv/.requirements.stamp" 2>/dev/null)" != "$_haps_req_stamp" ]; then
+  echo "[bootstrap] installing pinned requirements (first run takes about a minute)" >&2
+  "$_haps_venv/bin/python" -m pip install --quiet --disable-pip-version-check \
+      -r "$_haps_root/requirements.txt" 2>&1 | grep -v "is ignored: it is neither" >&2
+  [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "[bootstrap] pip install failed" >&2; return 1 2>/dev/null || exit 1; }
+  echo "$_haps_req_stamp" > "$_haps_venv/.requirements.stamp"
+fi
+
+export VIRTUAL_ENV="$_haps_venv"
+export PATH="$_haps_venv/bin:$_haps_ws/install/bin:$PATH"
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+
+# The workspace layout: every file name under src plus the content of the packaging files.
+_haps_ws_stamp="$( (cd "$_haps_ws/src" && find . -type f ! -name '*.pyc' ! -path '*/__pycache__/*' \
+    ! -path '*.egg-info*' | sort && cat */setup.py */setup.cfg */package.xml) | _haps_hash)"
+if [ "$(cat "$_haps_ws/install/.layout.stamp" 2>/dev/null)" != "$_haps_ws_stamp" ]; then
+  echo "[bootstrap] building the workspace with colcon" >&2
+  mkdir -p "$_haps_ws/install"
+  # flock: two shells bootstrapping at once must not run two colcon builds into one prefix.
+  (cd "$_haps_ws" && flock 9 && AMENT_PREFIX_PATH="$_haps_venv" colcon --log-base log build \
+      --symlink-install --merge-install --event-handlers console_cohesion- summary- \
+      > "$_haps_ws/colcon_build.log" 2>&1) 9>"$_haps_ws/.build.lock" \
+    || { echo "[bootstrap] colcon build failed, see $_haps_ws/colcon_build.log" >&2; tail -30 "$_haps_ws/colcon_build.log" >&2; return 1 2>/dev/null || exit 1; }
+  echo "$_haps_ws_stamp" > "$_haps_ws/install/.layout.stamp"
+fi
+
+# What the colcon setup scripts would export, without their start-up cost.
+export AMENT_PREFIX_PATH="$_haps_ws/install:$_haps_venv"
+export PYTHONPATH="$_haps_ws/install/lib/python3.11/site-packages${PYTHONPATH:+:$PYTHONPATH}"
+export HAPS_ROOT="$_haps_root"
+unset _haps_root _haps_venv _haps_ws _haps_python _haps_req_stamp _haps_ws_stamp
