@@ -44,6 +44,12 @@ fi
 
 # What the colcon setup scripts would export, without their start-up cost.
 export AMENT_PREFIX_PATH="$_haps_ws/install:$_haps_venv"
-export PYTHONPATH="$_haps_ws/install/lib/python3.11/site-packages${PYTHONPATH:+:$PYTHONPATH}"
+# --symlink-install puts each package's modules under build/<pkg> (a link to the source).
+for _haps_pkg in "$_haps_ws"/src/*/; do
+  _haps_pkg="$(basename "$_haps_pkg")"
+  case ":${PYTHONPATH:-}:" in *":$_haps_ws/build/$_haps_pkg:"*) ;; *)
+    export PYTHONPATH="$_haps_ws/build/$_haps_pkg${PYTHONPATH:+:$PYTHONPATH}" ;; esac
+done
+unset _haps_pkg
 export HAPS_ROOT="$_haps_root"
 unset _haps_root _haps_venv _haps_ws _haps_python _haps_req_stamp _haps_ws_stamp

@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>haps_model</exec_depend>
+  <exec_depend>haps_interfaces</exec_depend>
   <exec_depend>haps_planner</exec_depend>
   <exec_depend>haps_sim</exec_depend>
   <exec_depend>ground_station</exec_depend>

@@ -1,1 +1,12 @@
-"""The HAPs-SAR system model of the paper: parameters, atmosphere, geometry, coverage, SAR data rate and SNR, link budget, propulsion, solar harvest, battery and constraint evaluation (ROS-free)."""
+"""The HAPs-SAR system model of the paper (Sec. II and the constraints of P1), ROS-free.
+
+Modules: ``params`` (YAML loading and validation), ``atmosphere`` (eq. 30-32), ``geometry``
+(eq. 1-16, C1-C7), ``radar`` (eq. 17-23), ``link`` (eq. 24-28), ``energy`` (eq. 29-38) and
+``schedule`` (full schedules and ``evaluate``, the constraint check of P1).
+"""
+
+from .params import ModelParams, ParameterError, load_params
+from .schedule import ConstraintReport, Schedule, build_schedule, evaluate, least_powers, sweep_kinematics
+
+__all__ = ["ModelParams", "ParameterError", "load_params", "Schedule", "ConstraintReport", "build_schedule",
+           "evaluate", "least_powers", "sweep_kinematics"]

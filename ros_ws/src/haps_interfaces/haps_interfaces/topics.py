@@ -1,0 +1,55 @@
+"""Topic names and the QoS chosen for each (docs/interfaces.md is the table of record).
+
+Latched topics (the plan, the final image) are reliable + transient_local with depth 1 so a late
+subscriber gets the last value; streams are reliable with a history deep enough that a burst
+(one slot of echo blocks, a backlog flush) never overwrites an undelivered sample in-process.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+CLOCK = "/clock"
+PLAN_PATH = "/plan/path"
+PLAN_SCHEDULE = "/plan/schedule"
+PLAN_SETPOINT = "/plan/setpoint"
+PLAN_STATUS = "/plan/status"
+REPLAN_SERVICE = "/planner/replan"
+ODOM = "/odom"
+BATTERY = "/battery"
+DOWNLINK_STATE = "/downlink/state"
+DOWNLINK_ECHO = "/downlink/echo"
+DIAGNOSTICS = "/diagnostics"
+SUBAPERTURE_IMAGE = "/ground_station/subaperture_image"
+FINAL_IMAGE = "/ground_station/image"
+
+MAP_FRAME = "map"
+BASE_FRAME = "base_link"
+
+
+def latched() -> QoSProfile:
+    """Reliable, transient_local, keep_last 1: the last message reaches late subscribers."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stream(depth: int) -> QoSProfile:
+    """Reliable, volatile, keep_last ``depth``."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+QOS = {
+    CLOCK: stream(1),
+    PLAN_PATH: latched(),
+    PLAN_SCHEDULE: latched(),
+    PLAN_SETPOINT: stream(10),
+    PLAN_STATUS: latched(),
+    ODOM: stream(50),
+    BATTERY: stream(50),
+    DOWNLINK_STATE: stream(100),
+    DOWNLINK_ECHO: stream(200),
+    DIAGNOSTICS: stream(100),
+    SUBAPERTURE_IMAGE: stream(10),
+    FINAL_IMAGE: latched(),
+}

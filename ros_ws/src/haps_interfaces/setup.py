@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "haps_interfaces"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="HAPs-SAR team",
+    maintainer_email="haps-sar@example.org",
+    description="The graph's conventions in one place: topic names, QoS per topic, and codecs between the project's dataclasses and the common_interfaces messages that carry them.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            
+        ],
+    },
+)
