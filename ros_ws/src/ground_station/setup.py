@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="HAPs-SAR team",
     maintainer_email="haps-sar@example.org",
-    description="Ground station: real-time C8 monitor, range compression, PFA and backprojection imaging, image quality; the ground_station node.",
+    description="Ground station",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

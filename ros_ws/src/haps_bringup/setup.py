@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="HAPs-SAR team",
     maintainer_email="haps-sar@example.org",
-    description="Mission configuration, the MCAP recorder and replayer, the single-process mission runner, reports and figures.",
+    description="Mission configuration",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -17,11 +17,11 @@ setup(
     zip_safe=True,
     maintainer="HAPs-SAR team",
     maintainer_email="haps-sar@example.org",
-    description="The graph's conventions in one place: topic names, QoS per topic, and codecs between the project's dataclasses and the common_interfaces messages that carry them.",
+    description="The graph's conventions in one place",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            
+
         ],
     },
 )

@@ -17,11 +17,11 @@ setup(
     zip_safe=True,
     maintainer="HAPs-SAR team",
     maintainer_email="haps-sar@example.org",
-    description="The HAPs-SAR system model of the paper: parameters, atmosphere, geometry, coverage, SAR data rate and SNR, link budget, propulsion, solar harvest, battery and constraint evaluation (ROS-free).",
+    description="The HAPs-SAR system model of the paper",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            
+
         ],
     },
 )

@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="HAPs-SAR team",
     maintainer_email="haps-sar@example.org",
-    description="Algorithm 1 of the paper (SCA for P5/P7, finite search over N), an exact reference solver and the planner node.",
+    description="Algorithm 1 of the paper and the planner node",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

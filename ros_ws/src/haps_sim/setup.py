@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer="HAPs-SAR team",
     maintainer_email="haps-sar@example.org",
-    description="Platform simulator: flies the plan on sim time, battery and solar harvest, raw SAR echo synthesis and a rate-limited downlink; the platform_sim node.",
+    description="Platform simulator",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -35,4 +35,5 @@ def min_comm_power_w(link: LinkParams, rate_bps: ArrayLike, distance_m: ArrayLik
     Used with rate = (1 + rate_margin) D_min to meet the strict inequality C8 (eq. 28).
     """
     spectral = np.asarray(rate_bps, dtype=float) / link.bandwidth_hz
-    return np.expm1(spectral * np.log(2.0)) * link.noise_power_w * np.asarray(distance_m, dtype=float) ** 2 / link.reference_gain
+    distance = np.asarray(distance_m, dtype=float)
+    return np.expm1(spectral * np.log(2.0)) * link.noise_power_w * distance**2 / link.reference_gain

@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 
@@ -28,6 +29,7 @@ class MissionParams:
     altitude_min_m: float
     altitude_max_m: float
     coverage_form: str
+    start_time_s: float
 
 
 @dataclass(frozen=True)
@@ -182,7 +184,7 @@ class ModelParams:
     energy: EnergyParams
     source: str = field(default="", compare=False)
 
-    def replace(self, **changes: Mapping[str, Any]) -> "ModelParams":
+    def replace(self, **changes: Mapping[str, Any]) -> ModelParams:
         """A copy with some fields of some sections changed, validated again.
 
         Example: ``params.replace(link={"base_station_m": (2e4, 2e4, 0.0)})``.
@@ -219,7 +221,7 @@ _POSITIVE = {
     "pulse_duration_s", "prf_hz", "pulse_bandwidth_hz", "power_max_w", "receiver_temperature_k",
     "bits_per_complex_sample", "bandwidth_hz", "solar_constant_w_per_m2",
     "solar_efficiency_area_m2", "battery_initial_wh", "battery_capacity_wh",
-    "charge_efficiency", "discharge_efficiency", "transition_duration_s",
+    "charge_efficiency", "discharge_efficiency", "transition_duration_s", "start_time_s",
 }
 _NON_NEGATIVE = {"extinction_coefficient", "battery_reserve_wh", "rate_margin"}
 _AT_MOST_ONE = {"oswald_efficiency", "propeller_efficiency", "motor_efficiency",

@@ -65,7 +65,7 @@ class Schedule:
 
     @classmethod
     def from_columns(cls, values: ArrayLike, slots_per_sweep: int, num_sweeps: int, slot_duration_s: float,
-                     energy_initial_j: float) -> "Schedule":
+                     energy_initial_j: float) -> Schedule:
         """Inverse of ``columns`` (used to decode a received plan)."""
         table = np.asarray(values, dtype=float)
         if table.shape != (slots_per_sweep * num_sweeps, len(cls.COLUMNS)):
@@ -73,6 +73,19 @@ class Schedule:
                              f"({slots_per_sweep * num_sweeps}, {len(cls.COLUMNS)})")
         arrays = {name: table[:, i].copy() for i, name in enumerate(cls.COLUMNS)}
         return cls(slots_per_sweep, num_sweeps, slot_duration_s, energy_initial_j=energy_initial_j, **arrays)
+
+
+def slot_start_times_s(params: ModelParams, slots_per_sweep: int) -> NDArray:
+    """Sim time at which each slot n = 1..MN starts, shape (MN,).
+
+    Slot 1 starts at ``mission.start_time_s``; between sweeps the platform flies a ring transition
+    of ``energy.transition_duration_s`` (MODEL_NOTES resolution 11), which the plan's slots do not
+    contain, so sweep m (0-based) is shifted by m transitions.
+    """
+    n = np.arange(params.mission.num_sweeps * slots_per_sweep)
+    sweep = n // slots_per_sweep
+    return (params.mission.start_time_s + n * params.mission.slot_duration_s
+            + sweep * params.energy.transition_duration_s)
 
 
 def sweep_kinematics(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:
@@ -187,7 +200,8 @@ class ConstraintReport:
         name = max(violations, key=violations.get)
         if violations[name] > 0.0:
             return name, violations[name]
-        inequalities = {n: float(np.min(self.relative(n))) for n in self.slack if n not in self.equality and self.slack[n].size}
+        inequalities = {n: float(np.min(self.relative(n))) for n in self.slack
+                        if n not in self.equality and self.slack[n].size}
         name = min(inequalities, key=inequalities.get)
         return name, -inequalities[name]
 
@@ -196,7 +210,10 @@ class ConstraintReport:
         out = {}
         for name in self.slack:
             rel = self.relative(name)
-            value = float(np.max(np.abs(rel))) if name in self.equality else float(np.min(rel)) if rel.size else math.inf
+            if name in self.equality:
+                value = float(np.max(np.abs(rel)))
+            else:
+                value = float(np.min(rel)) if rel.size else math.inf
             out[name] = {"kind": "eq" if name in self.equality else "ineq", "worst_relative": value,
                          "ok": self.violation(name) <= 1e-9}
         return out
@@ -218,7 +235,8 @@ def evaluate(params: ModelParams, schedule: Schedule) -> ConstraintReport:
     z_sweep = s.z_m[starts]
     tan_near = math.tan(p.radar.near_edge_angle_rad)
     rep.add("C1", s.x_m[0] - s.z_m[0] * math.tan(p.radar.look_angle_rad), z_scale, equality=True)
-    recursion = radii[:-1] + 2.0 * geometry.swath_half_width_m(p.radar, z_sweep[1:]) + (z_sweep[1:] - z_sweep[:-1]) * tan_near
+    zdot = (z_sweep[1:] - z_sweep[:-1]) * tan_near
+    recursion = radii[:-1] + 2.0 * geometry.swath_half_width_m(p.radar, z_sweep[1:]) + zdot
     rep.add("C2", radii[1:] - recursion, z_scale, equality=True)
     phi = geometry.slot_angles_rad(big_n, m_count)
     rep.add("C3", s.x_m - radii[sweep] * np.cos(phi), z_scale, equality=True)
@@ -227,8 +245,10 @@ def evaluate(params: ModelParams, schedule: Schedule) -> ConstraintReport:
 
     v_scale = p.platform.speed_max_mps
     g = p.platform.gravity_mps2
-    rep.add("C6", s.speed_mps[starts] - geometry.coordinated_turn_speed_mps(radii, s.bank_rad[starts], g), v_scale, equality=True)
-    rep.add("C6_revolution", s.speed_mps[starts] - geometry.ring_speed_mps(radii, big_n, s.slot_duration_s), v_scale, equality=True)
+    turn_speed = geometry.coordinated_turn_speed_mps(radii, s.bank_rad[starts], g)
+    rep.add("C6", s.speed_mps[starts] - turn_speed, v_scale, equality=True)
+    revolution_speed = geometry.ring_speed_mps(radii, big_n, s.slot_duration_s)
+    rep.add("C6_revolution", s.speed_mps[starts] - revolution_speed, v_scale, equality=True)
     rep.add("C6_bank_max", p.platform.bank_angle_max_rad - s.bank_rad, p.platform.bank_angle_max_rad)
     rep.add("C7", s.speed_mps[inner] - s.speed_mps[inner - 1], v_scale, equality=True)
 

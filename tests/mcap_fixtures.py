@@ -1,0 +1,54 @@
+"""Helpers for the MCAP recorder/replayer tests (until the shared conftest provides them).
+
+Every rclpy test gets a fresh ``rclpy.Context`` on the domain id of ``ROS_DOMAIN_ID`` (the
+test runner exports a private one), always on loopback.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import pytest
+
+ROS_AVAILABLE = True
+try:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+except ImportError:  # pragma: no cover - the venv always has rclpy
+    ROS_AVAILABLE = False
+
+needs_ros = pytest.mark.skipif(not ROS_AVAILABLE, reason="rclpy not installed")
+
+
+def domain_id() -> int:
+    """The DDS domain of this test process (ROS_DOMAIN_ID, default 11)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return int(os.environ.get("ROS_DOMAIN_ID", "11"))
+
+
+@contextmanager
+def ros_context() -> Iterator[Context]:
+    """A fresh, initialised rclpy context, shut down on exit."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id())
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(
+    executor: SingleThreadedExecutor, predicate: Callable[[], bool], timeout_s: float,
+    step_s: float = 0.02,
+) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds or ``timeout_s`` (wall s) elapses."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=step_s)
+    return predicate()
