@@ -1,0 +1,28 @@
+# HAPs-SAR mission image: the same two commands as the README, on a clean Debian + Python 3.11.
+#   docker build -f docker/Dockerfile -t haps-sar .
+#   docker run --rm -v "$PWD/outputs:/opt/haps/outputs" haps-sar scripts/mission.sh
+#   docker run --rm haps-sar scripts/test.sh
+FROM python:3.11-slim-bookworm
+
+# util-linux gives flock (used by the bootstrap), procps gives pkill for the process tests.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends util-linux procps \
+ && rm -rf /var/lib/apt/lists/*
+
+ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
+    HAPS_PYTHON=python3.11 \
+    MPLBACKEND=Agg
+WORKDIR /opt/haps
+
+# Dependencies first, so a source change does not reinstall them.
+COPY requirements.txt scripts/bootstrap.sh ./bootstrap-cache/
+RUN python3.11 -m venv .venv \
+ && .venv/bin/pip install --quiet --disable-pip-version-check -r bootstrap-cache/requirements.txt \
+ && sha256sum < bootstrap-cache/requirements.txt | cut -c1-16 > .venv/.requirements.stamp \
+ && rm -rf bootstrap-cache
+
+COPY . .
+RUN bash -c '. scripts/bootstrap.sh'
+
+# The README's main command; the README's test command is `scripts/test.sh`.
+CMD ["scripts/mission.sh"]
