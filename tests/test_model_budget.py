@@ -63,7 +63,7 @@ def test_stall_speed_uses_density(model_params):
 
 
 def test_harvest_eq34(model_params):
-    expected = 0.35 * 1367.0 * math.exp(-(P_25KM / 101325.0) * 0.32)
+    expected = 0.30 * 1367.0 * math.exp(-(P_25KM / 101325.0) * 0.32)
     got = energy.harvest_power_w(model_params.energy, model_params.atmosphere, Z, 9.80665)
     assert got == pytest.approx(expected, rel=1e-5)
 

@@ -12,6 +12,12 @@ N = 140
 
 
 @pytest.fixture(scope="module")
+def model_params(model_params):
+    """A battery large enough for this fixed (not optimised) plan."""
+    return model_params.replace(energy={"battery_initial_wh": 3000.0, "battery_capacity_wh": 3000.0})
+
+
+@pytest.fixture(scope="module")
 def schedule(model_params):
     return build_schedule(model_params, ALTITUDES, N)
 

@@ -29,8 +29,8 @@ def test_defaults_load_and_have_sources(model_params):
 
 
 def test_partial_override_keeps_other_defaults(tmp_path, model_params):
-    params = load_params(override(tmp_path, "energy", "battery_initial_wh", "2500.0"))
-    assert params.energy.battery_initial_wh == 2500.0
+    params = load_params(override(tmp_path, "energy", "battery_initial_wh", "1500.0"))
+    assert params.energy.battery_initial_wh == 1500.0
     assert params.platform == model_params.platform
 
 

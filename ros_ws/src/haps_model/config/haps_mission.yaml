@@ -65,17 +65,68 @@
       energy:
         solar_constant_w_per_m2: 1367.0 # I_0 [P]
         extinction_coefficient: 0.32    # alpha_int [P]
-        solar_efficiency_area_m2: 0.35  # eta_h A, effective, low sun [N default set]
-        battery_initial_wh: 3000.0      # E_Ini, C13 [N default set]
-        battery_capacity_wh: 3000.0     # upper bound on E (battery starts full) [assumed]
+        solar_efficiency_area_m2: 0.30  # eta_h A, effective, low sun [N default set 0.35, lowered so P_Mot > P_Har on every sweep: docs/planner.md]
+        battery_initial_wh: 1800.0      # E_Ini, C13 [N default set 3000, lowered so the battery ends nearly empty at N*: docs/planner.md]
+        battery_capacity_wh: 1800.0     # upper bound on E (battery starts full) [assumed]
         battery_reserve_wh: 0.0         # C14 lower bound on E; the paper uses 0
         charge_efficiency: 0.95         # eta_b [N]
         discharge_efficiency: 0.95      # eta_c [N]
         transition_duration_s: 120.0    # ring-to-ring transfer flown by the simulator [N res. 11]
     scene:
-      # The 9-target lattice [S]: spacing >= 20 resolution cells, each target offset by a distinct
-      # sub-pixel amount so that a mirrored or shifted image cannot pass. Ground plane, map frame (m).
+      # The 9-target lattice [S]: nominal spacing 70 m, i.e. >= 20 resolution cells in both axes of a 10 deg
+      # sub-aperture at 20-24 km (range cell 3.35 m with the inscribed PFA rectangle, cross-range 0.92 m;
+      # docs/imaging.md), each target offset by a distinct sub-cell amount (0.1-0.5 m) so that a mirrored or
+      # shifted image fails the 0.1-cell position check. Ground plane, map frame (east, north), metres.
       target_east_m: [-70.13, 0.27, 70.41, -69.77, 0.13, 70.19, -70.31, 0.53, 69.87]
       target_north_m: [-70.29, -69.61, -70.07, 0.37, -0.09, -0.21, 70.11, 69.83, 70.47]
-      target_rcs_m2: [10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0]
-      scene_diameter_m: 200.0
+      # Calibration corner reflectors (a 2.5 m trihedral is about 1e4 m^2 at 2 GHz): with the planned P_Rad of
+      # about 1.4 W at 20 km a 10 deg sub-aperture image then has about 42 dB peak SNR, enough to measure
+      # sidelobes at the -13 dB level (10 m^2 would leave 12 dB).
+      target_rcs_m2: [1.0e+4, 1.0e+4, 1.0e+4, 1.0e+4, 1.0e+4, 1.0e+4, 1.0e+4, 1.0e+4, 1.0e+4]
+      # Imaged scene diameter D (m): sets the range gate and the presum (4 pi D sin(theta) / lambda pulses per
+      # circle [S]); 220 m keeps the lattice corners (99.6 m from the centre) inside with a margin.
+      scene_diameter_m: 220.0
+platform_sim:
+  ros__parameters:
+    platform_sim:
+      step_s: 1.0                       # fixed sim step (s); slot length, start time and transition duration must be whole multiples
+      real_time_factor: 0.0             # sim seconds per wall second; 0 = as fast as possible (still one step per executor turn)
+      autostep: true                    # step on a steady-clock executor timer; false: the mission runner calls step()
+      telemetry_period_s: 5.0           # period (sim s) of /odom, /battery, /downlink/state; a whole number of steps
+      echo_sweeps: "1"                  # sweeps with synthesised echoes: "1" (CSAR sweep), "all", "none" or a list "1,3"
+      pulses_per_block: 64              # presummed pulses per /downlink/echo message
+      buffer_capacity_bits: 8.0e+9      # on-board raw-data buffer (bits), 1 GB: about 200 s of D_min, 8 default blocks
+      seed: 0                           # seed of the echo thermal noise
+      transition_climb_power: false     # add W dz/dt / (eta_p eta_e) to eq. (29) during ring transitions (eq. 29 is level flight)
+      battery_nominal_voltage_v: 0.0    # fixed pack voltage (V) for current and Ah in /battery; 0 = not modelled (NaN)
+      max_echo_per_step: 1              # echo messages published per step at most; the rest wait (sim time holds) for later turns
+      min_echo_subscribers: 0           # hold the sim until /downlink/echo has this many subscribers (separate processes)
+planner:
+  ros__parameters:
+    planner:
+      method: algorithm1                # algorithm1: the paper's SCA (P5) over N; exact: the certified reference solver
+      coverage_rtol: 1.0e-4             # N* = least N whose coverage is within this relative tolerance of the best
+      n_max: 2000                       # cap on the N search when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
+      n_limit: 0                        # extra cap on the last N searched, for quick runs; 0 = none
+      sca_max_iterations: 40            # iteration cap of one (P5) SCA run
+      sca_rel_tol: 1.0e-4               # (P5) stops at relative coverage change <= this (paper's delta_2)
+      sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
+      exact_tol_radius_rel: 1.0e-5      # exact solver stops at certified relative radius gap <= this
+      exact_lipschitz_safety: 2.0       # factor on the sampled slopes in the exact solver's Lipschitz bounds
+      setpoint_check_period_s: 1.0      # sim-time period (s) at which the node checks for a new slot to publish
+ground_station:
+  ros__parameters:
+    ground_station:
+      subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]
+      image_size_px: 1024               # map-grid image is image_size_px x image_size_px pixels
+      pixel_spacing_m: 0.25             # map-grid pixel spacing (m); rows north to south, columns west to east
+      window: rect                      # k-space window: rect, or taylor (nbar 4, -35 dB) [S]
+      interpolation_taps: 8             # Kaiser-windowed sinc taps of each PFA interpolation stage (even, >= 8) [S]
+      guard_pulses: 6                   # pulses beyond each end of a sub-aperture arc kept for the interpolation taps
+      min_coverage: 0.5                 # least fraction of a sub-aperture's pulses present to form it (gaps are zero-filled)
+      warn_fraction: 0.1                # C8 WARN when the margin (D_c - D_min) / D_min is below this fraction
+      backlog_growth_slots: 3           # C8 WARN when the on-board backlog has grown over this many consecutive slots
+      max_echo_bytes: 67108864          # an /downlink/echo message above this size (bytes) is rejected
+      output_dir: ""                    # write final_image.png, subaperture.png, quality.json here ("" = do not write)
+      csar_sweep: 1                     # sweep (1-based) imaged as the CSAR circle; its end triggers the final image
+      diagnostics_period_s: 1.0         # sim-time period (s) of /diagnostics publication

@@ -1,0 +1,300 @@
+"""Exact reference solver (beyond the paper): certified global optimum of (P2) at each N.
+
+At fixed N (MODEL_NOTES resolution 3) the decision is the vector z of M sweep altitudes: the
+best powers for given altitudes are the least powers of ``haps_model`` (closed forms), because
+the objective does not depend on the powers and every constraint loosens as a power falls. So
+(P2) reduces to: maximise the outer radius c . z (linear, MODEL_NOTES 4) over the box
+[z_min, z_max]^M subject to g_j(z) >= 0 for the margins of ``feasibility.SweepEvaluator``.
+
+Method: level-synchronous branch and bound on a uniform subdivision of the box, then a local
+polish. Each box B (centre z_c, half-widths w) is
+
+* pruned as infeasible if some margin satisfies g_j(z_c) + sum_i L_ji w_i < 0, where L_ji bounds
+  |dg_j / dz_i| on the whole box; then no point of B is feasible;
+* pruned as dominated if its largest objective c . z_c + |c| . w does not exceed the best
+  feasible value found (LB);
+* otherwise split into 2^M children.
+
+Certificate: every feasible point lies in a kept box or in a box pruned as dominated, so the
+optimum is at most UB = max over kept boxes of c . z_c + |c| . w, and the best feasible point
+found (a box centre or the polished point, both checked exactly) gives LB. The search stops when
+(UB - LB) / UB <= tol on the radius (coverage is pi radius^2, so its relative gap is at most
+2 tol). The Lipschitz bounds are the largest finite-difference slopes of each margin over a dense
+sample of the box, times a safety factor (``lipschitz_safety``, 2 by default): the margins are
+smooth (powers, exponentials and square roots of affine functions of z on a 12 km box) and their
+slopes vary by well under a factor 2 between neighbouring samples, but this is a numerical bound,
+not an interval-arithmetic proof; the test suite checks it against an independent brute force.
+
+The polish maximises c . z with SLSQP from the best box centre and then bisects back along the
+segment to that centre until the exact margins hold, so the returned point is feasible.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from haps_model.params import ModelParams
+from numpy.typing import NDArray
+from scipy.optimize import minimize
+
+from .feasibility import PowerPolicy, SweepEvaluator, coverage_km2
+
+
+@dataclass
+class ExactResult:
+    """Outcome at one N: the best feasible altitudes and the certified bound on the optimum."""
+
+    slots_per_sweep: int
+    feasible: bool
+    altitudes_m: NDArray | None = None
+    radius_m: float = -math.inf
+    radius_upper_m: float = -math.inf
+    coverage_km2: float = 0.0
+    coverage_upper_km2: float = 0.0
+    boxes_evaluated: int = 0
+    levels: int = 0
+    binding: list[str] = field(default_factory=list)
+
+    @property
+    def gap_rel(self) -> float:
+        """Certified relative gap of the coverage: 1 - LB / UB."""
+        if not self.feasible or self.coverage_upper_km2 <= 0.0:
+            return 0.0
+        return max(0.0, 1.0 - self.coverage_km2 / self.coverage_upper_km2)
+
+
+@dataclass(frozen=True)
+class ExactSettings:
+    initial_cells_per_axis: int = 8      # first subdivision of the altitude box
+    lipschitz_samples_per_axis: int = 9  # sample grid for the slope bounds
+    lipschitz_safety: float = 2.0        # factor on the sampled slopes
+    tol_radius_rel: float = 1.0e-5       # stop when (UB - LB) / UB <= tol on the radius
+    max_levels: int = 24
+    max_boxes: int = 400_000             # beyond this the search stops with the bound reached so far
+
+
+def lipschitz_bounds(evaluator: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int, safety: float) -> NDArray:
+    """L[j, i] >= |dg_j / dz_i| over the box, from finite differences on a sample grid (see module doc)."""
+    m = lo.size
+    axes = [np.linspace(lo[i], hi[i], samples) for i in range(m)]
+    grid = np.array(list(itertools.product(*axes)))
+    step = (hi - lo) / (samples - 1)
+    base = evaluator.margins(grid)
+    bounds = np.zeros((base.shape[1], m))
+    for i in range(m):
+        shifted = grid.copy()
+        shifted[:, i] += step[i]
+        inside = shifted[:, i] <= hi[i] + 1e-9
+        diff = np.abs(evaluator.margins(shifted[inside]) - base[inside]) / step[i]
+        bounds[:, i] = np.max(diff, axis=0)
+    return safety * bounds
+
+
+def solve_exact(params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None,
+                settings: ExactSettings = ExactSettings(), start_m: NDArray | None = None) -> ExactResult:
+    """Certified maximum of the outer radius at one N (see module docstring).
+
+    ``start_m`` (e.g. the optimum of a neighbouring N) seeds LB if it is feasible here.
+    """
+    policy = policy or PowerPolicy()
+    ev = SweepEvaluator(params, slots_per_sweep, policy)
+    m = params.mission.num_sweeps
+    lo = np.full(m, params.mission.altitude_min_m)
+    hi = np.full(m, params.mission.altitude_max_m)
+    c = ev.outer_coeffs
+    lip = lipschitz_bounds(ev, lo, hi, settings.lipschitz_samples_per_axis, settings.lipschitz_safety)
+
+    k0 = settings.initial_cells_per_axis
+    w = (hi - lo) / (2.0 * k0)
+    axes = [lo[i] + w[i] * (2 * np.arange(k0) + 1) for i in range(m)]
+    centres = np.array(list(itertools.product(*axes)))
+    best_z, best_val = None, -math.inf
+    if start_m is not None:
+        start = np.clip(np.asarray(start_m, dtype=float), lo, hi)
+        if np.all(ev.margins(start)[0] >= 0.0):
+            best_z, best_val = start, float(c @ start)
+    result = ExactResult(slots_per_sweep=slots_per_sweep, feasible=False)
+    children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
+    upper = math.inf
+    for level in range(settings.max_levels):
+        g = ev.margins(centres)
+        result.boxes_evaluated += len(centres)
+        result.levels = level + 1
+        ok = np.all(g >= 0.0, axis=1)
+        if np.any(ok):
+            vals = centres[ok] @ c
+            i = int(np.argmax(vals))
+            if vals[i] > best_val:
+                best_val, best_z = float(vals[i]), centres[ok][i].copy()
+                polished = polish(ev, best_z, lo, hi)
+                if polished is not None and c @ polished > best_val:
+                    best_val, best_z = float(c @ polished), polished
+        possibly = np.all(g + lip @ w >= 0.0, axis=1)
+        box_upper = centres @ c + np.abs(c) @ w
+        keep = possibly & (box_upper > best_val)
+        upper = float(np.max(box_upper[keep])) if np.any(keep) else best_val
+        if best_z is not None and upper - best_val <= settings.tol_radius_rel * abs(upper):
+            break
+        if not np.any(keep):
+            break
+        kept = centres[keep]
+        if len(kept) * len(children) > settings.max_boxes:
+            break
+        w = w / 2.0
+        centres = (kept[:, None, :] + children[None, :, :] * 2.0 * w).reshape(-1, m)
+    if best_z is None:
+        result.binding = binding_constraints(ev, lo, hi)
+        return result
+    result.feasible = True
+    result.altitudes_m = best_z
+    result.radius_m = best_val
+    result.radius_upper_m = max(upper, best_val)
+    result.coverage_km2 = coverage_km2(params, best_z)
+    result.coverage_upper_km2 = math.pi * result.radius_upper_m**2 / 1e6
+    gm = ev.margins(best_z)[0]
+    informative = [j for j in np.argsort(gm) if policy.mode == "fixed_radar" or not ev.names[j].startswith("C12")]
+    result.binding = [ev.names[j] for j in informative if gm[j] < 1e-4][:3]
+    return result
+
+
+def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDArray | None:
+    """SLSQP on max c . z from a feasible start, pulled back along the segment until exactly feasible."""
+    c = ev.outer_coeffs
+    scale = hi - lo
+
+    def to_z(u: NDArray) -> NDArray:
+        return lo + u * scale
+
+    u0 = (start - lo) / scale
+    try:
+        res = minimize(lambda u: -float(c @ to_z(u)) / 1e4, u0, jac=lambda u: -(c * scale) / 1e4,
+                       bounds=[(0.0, 1.0)] * lo.size, method="SLSQP",
+                       constraints=[{"type": "ineq", "fun": lambda u: ev.margins(to_z(u))[0]}],
+                       options={"maxiter": 100, "ftol": 1e-12})
+    except (ValueError, FloatingPointError):
+        return None
+    candidate = np.clip(to_z(res.x), lo, hi)
+    if np.all(ev.margins(candidate)[0] >= 0.0):
+        return candidate
+    # bisect on the segment start -> candidate for the farthest exactly feasible point
+    a, b = 0.0, 1.0
+    for _ in range(50):
+        mid = 0.5 * (a + b)
+        if np.all(ev.margins(start + mid * (candidate - start))[0] >= 0.0):
+            a = mid
+        else:
+            b = mid
+    point = start + a * (candidate - start)
+    return point if a > 0.0 else None
+
+
+def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int = 9) -> list[str]:
+    """For an infeasible N: the constraints violated at the grid point that comes closest to feasibility."""
+    axes = [np.linspace(lo[i], hi[i], samples) for i in range(lo.size)]
+    grid = np.array(list(itertools.product(*axes)))
+    g = ev.margins(grid)
+    worst = np.min(g, axis=1)
+    best = g[int(np.argmax(worst))]
+    return [ev.names[j] for j in np.argsort(best) if best[j] < 0.0][:3]
+
+
+def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13) -> tuple[float, NDArray]:
+    """The least energy a plan at this N needs, ignoring C14 (grid, then SLSQP), and its altitudes.
+
+    Used to explain an infeasible problem; the other constraints are kept (kinematics, C11).
+    """
+    ev = SweepEvaluator(params, slots_per_sweep)
+    m = params.mission.num_sweeps
+    lo = np.full(m, params.mission.altitude_min_m)
+    hi = np.full(m, params.mission.altitude_max_m)
+    axes = [np.linspace(lo[i], hi[i], samples) for i in range(m)]
+    grid = np.array(list(itertools.product(*axes)))
+    g = ev.margins(grid)[:, :-1]
+    ok = np.all(g >= 0.0, axis=1)
+    if not np.any(ok):
+        return math.inf, grid[int(np.argmax(np.min(g, axis=1)))]
+    used = ev.energy_used_j(grid[ok])
+    z0 = grid[ok][int(np.argmin(used))]
+    scale = hi - lo
+    res = minimize(lambda u: float(ev.energy_used_j(lo + u * scale)[0]) / params.energy.battery_initial_j,
+                   (z0 - lo) / scale, bounds=[(0.0, 1.0)] * m, method="SLSQP",
+                   constraints=[{"type": "ineq", "fun": lambda u: ev.margins(lo + u * scale)[0][:-1]}],
+                   options={"maxiter": 100, "ftol": 1e-12})
+    z1 = np.clip(lo + res.x * scale, lo, hi)
+    if np.all(ev.margins(z1)[0][:-1] >= 0.0) and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
+        z0 = z1
+    return float(ev.energy_used_j(z0)[0]), z0
+
+
+# ---- (P6) exactly: the paper's N upper bound -------------------------------------------------------
+
+@dataclass
+class BoundResult:
+    """N upper bound of Proposition 1: N <= eta (E_Ini - E_res) / (Delta sum_m min [P_Mot - P_Har])."""
+
+    min_net_power_w: float          # min over (z, V) of P_Mot - P_Har for one sweep
+    altitude_m: float
+    speed_mps: float
+    n_upper: int | None             # None: P_Mot <= P_Har is reachable, no bound exists
+    history: list[float] = field(default_factory=list)  # (P7) only: objective per iteration
+
+
+def n_bound_from_net_power(params: ModelParams, net_power_per_sweep_w: float) -> int | None:
+    """Proposition 1 with resolution 7: draining |P_Re| costs |P_Re| Delta / eta_c per slot, every slot booked."""
+    if net_power_per_sweep_w <= 0.0:
+        return None
+    e = params.energy
+    budget = (e.battery_initial_j - e.battery_reserve_j) * e.discharge_efficiency
+    per_slot_set = params.mission.slot_duration_s * params.mission.num_sweeps * net_power_per_sweep_w
+    return int(math.floor(budget / per_slot_set))
+
+
+def p6_exact(params: ModelParams, samples: int = 2001) -> BoundResult:
+    """(P6) per sweep: min over z in [z_min, z_max], V in [V_min(z), V_max] of P_Mot(z, V, zeta=0) - P_Har(z).
+
+    V free (the paper's P6) relaxes V_m = omega x_m; zeta = 0 (no bank) gives the least P_Mot, so
+    the result is a valid lower bound on the net power of any sweep, hence a valid N bound. For each
+    z, P_Mot is a V^3 + b / V (convex in V > 0), minimised at V* = (b / 3a)^(1/4) clipped to the
+    speed range; the 1-D minimum over z is taken on a dense grid and refined by golden section.
+    """
+    from haps_model import energy as em
+
+    pl, at = params.platform, params.atmosphere
+    g = pl.gravity_mps2
+    v_max = pl.speed_max_mps
+
+    def net(z: NDArray) -> tuple[NDArray, NDArray]:
+        z = np.asarray(z, dtype=float)
+        v_stall = em.stall_speed_mps(pl, at, z)
+        # P_Mot(V) = a V^3 + b / V: sample two speeds through haps_model to get a, b without re-coding eq. (29)
+        p1 = em.propulsion_power_w(pl, at, z, np.ones_like(z), 0.0)
+        p2 = em.propulsion_power_w(pl, at, z, np.full_like(z, 2.0), 0.0)
+        a = (2.0 * p2 - p1) / 15.0  # p1 = a + b, p2 = 8 a + b / 2
+        b = p1 - a
+        v_star = np.clip((b / (3.0 * a)) ** 0.25, v_stall, v_max)
+        p_mot = em.propulsion_power_w(pl, at, z, v_star, 0.0)
+        return p_mot - em.harvest_power_w(params.energy, at, z, g), v_star
+
+    zs = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, samples)
+    values, speeds = net(zs)
+    feasible = speeds <= v_max  # stall above V_max: no admissible speed
+    stall_ok = em.stall_speed_mps(pl, at, zs) <= v_max
+    values = np.where(feasible & stall_ok, values, np.inf)
+    i = int(np.argmin(values))
+    a_z, b_z = zs[max(i - 1, 0)], zs[min(i + 1, samples - 1)]
+    for _ in range(60):  # golden section on the bracketing cells
+        c1 = b_z - (b_z - a_z) / 1.618033988749895
+        c2 = a_z + (b_z - a_z) / 1.618033988749895
+        if net(np.array([c1]))[0][0] < net(np.array([c2]))[0][0]:
+            b_z = c2
+        else:
+            a_z = c1
+    z_best = 0.5 * (a_z + b_z)
+    v_best, (val_best,) = net(np.array([z_best]))[1][0], net(np.array([z_best]))[0]
+    if val_best > values[i]:
+        z_best, v_best, val_best = zs[i], speeds[i], values[i]
+    return BoundResult(min_net_power_w=float(val_best), altitude_m=float(z_best), speed_mps=float(v_best),
+                       n_upper=n_bound_from_net_power(params, float(val_best) * 1.0))

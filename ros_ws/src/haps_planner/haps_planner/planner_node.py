@@ -1,0 +1,226 @@
+"""The ``planner`` node: solves the mission plan and publishes it (docs/interfaces.md, docs/planner.md).
+
+* Parameters: every model parameter ``model.<section>.<key>`` (defaults from haps_mission.yaml via
+  ``haps_model.params.to_flat``) and the node's own ``planner.*``. A change is validated first
+  (a bad value is rejected with the reason) and then triggers a re-plan.
+* Solving runs in a worker thread so the node keeps answering its service and timers; a request
+  that arrives while a solve is running is queued (one re-plan after the current one).
+* Publishes the plan latched on /plan/path and /plan/schedule, the status latched on /plan/status
+  (OK with N* and coverage, ERROR naming the binding constraint), and the current slot's setpoint on
+  /plan/setpoint when a new slot starts on the node's (sim) clock.
+* /planner/replan (std_srvs/Trigger) starts a re-plan.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from haps_interfaces import plan_codec, topics
+from haps_model.params import ParameterError, from_flat, load_params, to_flat
+from haps_model.schedule import evaluate, slot_start_times_s
+from nav_msgs.msg import Path
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from .algorithm1 import PlanInfeasibleError, plan
+from .settings import planner_defaults, settings_from_values
+
+NODE_NAME = "planner"
+PLANNER_PREFIX = "planner."
+
+
+class PlannerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        for name, value in to_flat(load_params()).items():
+            self.declare_parameter(name, value)
+        for key, value in planner_defaults().items():
+            self.declare_parameter(PLANNER_PREFIX + key, value)
+        self._lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+        self._pending: str | None = None
+        self._closing = False
+        self._schedule = None
+        self._slot_starts = None
+        self._last_slot = -1
+        self.solves_completed = 0
+        self.last_result = None  # PlanResult of the last published plan (the mission runner writes plan.json)
+        self.last_params = None
+        self.last_settings = None
+        self.last_status: tuple[str, str] | None = None
+        self._pub_path = self.create_publisher(Path, topics.PLAN_PATH, topics.QOS[topics.PLAN_PATH])
+        self._pub_schedule = self.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE,
+                                                   topics.QOS[topics.PLAN_SCHEDULE])
+        self._pub_setpoint = self.create_publisher(JointTrajectory, topics.PLAN_SETPOINT,
+                                                   topics.QOS[topics.PLAN_SETPOINT])
+        self._pub_status = self.create_publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
+        self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._after_parameters)
+        period = float(self.get_parameter(PLANNER_PREFIX + "setpoint_check_period_s").value)
+        self._timer = self.create_timer(period, self._publish_setpoint)
+        self.request_replan("start-up")
+
+    # ---- parameters ----------------------------------------------------------------------
+    def _current_values(self, overrides=None) -> tuple[dict, dict]:
+        model, planner = {}, {}
+        names = [n for n in self._parameters if n.startswith("model.") or n.startswith(PLANNER_PREFIX)]
+        values = {n: self.get_parameter(n).value for n in names}
+        for p in overrides or []:
+            values[p.name] = p.value
+        for name, value in values.items():
+            if name.startswith("model."):
+                model[name] = tuple(value) if name.endswith("base_station_m") else value
+            else:
+                planner[name[len(PLANNER_PREFIX):]] = value
+        return model, planner
+
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        """Reject a change that does not give valid model/planner parameters, with the reason."""
+        relevant = [p for p in parameters if p.name.startswith("model.") or p.name.startswith(PLANNER_PREFIX)]
+        if not relevant:
+            return SetParametersResult(successful=True)
+        model, planner = self._current_values(relevant)
+        try:
+            from_flat({k: list(v) if isinstance(v, tuple) else v for k, v in model.items()})
+            settings_from_values(planner)
+        except (ParameterError, ValueError, TypeError) as exc:
+            self.get_logger().warning(f"rejected parameter change: {exc}")
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _after_parameters(self, parameters) -> None:
+        names = [p.name for p in parameters if p.name.startswith("model.") or p.name.startswith(PLANNER_PREFIX)]
+        if names and not all(n == PLANNER_PREFIX + "setpoint_check_period_s" for n in names):
+            self.request_replan("parameters changed: " + ", ".join(names))
+
+    # ---- solving --------------------------------------------------------------------------
+    def _on_replan(self, request, response):
+        started = self.request_replan("service request")
+        response.success = True
+        response.message = "re-plan started" if started else "re-plan queued after the running solve"
+        return response
+
+    def request_replan(self, reason: str) -> bool:
+        """Start a solve in the worker thread, or queue one if a solve is running. True if started now."""
+        with self._lock:
+            if self._closing:
+                return False
+            if self._worker is not None and self._worker.is_alive():
+                self._pending = reason
+                return False
+            self._worker = threading.Thread(target=self._solve_loop, args=(reason,), daemon=True, name="planner-solve")
+            self._worker.start()
+            return True
+
+    def is_solving(self) -> bool:
+        with self._lock:
+            return self._worker is not None and self._worker.is_alive()
+
+    def _solve_loop(self, reason: str) -> None:
+        while True:
+            self._solve_once(reason)
+            with self._lock:
+                if self._pending is None or self._closing:
+                    self._pending = None
+                    return
+                reason, self._pending = self._pending, None
+
+    def _solve_once(self, reason: str) -> None:
+        log = self.get_logger()
+        model, planner = self._current_values()
+        try:
+            params = from_flat({k: list(v) if isinstance(v, tuple) else v for k, v in model.items()})
+            settings = settings_from_values(planner)
+            log.info(f"planning ({reason}) with method {settings.method}")
+            result = plan(params, settings, progress=lambda msg: log.debug(msg), with_exact=True)
+            report = evaluate(params, result.schedule)  # the check of record before publishing
+            violated = report.violated(1e-9)
+            if violated:
+                name = max(violated, key=violated.get)
+                raise PlanInfeasibleError(f"{name}: plan violates it by {violated[name]:.3e} (relative); not published")
+        except (PlanInfeasibleError, ParameterError, ValueError) as exc:
+            log.error(f"no plan: {exc}")
+            self._publish_status(DiagnosticStatus.ERROR, str(exc), {"binding_constraint": str(exc).split(":")[0]})
+            return
+        except Exception as exc:  # keep the node up; report the failure
+            log.error(f"planner failed: {exc}\n{traceback.format_exc()}")
+            self._publish_status(DiagnosticStatus.ERROR, f"internal error: {exc}", {"binding_constraint": "none"})
+            return
+        with self._lock:
+            if self._closing:
+                return
+            self._schedule = result.schedule
+            self.last_result, self.last_params, self.last_settings = result, params, settings
+            self._slot_starts = slot_start_times_s(params, result.n_star)
+            self._last_slot = -1
+            stamp = self.get_clock().now().to_msg()
+            self._pub_schedule.publish(plan_codec.schedule_to_msg(result.schedule, stamp))
+            self._pub_path.publish(plan_codec.schedule_to_path(result.schedule, stamp))
+        self.solves_completed += 1
+        summary = f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2"
+        self._publish_status(DiagnosticStatus.OK, summary,
+                             {"N_star": str(result.n_star), "coverage_km2": f"{result.coverage_km2:.6f}",
+                              "coverage_paper_km2": f"{result.coverage_paper_km2:.6f}", "method": result.method,
+                              "energy_used_wh": f"{result.energy_used_wh:.3f}",
+                              "altitudes_m": ", ".join(f"{z:.2f}" for z in result.altitudes_m)})
+        log.info(f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2")
+
+    def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
+        status = DiagnosticStatus(level=level, name="planner", message=message, hardware_id="haps",
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        with self._lock:
+            if self._closing:
+                return
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self._pub_status.publish(msg)
+            self.last_status = ("OK" if level == DiagnosticStatus.OK else "ERROR", message)
+
+    # ---- setpoints ------------------------------------------------------------------------
+    def _publish_setpoint(self) -> None:
+        with self._lock:
+            schedule, starts = self._schedule, self._slot_starts
+            if schedule is None or self._closing:
+                return
+            now = self.get_clock().now().nanoseconds * 1e-9
+            slot = int(np.searchsorted(starts, now, side="right")) - 1
+            if slot < 0 or slot >= len(starts) or now >= starts[slot] + schedule.slot_duration_s:
+                return  # before the mission, in a ring transition, or after the last slot
+            if slot == self._last_slot:
+                return
+            self._last_slot = slot
+            self._pub_setpoint.publish(plan_codec.setpoint_to_msg(schedule, slot, self.get_clock().now().to_msg()))
+
+    def destroy_node(self):
+        with self._lock:
+            self._closing = True
+            worker = self._worker
+        if worker is not None:
+            worker.join(timeout=60.0)
+        return super().destroy_node()
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,578 @@
+"""SCA for (P5) at fixed N and for (P7), in cvxpy with Clarabel, built once per N (DPP).
+
+Each (P5) iteration solves a convex *restriction* of (P2) around the current altitudes z^k: every
+non-convex constraint is replaced by a convex one whose feasible set lies inside the original
+one and touches it at z^k (docs/planner.md gives each bound and why it holds):
+
+* C8 (paper eq. 52-59): h_i = g1 g_i with g1 = 2^{(1+mu) D_min(z)/B_c} - 1 and g_i the squared
+  coordinate offsets to the base station, written as h_i = 1/2 (s g1 + g_i/s)^2 - 1/2 ((s g1)^2 +
+  (g_i/s)^2) with slacks p, q, r >= s g1 + g_i/s; the concave part is replaced by its tangent
+  (a convex function lies above its tangent). s > 0 is a balancing scale (g1 g_i = (s g1)(g_i/s)):
+  without it the two squares differ by 6 orders of magnitude and the difference drowns in round-off.
+* C9 (eq. 63-69): P_Mot = h4 + h5 with the paper's g5..g8, the bank factor 1/cos^2 zeta = 1 +
+  (omega V / g)^2 of resolution 3 folded into g6 and g8, the same DC form with slacks t, u. 1/rho
+  (g7) is replaced by exp(tangent of ln(1/rho)), an upper bound because ln(1/rho) is concave in z.
+  The battery update with charge/discharge efficiencies and capacity is written as
+  E(n) <= E(n-1) + Delta min(eta_b P_Re, P_Re / eta_c), E(n) <= E_cap: a relaxation of the
+  equality whose least E is attained by the exact update, so the exact battery is never lower.
+* P_Har (eq. 34) is concave in z: P_Har <= tangent of I0 A eta exp(-a w) at w^k with w >= p(z).
+* C12 (eq. 23): P_Rad >= k z^3 V. The paper's first two 2x2 matrices are valid SOC forms of
+  phi >= z^2 and psi >= phi^2 / z (so psi >= z^3); the third is not an LMI and is replaced by the
+  AM-GM bound psi V <= (lam psi^2 + V^2 / lam) / 2, lam = V^k / psi^k, which holds for every lam > 0.
+* C16 stall: V_min(z) <= V is convex, but V_min ~ rho^{-1/2} is written through the tangent of its
+  concave logarithm (an over-estimate), which keeps the problem in exponential cones.
+
+Resolution 3 fixes V_m = omega x_m and the bank from C6, so the decision is the M altitudes plus
+powers, energies and slacks; P_Rad is one variable per sweep (C10, MODEL_NOTES 8).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+from haps_model import atmosphere as atm
+from haps_model import energy as em
+from haps_model import geometry, link, radar
+from haps_model.params import ModelParams
+from haps_model.schedule import build_schedule, evaluate
+from numpy.typing import NDArray
+
+from .feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator, coverage_km2
+
+ZU = 1.0e4   # length unit of the convex programs (10 km): keeps z^3, z^6 and the slacks near 1
+KPA = 1.0e3  # pressure unit (kPa)
+MJ = 1.0e6   # energy unit
+
+
+class ModelTerms:
+    """Structure constants of the paper's equations, read off haps_model (not re-derived by hand).
+
+    Every function of haps_model that the convex program needs in closed form has a known shape
+    (a power or exponential of an affine function of z); the constants of that shape are obtained
+    by evaluating haps_model, and ``check`` confirms the shapes reproduce haps_model to 1e-9.
+    """
+
+    def __init__(self, params: ModelParams):
+        p = params
+        self.params = p
+        a, pl = p.atmosphere, p.platform
+        g = pl.gravity_mps2
+        self.h1 = a.base_altitude_m
+        self.lapse_per_k = a.lapse_rate_k_per_m / a.base_temperature_k  # d tau / dz, tau = T / T_b
+        z_ref = np.array([a.top_altitude_m])
+        rho_b = float(atm.density_kg_per_m3(a, np.array([self.h1]), g)[0])
+        p_b = float(atm.pressure_pa(a, np.array([self.h1]), g)[0])
+        self.rho_b, self.p_b = rho_b, p_b
+        rho_t = float(atm.density_kg_per_m3(a, z_ref, g)[0])
+        p_t = float(atm.pressure_pa(a, z_ref, g)[0])
+        if self.lapse_per_k != 0.0:  # rho = rho_b tau^-n_rho, p = p_b tau^-n_p
+            ln_tau = math.log(float(atm.temperature_k(a, z_ref)[0]) / a.base_temperature_k)
+            self.n_rho = -math.log(rho_t / rho_b) / ln_tau
+            self.n_p = -math.log(p_t / p_b) / ln_tau
+        else:  # isothermal: rho = rho_b exp(-(z - H1) / H)
+            self.scale_height_m = -(z_ref[0] - self.h1) / math.log(rho_t / rho_b)
+        # P_Mot(z, V, 0) = rho A V^3 + B / (rho V) (eq. 29 at zero bank; A, B from two speeds)
+        one, two = np.array([1.0]), np.array([2.0])
+        z0 = np.array([self.h1])
+        p1 = float(em.propulsion_power_w(pl, a, z0, one, 0.0)[0])
+        p2 = float(em.propulsion_power_w(pl, a, z0, two, 0.0)[0])
+        a_eff = (2.0 * p2 - p1) / 15.0  # p1 = a + b, p2 = 8 a + b / 2
+        self.mot_cubic = a_eff / rho_b              # A: coefficient of rho V^3
+        self.mot_inverse = (p1 - a_eff) * rho_b     # B: coefficient of 1 / (rho V)
+        # P_Har = C exp(-k p(z)) (eq. 34-35)
+        h_b = float(em.harvest_power_w(p.energy, a, z0, g)[0])
+        h_t = float(em.harvest_power_w(p.energy, a, z_ref, g)[0])
+        self.har_k = math.log(h_t / h_b) / (p_b - p_t)
+        self.har_c = h_b * math.exp(self.har_k * p_b)
+        # Stall speed V_min = V_b (rho_b / rho)^(1/2) (C16)
+        self.stall_b = float(em.stall_speed_mps(pl, a, z0)[0])
+        # D_min affine in z (eq. 17); C8 rate with the margin
+        d1 = float(radar.raw_data_rate_bps(p.radar, np.array([0.0]))[0])
+        d2 = float(radar.raw_data_rate_bps(p.radar, np.array([ZU]))[0])
+        factor = (1.0 + p.link.rate_margin) / p.link.bandwidth_hz
+        self.rate_intercept = factor * d1           # (1+mu) D_min / B_c at z = 0
+        self.rate_slope = factor * (d2 - d1)  # per length unit ZU
+        # sigma^2 / rho_0: least P_Com at spectral efficiency 1 and d = 1 m (eq. 27 inverted)
+        self.com_coeff = float(link.min_comm_power_w(p.link, np.array([p.link.bandwidth_hz]), np.array([1.0]))[0])
+        # least P_Rad = kr z^3 V (eq. 23 inverted)
+        self.rad_coeff = float(radar.min_radar_power_w(p.radar, np.array([1.0]), np.array([1.0]))[0])
+        m = p.mission.num_sweeps
+        self.radius_map = geometry.ring_radii_m(p.radar, np.eye(m)).T  # x = radius_map @ z (linear)
+        self.outer = geometry.outer_radius_coefficients(p.radar, m)
+        self.check()
+
+    # numpy forms (z in metres)
+    def tau(self, z_m: NDArray) -> NDArray:
+        return 1.0 + self.lapse_per_k * (np.asarray(z_m, dtype=float) - self.h1)
+
+    def ln_rho(self, z_m: NDArray) -> NDArray:
+        if self.lapse_per_k != 0.0:
+            return math.log(self.rho_b) - self.n_rho * np.log(self.tau(z_m))
+        return math.log(self.rho_b) - (np.asarray(z_m, dtype=float) - self.h1) / self.scale_height_m
+
+    def dln_rho_dz(self, z_m: NDArray) -> NDArray:
+        """d ln rho / dz (per metre)."""
+        if self.lapse_per_k != 0.0:
+            return -self.n_rho * self.lapse_per_k / self.tau(z_m)
+        return np.full_like(np.asarray(z_m, dtype=float), -1.0 / self.scale_height_m)
+
+    def pressure(self, z_m: NDArray) -> NDArray:
+        if self.lapse_per_k != 0.0:
+            return self.p_b * self.tau(z_m) ** (-self.n_p)
+        return self.p_b * np.exp(-(np.asarray(z_m, dtype=float) - self.h1) / self.scale_height_m)
+
+    # cvxpy forms (z in units of ZU)
+    def rho_expr(self, z_u: cp.Expression) -> cp.Expression:
+        """rho(z), convex: rho_b exp(-n ln tau) (exp of a convex function)."""
+        if self.lapse_per_k != 0.0:
+            tau = 1.0 + self.lapse_per_k * (ZU * z_u - self.h1)
+            return self.rho_b * cp.exp(-self.n_rho * cp.log(tau))
+        return self.rho_b * cp.exp(-(ZU * z_u - self.h1) / self.scale_height_m)
+
+    def pressure_kpa_expr(self, z_u: cp.Expression) -> cp.Expression:
+        if self.lapse_per_k != 0.0:
+            tau = 1.0 + self.lapse_per_k * (ZU * z_u - self.h1)
+            return (self.p_b / KPA) * cp.exp(-self.n_p * cp.log(tau))
+        return (self.p_b / KPA) * cp.exp(-(ZU * z_u - self.h1) / self.scale_height_m)
+
+    def check(self) -> None:
+        """The closed shapes must reproduce haps_model; a failure means a model change this code misses."""
+        p = self.params
+        a, pl, g = p.atmosphere, p.platform, p.platform.gravity_mps2
+        z = np.linspace(p.mission.altitude_min_m, p.mission.altitude_max_m, 7)
+        v = np.linspace(15.0, 80.0, 7)
+        pairs = {
+            "density": (np.exp(self.ln_rho(z)), atm.density_kg_per_m3(a, z, g)),
+            "pressure": (self.pressure(z), atm.pressure_pa(a, z, g)),
+            "P_Mot": (np.exp(self.ln_rho(z)) * self.mot_cubic * v**3 + self.mot_inverse / (np.exp(self.ln_rho(z)) * v),
+                      em.propulsion_power_w(pl, a, z, v, 0.0)),
+            "P_Har": (self.har_c * np.exp(-self.har_k * self.pressure(z)), em.harvest_power_w(p.energy, a, z, g)),
+            "V_min": (self.stall_b * np.exp(0.5 * (math.log(self.rho_b) - self.ln_rho(z))),
+                      em.stall_speed_mps(pl, a, z)),
+        }
+        for name, (mine, ref) in pairs.items():
+            err = float(np.max(np.abs(mine / ref - 1.0)))
+            if err > 1e-9:
+                raise RuntimeError(f"planner model shape for {name} departs from haps_model by {err:.2e}")
+
+
+@dataclass(frozen=True)
+class ScaSettings:
+    max_iterations: int = 40
+    rel_tol: float = 1.0e-4          # stop at relative objective change <= rel_tol (paper's delta_2)
+    margin_rel: float = 1.0e-6       # conservative margin on C14/C16/C6/C11 against solver round-off
+    solver: str = "CLARABEL"
+    canon_backend: str = "SCIPY"     # cvxpy 1.9's default COO backend fails on this problem's parameter products
+
+
+@dataclass
+class ScaResult:
+    slots_per_sweep: int
+    feasible: bool
+    altitudes_m: NDArray | None = None
+    coverage_km2: float = 0.0
+    history_km2: list[float] = field(default_factory=list)  # exact coverage at the start and after each iteration
+    iterations: int = 0
+    status: str = ""
+    solve_time_s: float = 0.0
+
+
+class _Quadratic:
+    """a x^2 + b x + c (a >= 0), a convex function of one affine expression; numpy and cvxpy forms."""
+
+    def __init__(self, a: float, b: float, c: float):
+        self.a, self.b, self.c = float(a), float(b), float(c)
+
+    def value(self, x: NDArray) -> NDArray:
+        return self.a * x**2 + self.b * x + self.c
+
+    def slope(self, x: NDArray) -> NDArray:
+        return 2.0 * self.a * x + self.b
+
+    def expr(self, x: cp.Expression) -> cp.Expression:
+        if self.a <= 1e-12:
+            return self.b * x + self.c
+        shift = self.b / (2.0 * self.a)
+        return self.a * cp.square(x + shift) + max(self.c - self.a * shift**2, 0.0)
+
+
+class P5Problem:
+    """(P5) at one N, built once with cvxpy Parameters holding the linearisation point (DPP).
+
+    Resolution 3 collapses the per-slot structure: within sweep m every quantity but the link
+    distance is constant, and the least P_Com(n) is g1(z_m) d^2(n) sigma^2 / rho_0. So C8 is
+    written for the sweep's sum over its slots (energy) and for its worst slot (C11), each with the
+    paper's DC form g1 * S = 1/2 (s g1 + S/s)^2 - 1/2 ((s g1)^2 + (S/s)^2), S = sum of squared offsets
+    (p, q, r slacks for the x, y, z offsets), and the battery is booked per sweep. The per-sweep
+    battery row E_m <= E_{m-1} + Delta min(eta_b S_m, S_m / eta_c) is exact when no slot of the
+    sweep charges, which holds on the whole box when (P6) gives min(P_Mot - P_Har) > 0; otherwise the
+    exact check of every iterate is the guard.
+    """
+
+    def __init__(self, params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None,
+                 settings: ScaSettings = ScaSettings(), terms: ModelTerms | None = None):
+        self.params, self.n, self.settings = params, int(slots_per_sweep), settings
+        self.policy = policy or PowerPolicy()
+        self.terms = terms or ModelTerms(params)
+        self._build()
+
+    def _offset_quadratics(self) -> dict[str, tuple[_Quadratic, str]]:
+        """Sum over a sweep's slots, and worst slot, of each squared offset to the base station (ZU^2)."""
+        n = self.n
+        phi = geometry.slot_angles_rad(n, 1)
+        bs = np.asarray(self.params.link.base_station_m) / ZU
+        cos, sin = np.cos(phi), np.sin(phi)
+        worst = int(np.argmin(bs[0] * cos + bs[1] * sin))  # farthest slot from the base station
+        cw, sw = cos[worst], sin[worst]
+        return {
+            "sum_x": (_Quadratic(np.sum(cos**2), -2 * bs[0] * np.sum(cos), n * bs[0] ** 2), "x"),
+            "sum_y": (_Quadratic(np.sum(sin**2), -2 * bs[1] * np.sum(sin), n * bs[1] ** 2), "x"),
+            "sum_z": (_Quadratic(n, -2 * n * bs[2], n * bs[2] ** 2), "z"),
+            "max_x": (_Quadratic(cw**2, -2 * bs[0] * cw, bs[0] ** 2), "x"),
+            "max_y": (_Quadratic(sw**2, -2 * bs[1] * sw, bs[1] ** 2), "x"),
+            "max_z": (_Quadratic(1.0, -2 * bs[2], bs[2] ** 2), "z"),
+        }
+
+    def _build(self) -> None:
+        p, T, n = self.params, self.terms, self.n
+        mc = p.mission.num_sweeps
+        eps = self.settings.margin_rel
+        g = p.platform.gravity_mps2
+        omega = geometry.angular_rate_rad_s(n, p.mission.slot_duration_s)
+        self.omega = omega
+        vs = p.platform.speed_max_mps  # speed unit
+        z = cp.Variable(mc, name="z_u")
+        nu = cp.Variable(mc, pos=True, name="nu")  # V / V_max
+        v = vs * nu
+        p_mot, p_har = cp.Variable(mc, name="P_Mot"), cp.Variable(mc, name="P_Har")
+        p_rad = cp.Variable(mc, name="P_Rad")
+        com_sum, com_max = cp.Variable(mc, name="P_Com_sum"), cp.Variable(mc, name="P_Com_max")
+        e = cp.Variable(mc, name="E_MJ")
+        t, u, w = cp.Variable(mc, name="t"), cp.Variable(mc, name="u"), cp.Variable(mc, name="p_kPa")
+        phi_s, psi = cp.Variable(mc, name="phi"), cp.Variable(mc, name="psi")
+        g1 = cp.Variable(mc, name="G1")
+        self.z, self.nu, self.p_rad, self.e = z, nu, p_rad, e
+        par: dict[str, cp.Parameter] = {}
+
+        def param(name: str, nonneg: bool = False) -> cp.Parameter:
+            par[name] = cp.Parameter(mc, nonneg=nonneg, name=name)
+            return par[name]
+
+        x = T.radius_map @ z  # ring radii (ZU), affine in z
+        args = {"x": x, "z": z}
+        cons = [v == omega * ZU * x, z >= p.mission.altitude_min_m / ZU, z <= p.mission.altitude_max_m / ZU]
+        # C6 bank: tan zeta = omega V / g <= tan zeta_max
+        cons.append(omega * v / g <= math.tan(p.platform.bank_angle_max_rad) * (1.0 - eps))
+        # C16: V_min(z) <= V (tangent of the concave ln V_min) and V <= V_max
+        stall0, stall1 = param("stall0"), param("stall1")
+        cons += [cp.exp(stall0 + cp.multiply(stall1, z)) <= (1.0 - eps) * v, v <= vs * (1.0 - eps)]
+        # P_Mot = h4 + h5 (eq. 63-69) with the bank factor in g6, g8
+        bank2 = (omega / g) ** 2
+        s4, s4i, s5i = param("s4", True), param("s4_inv", True), param("s5_inv", True)
+        g6 = T.mot_cubic * vs**3 * (cp.power(nu, 3) + bank2 * vs**2 * cp.power(nu, 5))
+        g8 = T.mot_inverse / vs * (cp.inv_pos(nu) + bank2 * vs**2 * nu)
+        g7_0, g7_1 = param("g7_0"), param("g7_1")  # s5 * exp(tangent of ln(1/rho))
+        cons += [t >= cp.multiply(s4, T.rho_expr(z)) + cp.multiply(s4i, g6),
+                 u >= cp.exp(g7_0 + cp.multiply(g7_1, z)) + cp.multiply(s5i, g8)]
+        lin = {k: (param(k + "_a"), param(k + "_b")) for k in ("l5", "l6", "l7", "l8")}
+        linear_parts = (lin["l5"][0] + cp.multiply(lin["l5"][1], z) + lin["l6"][0] + cp.multiply(lin["l6"][1], nu)
+                        + lin["l7"][0] + cp.multiply(lin["l7"][1], z) + lin["l8"][0] + cp.multiply(lin["l8"][1], nu))
+        cons.append(p_mot >= 0.5 * cp.square(t) + 0.5 * cp.square(u) - 0.5 * linear_parts)
+        # P_Har <= tangent of C exp(-k w) at w^k, w >= p(z) (kPa)
+        har0, har1 = param("har0"), param("har1", True)
+        cons += [w >= T.pressure_kpa_expr(z), p_har <= har0 - cp.multiply(har1, w)]
+        # C12: phi >= z^2, psi >= phi^2 / z (valid SOC forms), AM-GM on psi nu
+        lam, lam_inv = param("lam", True), param("lam_inv", True)
+        rad_k = T.rad_coeff * ZU**3 * vs
+        cons += [phi_s >= cp.square(z), cp.hstack([cp.quad_over_lin(phi_s[i], z[i]) for i in range(mc)]) <= psi,
+                 0.5 * rad_k * (cp.multiply(lam, cp.square(psi)) + cp.multiply(lam_inv, cp.square(nu))) <= p_rad]
+        # C11 and the benchmarks' constant powers
+        cons += [p_rad >= 0.0, p_rad <= p.radar.power_max_w * (1.0 - eps), com_sum >= 0.0,
+                 com_max <= p.link.power_max_w * (1.0 - eps)]
+        if self.policy.mode == FIXED_RADAR:
+            cons.append(p_rad == self.policy.value_w)
+        if self.policy.mode == FIXED_COMM:
+            cons += [com_sum == n * self.policy.value_w, com_max == self.policy.value_w]
+        # C8 (eq. 52-59): G1 >= 2^{rate/B_c} - 1; DC of G1 * S for the sweep sum and the worst slot
+        cons.append(g1 >= cp.exp(math.log(2.0) * (T.rate_intercept + T.rate_slope * z)) - 1.0)
+        self._quads = self._offset_quadratics()
+        lhs = {"sum": 0, "max": 0}
+        for key, (quad, arg) in self._quads.items():
+            slack = cp.Variable(mc, name=f"pqr_{key}")
+            s, si = param(f"s_{key}", True), param(f"s_{key}_inv", True)
+            cons.append(slack >= cp.multiply(s, g1) + cp.multiply(si, quad.expr(args[arg])))
+            ga, gb = param(f"g1_{key}_a"), param(f"g1_{key}_b")   # tangent of (s G1)^2
+            oa, ob = param(f"o_{key}_a"), param(f"o_{key}_b")     # tangent of (S / s)^2
+            group = key.split("_")[0]
+            tangents = ga + cp.multiply(gb, g1) + oa + cp.multiply(ob, args[arg])
+            lhs[group] = lhs[group] + 0.5 * cp.square(slack) - 0.5 * tangents
+        scale = T.com_coeff * ZU**2
+        cons += [lhs["sum"] <= com_sum / scale, lhs["max"] <= com_max / scale]
+        # C9 per sweep with resolution 7 and the capacity; C13, C14
+        en = p.energy
+        dt = p.mission.slot_duration_s
+        e_prev = cp.hstack([cp.Constant(np.array([en.battery_initial_j / MJ])), e[:-1]]) if mc > 1 else \
+            cp.Constant(np.array([en.battery_initial_j / MJ]))
+        surplus = n * (p_har - p_mot - p_rad) - com_sum  # sum over the sweep's slots (W)
+        cons += [e - e_prev <= en.charge_efficiency * dt / MJ * surplus,
+                 e - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
+                 e <= en.battery_capacity_j / MJ,
+                 e >= (en.battery_reserve_j + eps * en.battery_initial_j) / MJ]
+        self.problem = cp.Problem(cp.Maximize(T.outer @ z), cons)
+        self.par = par
+
+    # ---- linearisation ---------------------------------------------------------------------
+    def set_point(self, z_m: NDArray) -> None:
+        """Write the linearisation point (altitudes in metres) into the Parameters."""
+        p, T = self.params, self.terms
+        z_m = np.asarray(z_m, dtype=float)
+        zk = z_m / ZU
+        par = self.par
+        vs = p.platform.speed_max_mps
+        g = p.platform.gravity_mps2
+        x_u = T.radius_map @ zk
+        v = self.omega * ZU * x_u
+        bank2 = (self.omega / g) ** 2
+        ln_rho, dln_rho = T.ln_rho(z_m), T.dln_rho_dz(z_m) * ZU  # per ZU
+        rho = np.exp(ln_rho)
+        # stall: ln V_min = ln V_b + (ln rho_b - ln rho) / 2, concave in z; tangent at z^k
+        ln_stall = math.log(T.stall_b) + 0.5 * (math.log(T.rho_b) - ln_rho)
+        slope = -0.5 * dln_rho
+        par["stall0"].value, par["stall1"].value = ln_stall - slope * zk, slope
+        g6 = T.mot_cubic * (v**3 + bank2 * v**5)
+        dg6 = T.mot_cubic * (3 * v**2 + 5 * bank2 * v**4)
+        g8 = T.mot_inverse * (1 / v + bank2 * v)
+        dg8 = T.mot_inverse * (-1 / v**2 + bank2)
+        g7 = np.exp(-ln_rho)
+        s4, s5 = np.sqrt(g6 / rho), np.sqrt(g8 / g7)
+        par["s4"].value, par["s4_inv"].value, par["s5_inv"].value = s4, 1 / s4, 1 / s5
+        par["g7_0"].value = np.log(s5) - ln_rho + dln_rho * zk  # s5 * exp(tangent of -ln rho)
+        par["g7_1"].value = -dln_rho
+        self._tangent("l5", (s4 * rho) ** 2, 2 * (s4 * rho) ** 2 * dln_rho, zk)
+        self._tangent("l6", (g6 / s4) ** 2, 2 * g6 * dg6 * vs / s4**2, v / vs)
+        self._tangent("l7", (s5 * g7) ** 2, -2 * (s5 * g7) ** 2 * dln_rho, zk)
+        self._tangent("l8", (g8 / s5) ** 2, 2 * g8 * dg8 * vs / s5**2, v / vs)
+        w_k = T.pressure(z_m) / KPA
+        h = T.har_c * np.exp(-T.har_k * KPA * w_k)
+        par["har1"].value = T.har_k * KPA * h
+        par["har0"].value = h + T.har_k * KPA * h * w_k
+        psi = zk**3  # C12 AM-GM weight lam = nu / psi
+        par["lam"].value, par["lam_inv"].value = v / vs / psi, psi * vs / v
+        g1 = np.expm1(math.log(2.0) * (T.rate_intercept + T.rate_slope * zk))
+        at = {"x": x_u, "z": zk}
+        for key, (quad, arg) in self._quads.items():
+            sq, dsq = quad.value(at[arg]), quad.slope(at[arg])
+            s = np.sqrt(np.clip(sq / g1, 1e-6, 1e6))
+            par[f"s_{key}"].value, par[f"s_{key}_inv"].value = s, 1 / s
+            par[f"g1_{key}_a"].value, par[f"g1_{key}_b"].value = -(s * g1) ** 2, 2 * s**2 * g1
+            self._tangent(f"o_{key}", sq**2 / s**2, 2 * sq * dsq / s**2, at[arg])
+
+    def _tangent(self, key: str, value: NDArray, slope: NDArray, at: NDArray) -> None:
+        """Parameters key_a + key_b * x of the tangent of a convex function at x = at."""
+        self.par[key + "_a"].value = value - slope * at
+        self.par[key + "_b"].value = slope
+
+    def solve_at(self, z_m: NDArray) -> NDArray | None:
+        """One SCA step: the restriction around z_m; returns the new altitudes (m) or None."""
+        self.set_point(z_m)
+        # Near the optimum several constraints are active at once and Clarabel may stall
+        # (InsufficientProgress); retry without equilibration, then with longer equilibration.
+        # An inaccurate answer is acceptable here because every iterate is checked exactly.
+        for options in ({}, {"equilibrate_enable": False}, {"equilibrate_max_iter": 50}):
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", UserWarning)
+                    self.problem.solve(solver=self.settings.solver, canon_backend=self.settings.canon_backend,
+                                       **options)
+            except cp.error.SolverError:
+                continue
+            if self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.z.value is not None:
+                mission = self.params.mission
+                return np.clip(self.z.value * ZU, mission.altitude_min_m, mission.altitude_max_m)
+            if self.problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+                return None
+        return None
+
+
+def exactly_feasible(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy) -> bool:
+    """The check of record: build_schedule with the policy's powers, evaluate every constraint of (P1)."""
+    schedule = schedule_for(params, z_m, n, policy)
+    return evaluate(params, schedule).satisfied(1e-9)
+
+
+def schedule_for(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy):
+    """The schedule of a policy: least powers, or a constant radar / link power (benchmarks)."""
+    m = params.mission.num_sweeps
+    if policy.mode == FIXED_RADAR:
+        return build_schedule(params, z_m, n, radar_power_w=np.full(m, policy.value_w))
+    if policy.mode == FIXED_COMM:
+        return build_schedule(params, z_m, n, comm_power_w=np.full(m * n, policy.value_w))
+    return build_schedule(params, z_m, n)
+
+
+def feasible_start(params: ModelParams, n: int, policy: PowerPolicy, warm_m: NDArray | None = None,
+                   samples: int = 11, margin: float = 1.0e-5) -> NDArray | None:
+    """A feasible starting point: the warm start if feasible, else the most interior point of a grid."""
+    import itertools
+
+    ev = SweepEvaluator(params, n, policy)
+    if warm_m is not None:
+        gm = ev.margins(warm_m)[0]
+        if np.all(gm >= margin) and exactly_feasible(params, warm_m, n, policy):
+            return np.asarray(warm_m, dtype=float)
+    m = params.mission.num_sweeps
+    axis = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, samples)
+    grid = np.array(list(itertools.product(*([axis] * m))))
+    gm = ev.margins(grid)
+    cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
+    worst = np.min(gm[:, cols], axis=1)
+    ok = np.flatnonzero(worst >= margin)
+    if ok.size == 0:
+        from .exact import least_energy_j  # a point of least energy, found without the coverage objective
+        _, z0 = least_energy_j(params, n)
+        if np.all(ev.margins(z0)[0][cols] >= margin) and exactly_feasible(params, z0, n, policy):
+            return z0
+        return None
+    order = ok[np.argsort(-worst[ok])]
+    for i in order[:5]:
+        if exactly_feasible(params, grid[i], n, policy):
+            return grid[i]
+    return None
+
+
+def run_p5(params: ModelParams, n: int, policy: PowerPolicy | None = None, settings: ScaSettings = ScaSettings(),
+           start_m: NDArray | None = None, problem: P5Problem | None = None,
+           terms: ModelTerms | None = None) -> ScaResult:
+    """SCA iterations of (P5) at one N from a feasible start; every iterate is checked with evaluate()."""
+    policy = policy or PowerPolicy()
+    t0 = time.perf_counter()
+    result = ScaResult(slots_per_sweep=n, feasible=False)
+    z = feasible_start(params, n, policy, start_m)
+    if z is None:
+        result.status = "no feasible start"
+        result.solve_time_s = time.perf_counter() - t0
+        return result
+    problem = problem or P5Problem(params, n, policy, settings, terms)
+    obj = coverage_km2(params, z)
+    result.history_km2.append(obj)
+    result.status = "max iterations"
+    for k in range(settings.max_iterations):
+        z_new = problem.solve_at(z)
+        if z_new is None:
+            result.status = f"solver failed at iteration {k + 1} ({problem.problem.status})"
+            break
+        if not exactly_feasible(params, z_new, n, policy):
+            result.status = f"iterate {k + 1} failed the exact check; kept iterate {k}"
+            break
+        new_obj = coverage_km2(params, z_new)
+        if new_obj < obj:
+            # z^k is feasible for the restriction, so an exact solve cannot return less: a lower value
+            # is a reduced-accuracy answer of the solver near a degenerate optimum. Keep z^k and stop.
+            result.status = (f"stalled at iteration {k + 1} (solver returned {obj - new_obj:.2e} km2 less); "
+                             f"kept iterate {k}")
+            break
+        z, result.iterations = z_new, k + 1
+        result.history_km2.append(new_obj)
+        if abs(new_obj - obj) <= settings.rel_tol * abs(new_obj):
+            result.status = "converged"
+            break
+        obj = new_obj
+    result.feasible = True
+    result.altitudes_m = z
+    result.coverage_km2 = coverage_km2(params, z)
+    result.solve_time_s = time.perf_counter() - t0
+    return result
+
+
+# ---- (P7): the N upper bound by SCA ---------------------------------------------------------------
+
+class P7Problem:
+    """(P7): min sum_m [P_Mot - P_Har] over free (z_m, V_m), V in [V_min(z), V_max], zero bank."""
+
+    def __init__(self, params: ModelParams, terms: ModelTerms | None = None, solver: str = "CLARABEL"):
+        self.params, self.terms, self.solver = params, terms or ModelTerms(params), solver
+        p, T = params, self.terms
+        m = p.mission.num_sweeps
+        vs = p.platform.speed_max_mps
+        z, nu = cp.Variable(m, name="z_u"), cp.Variable(m, pos=True, name="nu")
+        v = vs * nu
+        t, u, w = cp.Variable(m), cp.Variable(m), cp.Variable(m)
+        par = {name: cp.Parameter(m, name=name, nonneg=name in ("s4", "s4_inv", "s5_inv", "har1"))
+               for name in ("stall0", "stall1", "s4", "s4_inv", "s5_inv", "g7_0", "g7_1", "har0", "har1",
+                            "l5_a", "l5_b", "l6_a", "l6_b", "l7_a", "l7_b", "l8_a", "l8_b")}
+        cons = [z >= p.mission.altitude_min_m / ZU, z <= p.mission.altitude_max_m / ZU,
+                cp.exp(par["stall0"] + cp.multiply(par["stall1"], z)) <= v, v <= p.platform.speed_max_mps,
+                t >= (cp.multiply(par["s4"], T.rho_expr(z))
+                      + cp.multiply(par["s4_inv"], T.mot_cubic * vs**3 * cp.power(nu, 3))),
+                u >= (cp.exp(par["g7_0"] + cp.multiply(par["g7_1"], z))
+                      + cp.multiply(par["s5_inv"], T.mot_inverse / vs * cp.inv_pos(nu))),
+                w >= T.pressure_kpa_expr(z)]
+        lin = (par["l5_a"] + cp.multiply(par["l5_b"], z) + par["l6_a"] + cp.multiply(par["l6_b"], nu)
+               + par["l7_a"] + cp.multiply(par["l7_b"], z) + par["l8_a"] + cp.multiply(par["l8_b"], nu))
+        p_har = par["har0"] - cp.multiply(par["har1"], w)
+        objective = cp.sum(0.5 * cp.square(t) + 0.5 * cp.square(u) - 0.5 * lin - p_har)
+        self.problem = cp.Problem(cp.Minimize(objective), cons)
+        self.z, self.nu, self.par, self.vs = z, nu, par, vs
+
+    def set_point(self, z_m: NDArray, v: NDArray) -> None:
+        T, par = self.terms, self.par
+        zk = z_m / ZU
+        vs = self.vs
+        ln_rho, dln_rho = T.ln_rho(z_m), T.dln_rho_dz(z_m) * ZU
+        rho = np.exp(ln_rho)
+        slope = -0.5 * dln_rho
+        par["stall0"].value = math.log(T.stall_b) + 0.5 * (math.log(T.rho_b) - ln_rho) - slope * zk
+        par["stall1"].value = slope
+        g6, dg6 = T.mot_cubic * v**3, 3 * T.mot_cubic * v**2
+        g8, dg8 = T.mot_inverse / v, -T.mot_inverse / v**2
+        g7 = np.exp(-ln_rho)
+        s4, s5 = np.sqrt(g6 / rho), np.sqrt(g8 / g7)
+        par["s4"].value, par["s4_inv"].value, par["s5_inv"].value = s4, 1 / s4, 1 / s5
+        par["g7_0"].value, par["g7_1"].value = np.log(s5) - ln_rho + dln_rho * zk, -dln_rho
+        for key, value, sl, at in (("l5", (s4 * rho) ** 2, 2 * (s4 * rho) ** 2 * dln_rho, zk),
+                                   ("l6", (g6 / s4) ** 2, 2 * g6 * dg6 * vs / s4**2, v / vs),
+                                   ("l7", (s5 * g7) ** 2, -2 * (s5 * g7) ** 2 * dln_rho, zk),
+                                   ("l8", (g8 / s5) ** 2, 2 * g8 * dg8 * vs / s5**2, v / vs)):
+            par[key + "_a"].value, par[key + "_b"].value = value - sl * at, sl
+        w_k = T.pressure(z_m) / KPA
+        h = T.har_c * np.exp(-T.har_k * KPA * w_k)
+        par["har1"].value, par["har0"].value = T.har_k * KPA * h, h + T.har_k * KPA * h * w_k
+
+
+def run_p7(params: ModelParams, max_iterations: int = 50, rel_tol: float = 1.0e-6,
+           terms: ModelTerms | None = None):
+    """Algorithm 1 lines 1-7: SCA on (P7) from the middle of the box; N^k after every iteration."""
+    from .exact import BoundResult, n_bound_from_net_power
+
+    p = params
+    prob = P7Problem(p, terms)
+    m = p.mission.num_sweeps
+    z = np.full(m, 0.5 * (p.mission.altitude_min_m + p.mission.altitude_max_m))
+    v = np.minimum(1.05 * em.stall_speed_mps(p.platform, p.atmosphere, z), p.platform.speed_max_mps)
+    history: list[float] = []
+    n_history: list[float] = []
+    value = math.inf
+    for _ in range(max_iterations):
+        prob.set_point(z, v)
+        prob.problem.solve(solver=prob.solver, canon_backend="SCIPY")
+        if prob.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            break
+        z = np.clip(prob.z.value * ZU, p.mission.altitude_min_m, p.mission.altitude_max_m)
+        v = np.clip(prob.nu.value * prob.vs, 1e-3, p.platform.speed_max_mps)
+        new_value = float(prob.problem.value)
+        history.append(new_value)
+        bound = n_bound_from_net_power(p, new_value / m)
+        n_history.append(float(bound) if bound is not None else math.inf)
+        if abs(new_value - value) <= rel_tol * max(abs(new_value), 1.0):
+            break
+        value = new_value
+    net = history[-1] / m if history else math.inf
+    res = BoundResult(min_net_power_w=net, altitude_m=float(z[0]), speed_mps=float(v[0]),
+                      n_upper=n_bound_from_net_power(p, net), history=history)
+    res.n_history = n_history  # type: ignore[attr-defined]
+    return res
