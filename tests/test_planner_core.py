@@ -84,7 +84,7 @@ def test_n_star_is_smallest_attaining_max(result):
 
 
 def test_p7_matches_p6_exact(result, params):
-    p6 = p6_exact(params)
+    p6 = p6_exact(result.planning_params)  # the parameters solved (reserve raised for the transitions)
     assert result.search.p6.n_upper == p6.n_upper
     assert abs(result.search.p7.min_net_power_w - p6.min_net_power_w) <= 1e-4 * abs(p6.min_net_power_w)
 
@@ -155,10 +155,11 @@ def test_speed_limits_infeasible_names_c16(params):
 
 
 def test_benchmarks_cover_no_more_than_proposed(params, result):
-    bench = run_benchmarks(params, result, PlannerSettings(sca=ScaSettings()))
+    solved = result.planning_params  # same transition reserve as the proposed plan
+    bench = run_benchmarks(solved, result, PlannerSettings(sca=ScaSettings()))
     for b in bench.values():
         assert b.feasible
-        assert evaluate(params, b.schedule).satisfied(1e-9)
+        assert evaluate(solved, b.schedule).satisfied(1e-9)
         # a constant power at the proposed peak is feasible only where the adaptive one is, so it cannot
         # cover more than the certified optimum at N*
         assert b.coverage_km2 <= result.exact_per_n[result.n_star].coverage_upper_km2
@@ -170,3 +171,14 @@ def test_settings_reject_bad_values():
         planner_settings_from_mapping({"planner": {"method": "magic"}})
     with pytest.raises(ValueError, match="planner.bogus"):
         planner_settings_from_mapping({"planner": {"bogus": 1}})
+
+
+def test_plan_reserves_the_ring_transitions(params, result):
+    """The flown battery is the plan's minus the transfers (haps_model.transitions): it must stay at or
+    above the user's reserve, which the plan guarantees by holding the transfers' energy back."""
+    from haps_model.transitions import transition_battery_change_j
+
+    need_j = -float(np.sum(transition_battery_change_j(params, result.schedule)))
+    assert need_j > 0
+    assert float(np.min(result.schedule.energy_j)) - need_j >= params.energy.battery_reserve_j - 1e-9
+    assert result.transition_energy_wh == pytest.approx(need_j / 3600.0)

@@ -34,7 +34,8 @@ DURATION_INFINITE_NS = 9223372036854775807
 # Comment lines start with '#', so they never match; constants ("uint8 X=1") match a primitive.
 _FIELD_TYPE_RE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 _PRIMITIVES = frozenset(
-    ["bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "string"]
+    ["bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+     "int64", "uint64", "string"]
 )
 _TYPE_NAME_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:(msg)/)?([A-Za-z][A-Za-z0-9_]*)$")
 _MAX_DEPTH = 50

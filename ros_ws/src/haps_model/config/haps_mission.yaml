@@ -71,7 +71,7 @@
         battery_reserve_wh: 0.0         # C14 lower bound on E; the paper uses 0
         charge_efficiency: 0.95         # eta_b [N]
         discharge_efficiency: 0.95      # eta_c [N]
-        transition_duration_s: 120.0    # ring-to-ring transfer flown by the simulator [N res. 11]
+        transition_time_quantum_s: 1.0  # ring transfers last a whole number of these (s); speed max(V_m, V_m+1) [N res. 11, haps_model.transitions]
     scene:
       # The 9-target lattice [S]: nominal spacing 70 m, i.e. >= 20 resolution cells in both axes of a 10 deg
       # sub-aperture at 20-24 km (range cell 3.35 m with the inscribed PFA rectangle, cross-range 0.92 m;
@@ -108,6 +108,8 @@ planner:
       coverage_rtol: 1.0e-4             # N* = least N whose coverage is within this relative tolerance of the best
       n_max: 2000                       # cap on the N search when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
       n_limit: 0                        # extra cap on the last N searched, for quick runs; 0 = none
+      reserve_transitions: true         # hold back the ring transitions' energy in C14 (the paper's plan omits them)
+      transition_iterations: 6          # re-plans at most until that reserve covers the transitions
       sca_max_iterations: 40            # iteration cap of one (P5) SCA run
       sca_rel_tol: 1.0e-4               # (P5) stops at relative coverage change <= this (paper's delta_2)
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
@@ -122,7 +124,7 @@ ground_station:
       pixel_spacing_m: 0.25             # map-grid pixel spacing (m); rows north to south, columns west to east
       window: rect                      # k-space window: rect, or taylor (nbar 4, -35 dB) [S]
       interpolation_taps: 8             # Kaiser-windowed sinc taps of each PFA interpolation stage (even, >= 8) [S]
-      guard_pulses: 6                   # pulses beyond each end of a sub-aperture arc kept for the interpolation taps
+      guard_pulses: 32                  # pulses kept beyond each end of a sub-aperture arc: >= half the decimating azimuth kernel (~25)
       min_coverage: 0.5                 # least fraction of a sub-aperture's pulses present to form it (gaps are zero-filled)
       warn_fraction: 0.1                # C8 WARN when the margin (D_c - D_min) / D_min is below this fraction
       backlog_growth_slots: 3           # C8 WARN when the on-board backlog has grown over this many consecutive slots

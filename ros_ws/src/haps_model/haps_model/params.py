@@ -157,7 +157,7 @@ class EnergyParams:
     battery_reserve_wh: float
     charge_efficiency: float
     discharge_efficiency: float
-    transition_duration_s: float
+    transition_time_quantum_s: float
 
     @property
     def battery_initial_j(self) -> float:
@@ -221,7 +221,7 @@ _POSITIVE = {
     "pulse_duration_s", "prf_hz", "pulse_bandwidth_hz", "power_max_w", "receiver_temperature_k",
     "bits_per_complex_sample", "bandwidth_hz", "solar_constant_w_per_m2",
     "solar_efficiency_area_m2", "battery_initial_wh", "battery_capacity_wh",
-    "charge_efficiency", "discharge_efficiency", "transition_duration_s", "start_time_s",
+    "charge_efficiency", "discharge_efficiency", "transition_time_quantum_s", "start_time_s",
 }
 _NON_NEGATIVE = {"extinction_coefficient", "battery_reserve_wh", "rate_margin"}
 _AT_MOST_ONE = {"oswald_efficiency", "propeller_efficiency", "motor_efficiency",

@@ -75,19 +75,6 @@ class Schedule:
         return cls(slots_per_sweep, num_sweeps, slot_duration_s, energy_initial_j=energy_initial_j, **arrays)
 
 
-def slot_start_times_s(params: ModelParams, slots_per_sweep: int) -> NDArray:
-    """Sim time at which each slot n = 1..MN starts, shape (MN,).
-
-    Slot 1 starts at ``mission.start_time_s``; between sweeps the platform flies a ring transition
-    of ``energy.transition_duration_s`` (MODEL_NOTES resolution 11), which the plan's slots do not
-    contain, so sweep m (0-based) is shifted by m transitions.
-    """
-    n = np.arange(params.mission.num_sweeps * slots_per_sweep)
-    sweep = n // slots_per_sweep
-    return (params.mission.start_time_s + n * params.mission.slot_duration_s
-            + sweep * params.energy.transition_duration_s)
-
-
 def sweep_kinematics(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:
     """Per-sweep radius, speed, bank, stall speed, P_Mot, P_Har, D_min and least P_Rad.
 

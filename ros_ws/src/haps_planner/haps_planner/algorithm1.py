@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from haps_model.params import ModelParams
 from haps_model.schedule import ConstraintReport, Schedule, build_schedule, evaluate
+from haps_model.transitions import transition_battery_change_j
 from numpy.typing import NDArray
 
 from .exact import BoundResult, ExactResult, ExactSettings, least_energy_j, p6_exact, solve_exact
@@ -47,6 +48,8 @@ class PlannerSettings:
     n_max: int = 2000                  # search cap when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
     n_min: int = 1                     # lower end of the search, raised to the kinematic N_lo
     n_limit: int | None = None         # optional extra cap on the search (tests, quick runs)
+    reserve_transitions: bool = True   # keep the ring transitions' energy in reserve (C14), haps_model.transitions
+    transition_iterations: int = 6     # re-plans at most until that reserve covers the transitions
     sca: ScaSettings = ScaSettings()
     exact: ExactSettings = ExactSettings()
 
@@ -87,6 +90,10 @@ class PlanResult:
     sca_per_n: dict[int, ScaResult] = field(default_factory=dict)
     exact_per_n: dict[int, ExactResult] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
+    transition_energy_wh: float = 0.0   # battery drawn by the ring transfers the plan implies
+    transition_reserve_wh: float = 0.0  # energy held back for them in C14 (>= transition_energy_wh)
+    transition_iterations: int = 0
+    planning_params: ModelParams | None = None  # the parameters solved (reserve raised for the transitions)
 
     @property
     def energy_used_wh(self) -> float:
@@ -183,7 +190,43 @@ def explain_infeasible(params: ModelParams, rng: SearchRange) -> PlanInfeasibleE
 
 def plan(params: ModelParams, settings: PlannerSettings = PlannerSettings(), progress: Progress | None = None,
          policy: PowerPolicy | None = None, with_exact: bool = False) -> PlanResult:
-    """Solve (P1): Algorithm 1 (or the exact search), pick N*, build and check the schedule.
+    """Solve (P1) and keep the ring transitions' energy in reserve.
+
+    The paper's plan jumps between rings for free; the platform flies the transfers of
+    ``haps_model.transitions``. With ``settings.reserve_transitions`` the plan is solved with C14
+    raised to E(n) >= reserve + (energy of the transfers at the plan's altitudes) and solved again
+    until that reserve covers the transfers, so the flown battery never drops below the user's reserve.
+    """
+    base_reserve_wh = params.energy.battery_reserve_wh
+    reserve_wh, result = base_reserve_wh, None
+    iterations = settings.transition_iterations if settings.reserve_transitions else 1
+    for iteration in range(1, iterations + 1):
+        planned = params if reserve_wh == base_reserve_wh else _with_reserve(params, reserve_wh)
+        result = _plan_once(planned, settings, progress, policy, with_exact)
+        need_wh = -float(np.sum(transition_battery_change_j(params, result.schedule))) / 3600.0
+        result.transition_energy_wh, result.transition_reserve_wh = need_wh, reserve_wh - base_reserve_wh
+        result.transition_iterations, result.planning_params = iteration, planned
+        if not settings.reserve_transitions or base_reserve_wh + need_wh <= reserve_wh + 1e-9:
+            return result
+        if progress:
+            progress(f"transitions need {need_wh:.2f} Wh beyond the reserve: re-planning with it held back")
+        reserve_wh = base_reserve_wh + need_wh * (1.0 + 1e-4)  # a hair above, so the next check passes
+    raise PlanInfeasibleError(
+        f"C14: the ring transitions' reserve did not settle after {iterations} plans "
+        f"(last need {result.transition_energy_wh:.2f} Wh, reserve {result.transition_reserve_wh:.2f} Wh)")
+
+
+def _with_reserve(params: ModelParams, reserve_wh: float) -> ModelParams:
+    if reserve_wh >= params.energy.battery_initial_wh:
+        raise PlanInfeasibleError(
+            f"C14: battery_initial_wh={params.energy.battery_initial_wh:g} cannot pay for the ring transitions "
+            f"({reserve_wh - params.energy.battery_reserve_wh:.1f} Wh) on top of the reserve")
+    return params.replace(energy={"battery_reserve_wh": reserve_wh})
+
+
+def _plan_once(params: ModelParams, settings: PlannerSettings, progress: Progress | None,
+               policy: PowerPolicy | None, with_exact: bool) -> PlanResult:
+    """Algorithm 1 (or the exact search) for one parameter set: pick N*, build and check the schedule.
 
     ``with_exact`` also runs the exact search when the method is algorithm1 (for the gap report).
     """

@@ -48,6 +48,9 @@ def plan_to_json(result, benchmarks: dict, moved=None) -> dict[str, Any]:
         "coverage_paper_km2": result.coverage_paper_km2,
         "altitudes_m": result.altitudes_m.tolist(),
         "energy_used_wh": result.energy_used_wh,
+        "transition_energy_wh": result.transition_energy_wh,
+        "transition_reserve_wh": result.transition_reserve_wh,
+        "transition_iterations": result.transition_iterations,
         "schedule": result.schedule.as_dict(),
         "sca_history": {str(n): r.history_km2 for n, r in result.sca_per_n.items() if r.feasible},
         "sca_status": {str(n): r.status for n, r in result.sca_per_n.items()},
@@ -79,7 +82,8 @@ def write_plan_outputs(out_dir: Path, params, settings, result, figures_too: boo
     """Benchmarks 1-2, the second solve with the base station at (20 km, 20 km, 0), plan.json and
     the figures for an already solved ``result`` (shared by haps-plan and haps-mission)."""
     t = time.perf_counter()
-    benchmarks = run_benchmarks(params, result, settings)
+    solved = result.planning_params or params  # benchmarks get the same transition reserve
+    benchmarks = run_benchmarks(solved, result, settings)
     result.timings_s["benchmarks"] = time.perf_counter() - t
     stderr_progress("second solve with the base station at (20 km, 20 km, 0)")
     moved = None

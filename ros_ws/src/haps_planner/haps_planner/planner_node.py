@@ -21,7 +21,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
 from haps_model.params import ParameterError, from_flat, load_params, to_flat
-from haps_model.schedule import evaluate, slot_start_times_s
+from haps_model.schedule import evaluate
+from haps_model.transitions import slot_start_times_s
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
@@ -159,7 +160,7 @@ class PlannerNode(Node):
                 return
             self._schedule = result.schedule
             self.last_result, self.last_params, self.last_settings = result, params, settings
-            self._slot_starts = slot_start_times_s(params, result.n_star)
+            self._slot_starts = slot_start_times_s(params, result.schedule)
             self._last_slot = -1
             stamp = self.get_clock().now().to_msg()
             self._pub_schedule.publish(plan_codec.schedule_to_msg(result.schedule, stamp))

@@ -54,7 +54,15 @@ def settings_from_values(values: Mapping[str, Any]) -> PlannerSettings:
     n_limit = values["n_limit"]
     if isinstance(n_limit, bool) or not isinstance(n_limit, int) or n_limit < 0:
         raise ValueError(f"planner.n_limit: expected a non-negative integer (0 = no cap), got {n_limit!r}")
+    reserve = values["reserve_transitions"]
+    if not isinstance(reserve, bool):
+        raise ValueError(f"planner.reserve_transitions: expected true or false, got {reserve!r}")
+    transition_iterations = values["transition_iterations"]
+    iterations_ok = isinstance(transition_iterations, int) and not isinstance(transition_iterations, bool)
+    if not iterations_ok or transition_iterations < 1:
+        raise ValueError(f"planner.transition_iterations: expected a positive integer, got {transition_iterations!r}")
     return PlannerSettings(
+        reserve_transitions=reserve, transition_iterations=transition_iterations,
         method=method, coverage_rtol=number("coverage_rtol", positive=False), n_max=n_max, n_limit=n_limit or None,
         sca=ScaSettings(max_iterations=iterations, rel_tol=number("sca_rel_tol"), margin_rel=number("sca_margin_rel")),
         exact=ExactSettings(tol_radius_rel=number("exact_tol_radius_rel"),

@@ -1,1 +1,2 @@
-"""Platform simulator: flies the plan on sim time, battery and solar harvest, raw SAR echo synthesis and a rate-limited downlink; the platform_sim node."""
+"""Platform simulator: flies the plan on sim time, battery and solar harvest, raw SAR echoes,
+a rate-limited downlink; the platform_sim node."""

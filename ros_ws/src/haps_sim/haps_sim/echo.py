@@ -1,0 +1,387 @@
+"""Raw SAR echoes of a point-target scene, presummed, as the platform would record them (ROS-free).
+
+Echo model (docs/imaging.md):
+
+* Transmit pulse: baseband LFM chirp g(u) = exp(j pi K u^2) for |u| <= T_p / 2, K = B / T_p, centred on
+  u = 0, so the echo of a target at slant range R is g(t - 2R/c) exp(-j 2 pi f_c 2R/c) (stop-and-hop).
+* Amplitude: point-target radar equation, received power
+  P_r = P_t G_t G_r lambda^2 sigma / ((4 pi)^3 R^4 L_s), times the two-way antenna pattern; samples are
+  volts across 1 ohm, so |s|^2 is power in W.
+* Antenna pattern: one-way power pattern sinc^2(0.886 psi / alpha) of the angle psi off boresight, with
+  alpha the -3 dB beamwidth (15 deg), boresight from the antenna to ``aim_m`` (the scene centre for
+  CSAR); the two-way power pattern is its square, so the echo amplitude carries one factor of it.
+* Noise: circular complex Gaussian, E|n|^2 = k T F_n B_w per raw sample (the receiver noise of eq. 23).
+* Fast time: sample n of pulse p is at t = 2 range_start_m[p] / c + n / f_s, f_s = oversampling B_w; the
+  gate start is quantised to multiples of c / (2 f_s) and placed so that the window covers the scene
+  (slant extent of its diameter) plus one pulse length plus a margin on both sides.
+* Presumming: presummed pulse p is the mean of ``presum`` raw pulses at t_s[p] + (k - (presum-1)/2) / PRF.
+  Within that span the antenna follows apc + v tau + a tau^2 / 2. The fast path sums the raw pulses in
+  closed form: over a sub-group the range is linear in tau, so the carrier and chirp phases of the raw
+  pulses form a geometric series, and the pulses whose chirp covers a sample form a contiguous run.
+  Sub-groups are made short enough that the quadratic range term stays below ``phase_tolerance_rad``.
+  ``exact_presum=True`` synthesises every raw pulse and averages (reference for tests).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from haps_model.params import BOLTZMANN_J_PER_K, SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
+from numpy.typing import ArrayLike, NDArray
+
+C = SPEED_OF_LIGHT_MPS
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Point targets on the ground in the map frame (east, north, up), metres; the scene centre is the origin."""
+
+    positions_m: NDArray  # (K, 3)
+    rcs_m2: NDArray  # (K,)
+    diameter_m: float
+
+    @property
+    def num_targets(self) -> int:
+        return int(self.rcs_m2.size)
+
+
+def scene_from_parameters(scene: Mapping[str, Any]) -> Scene:
+    """The YAML ``scene`` section -> Scene; every rule names the key and the bad value (ParameterError)."""
+    keys = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
+    for key in keys:
+        if key not in scene:
+            raise ParameterError(f"scene.{key}: missing parameter")
+    arrays = {}
+    for key in keys[:3] + ("target_up_m",):
+        if key not in scene:
+            continue
+        value = scene[key]
+        if (
+            not isinstance(value, (list, tuple, np.ndarray))
+            or len(value) == 0
+            or any(isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) for v in value)
+        ):
+            raise ParameterError(f"scene.{key}: expected a non-empty list of numbers, got {value!r}")
+        array = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(array)):
+            raise ParameterError(f"scene.{key}: values must be finite, got {value!r}")
+        arrays[key] = array
+    count = arrays["target_east_m"].size
+    for key, array in arrays.items():
+        if array.size != count:
+            raise ParameterError(f"scene.{key}: has {array.size} values, target_east_m has {count}")
+    rcs = arrays["target_rcs_m2"]
+    if np.any(rcs <= 0.0):
+        raise ParameterError(f"scene.target_rcs_m2: must be positive, got {scene['target_rcs_m2']!r}")
+    diameter = scene["scene_diameter_m"]
+    if (
+        isinstance(diameter, bool)
+        or not isinstance(diameter, (int, float))
+        or not math.isfinite(diameter)
+        or diameter <= 0
+    ):
+        raise ParameterError(f"scene.scene_diameter_m: must be a positive number, got {diameter!r}")
+    up = arrays.get("target_up_m", np.zeros(count))
+    positions = np.stack([arrays["target_east_m"], arrays["target_north_m"], up], axis=-1)
+    radius = np.hypot(positions[:, 0], positions[:, 1])
+    outside = np.flatnonzero(radius > diameter / 2.0)
+    if outside.size:
+        i = int(outside[0])
+        raise ParameterError(
+            f"scene.target_east_m/target_north_m: target {i} at ({positions[i, 0]!r}, "
+            f"{positions[i, 1]!r}) m lies outside scene_diameter_m {diameter!r}"
+        )
+    return Scene(positions_m=positions, rcs_m2=rcs.copy(), diameter_m=float(diameter))
+
+
+@dataclass(frozen=True)
+class EchoBlock:
+    """Presummed pulses of one downlink block (docs/interfaces.md ``/downlink/echo``)."""
+
+    t_s: NDArray  # (P,) pulse times (sim time, s): mean time of the raw pulses averaged
+    apc_m: NDArray  # (P, 3) antenna phase centre per pulse, map frame
+    range_start_m: NDArray  # (P,) slant range of fast-time sample 0
+    sample_rate_hz: float
+    presum: int
+    iq: NDArray  # (P, Ns) complex64 baseband samples
+
+    @property
+    def num_pulses(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def num_samples(self) -> int:
+        return int(self.iq.shape[1])
+
+
+def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:
+    """One-way power pattern sinc^2(0.886 psi / alpha): 1 on boresight, 1/2 at psi = alpha / 2."""
+    return np.sinc(0.886 * np.asarray(off_boresight_rad) / beamwidth_rad) ** 2
+
+
+class EchoSynthesizer:
+    """Presummed baseband echoes of ``scene`` for a radar ``radar`` (haps_model RadarParams)."""
+
+    def __init__(
+        self,
+        radar: RadarParams,
+        scene: Scene,
+        seed: int = 0,
+        *,
+        oversampling: float = 1.2,
+        presum_margin: float = 4.0,
+        range_margin_m: float = 20.0,
+        phase_tolerance_rad: float = 1.0e-3,
+    ):
+        for name, value, low in (("oversampling", oversampling, 1.2), ("presum_margin", presum_margin, 1.0)):
+            if not (math.isfinite(value) and value >= low):
+                raise ParameterError(f"echo.{name}: must be >= {low}, got {value!r}")
+        if not (math.isfinite(range_margin_m) and range_margin_m >= 0.0):
+            raise ParameterError(f"echo.range_margin_m: must be >= 0, got {range_margin_m!r}")
+        if not (math.isfinite(phase_tolerance_rad) and phase_tolerance_rad > 0.0):
+            raise ParameterError(f"echo.phase_tolerance_rad: must be > 0, got {phase_tolerance_rad!r}")
+        self.radar = radar
+        self.scene = scene
+        self.seed = int(seed)
+        self.oversampling = float(oversampling)
+        self.presum_margin = float(presum_margin)
+        self.range_margin_m = float(range_margin_m)
+        self.phase_tolerance_rad = float(phase_tolerance_rad)
+        self.sample_rate_hz = self.oversampling * radar.pulse_bandwidth_hz
+        self.chirp_rate_hz_per_s = radar.pulse_bandwidth_hz / radar.pulse_duration_s
+        self.range_bin_m = C / (2.0 * self.sample_rate_hz)
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def noise_power_w(self) -> float:
+        """k T F_n B_w, the receiver noise power per raw complex sample (the noise term of eq. 23)."""
+        r = self.radar
+        return BOLTZMANN_J_PER_K * r.receiver_temperature_k * db_to_linear(r.noise_figure_db) * r.pulse_bandwidth_hz
+
+    def nyquist_pulses_per_circle(self, ring_radius_m: float, altitude_m: float) -> float:
+        """4 pi D sin(theta) / lambda_min: presummed pulses a full circle needs for the scene (SAR_NOTES)."""
+        sin_theta = ring_radius_m / math.hypot(ring_radius_m, altitude_m)
+        wavelength_min = C / (self.radar.carrier_frequency_hz + self.radar.pulse_bandwidth_hz / 2.0)
+        return 4.0 * math.pi * self.scene.diameter_m * sin_theta / wavelength_min
+
+    def presum_factor(self, ring_radius_m: float, altitude_m: float, revolution_s: float) -> int:
+        """Raw pulses per presummed pulse: PRF T_rev / (margin x angular Nyquist count), at least 1."""
+        for name, value in (
+            ("ring_radius_m", ring_radius_m),
+            ("altitude_m", altitude_m),
+            ("revolution_s", revolution_s),
+        ):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"presum_factor: {name} must be positive, got {value!r}")
+        needed = self.presum_margin * self.nyquist_pulses_per_circle(ring_radius_m, altitude_m)
+        return max(1, int(math.floor(self.radar.prf_hz * revolution_s / needed)))
+
+    def n_samples(self) -> int:
+        """Fast-time samples per pulse: the scene's slant extent at the far beam edge, one pulse, two margins.
+
+        The window length is fixed for the synthesizer (every block has the same Ns); the sample rate is
+        oversampling x B_w >= 1.2 B_w; rounded up to a multiple of 8 plus one bin for gate quantisation.
+        """
+        sin_far = math.sin(self.radar.far_edge_angle_rad)
+        span_m = self.scene.diameter_m * sin_far + 2.0 * self.range_margin_m + C * self.radar.pulse_duration_s / 2.0
+        count = int(math.ceil(span_m / self.range_bin_m)) + 1
+        return 8 * int(math.ceil(count / 8))
+
+    def range_gate_m(self, apc_m: NDArray) -> NDArray:
+        """Slant range of sample 0 per pulse: R_centre - D sin(theta)/2 - margin - c T_p / 4, quantised down."""
+        apc = np.asarray(apc_m, dtype=float)
+        slant = np.linalg.norm(apc, axis=-1)
+        sin_theta = np.hypot(apc[..., 0], apc[..., 1]) / slant
+        start = (
+            slant
+            - 0.5 * self.scene.diameter_m * sin_theta
+            - self.range_margin_m
+            - C * self.radar.pulse_duration_s / 4.0
+        )
+        return np.floor(start / self.range_bin_m) * self.range_bin_m
+
+    def pulse_times(self, start_s: float, duration_s: float, presum: int) -> NDArray:
+        """Times of the presummed pulses whose raw pulses (at start + k / PRF) fit in [start, start + duration)."""
+        interval = presum / self.radar.prf_hz
+        count = int(math.floor(duration_s / interval + 1e-9))
+        return start_s + np.arange(count) * interval + (presum - 1) / (2.0 * self.radar.prf_hz)
+
+    # ------------------------------------------------------------ synthesis
+    def synthesize(
+        self,
+        t_s: ArrayLike,
+        apc_m: ArrayLike,
+        radar_power_w: float,
+        presum: int,
+        *,
+        velocity_mps: ArrayLike | None = None,
+        acceleration_mps2: ArrayLike | None = None,
+        aim_m: ArrayLike | None = None,
+        noise: bool = True,
+        exact_presum: bool = False,
+    ) -> EchoBlock:
+        """Presummed echoes at pulse times ``t_s`` (P,) with antenna phase centres ``apc_m`` (P, 3).
+
+        ``velocity_mps`` / ``acceleration_mps2`` (P, 3) describe the motion over each presum span; when not
+        given they are estimated from ``apc_m`` by finite differences (needs P >= 3). ``aim_m`` (3,) or
+        (P, 3) is the boresight aim point (default: the scene centre).
+        """
+        t, apc, vel, acc, aim = self._check_inputs(
+            t_s, apc_m, radar_power_w, presum, velocity_mps, acceleration_mps2, aim_m
+        )
+        ns = self.n_samples()
+        gate = self.range_gate_m(apc)
+        if exact_presum:
+            iq = self._exact(apc, vel, acc, aim, gate, ns, radar_power_w, presum, noise, t)
+        else:
+            iq = self._fast(apc, vel, acc, aim, gate, ns, radar_power_w, presum)
+            if noise:
+                iq += self._noise(t, (t.size, ns), self.noise_power_w / presum)
+        return EchoBlock(
+            t_s=t,
+            apc_m=apc,
+            range_start_m=gate,
+            sample_rate_hz=self.sample_rate_hz,
+            presum=int(presum),
+            iq=iq.astype(np.complex64),
+        )
+
+    def _check_inputs(self, t_s, apc_m, radar_power_w, presum, velocity_mps, acceleration_mps2, aim_m):
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        apc = np.asarray(apc_m, dtype=float)
+        if apc.shape != (t.size, 3):
+            raise ValueError(f"apc_m: expected shape ({t.size}, 3) for {t.size} pulse times, got {apc.shape}")
+        if t.size == 0:
+            raise ValueError("t_s: no pulses to synthesise")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(apc))):
+            raise ValueError("t_s/apc_m: non-finite pulse time or antenna position")
+        if isinstance(presum, bool) or int(presum) != presum or presum < 1:
+            raise ValueError(f"presum: must be a positive integer, got {presum!r}")
+        if not (math.isfinite(radar_power_w) and radar_power_w >= 0.0):
+            raise ValueError(f"radar_power_w: must be a finite non-negative power, got {radar_power_w!r}")
+        if velocity_mps is None:
+            if t.size < 3:
+                raise ValueError(f"velocity_mps: needed for a block of {t.size} pulses (fewer than 3 to difference)")
+            velocity_mps = np.gradient(apc, t, axis=0, edge_order=2)
+        vel = np.broadcast_to(np.asarray(velocity_mps, dtype=float), apc.shape)
+        if acceleration_mps2 is None:
+            acceleration_mps2 = np.gradient(vel, t, axis=0, edge_order=2) if t.size >= 3 else np.zeros_like(apc)
+        acc = np.broadcast_to(np.asarray(acceleration_mps2, dtype=float), apc.shape)
+        aim = np.broadcast_to(np.zeros(3) if aim_m is None else np.asarray(aim_m, dtype=float), apc.shape)
+        return t, apc, vel, acc, aim
+
+    def _amplitude(self, apc: NDArray, aim: NDArray, target: int, radar_power_w: float) -> tuple[NDArray, NDArray]:
+        """(slant range, echo amplitude in sqrt(W)) of one target seen from ``apc`` (..., 3)."""
+        r = self.radar
+        los = self.scene.positions_m[target] - apc
+        slant = np.linalg.norm(los, axis=-1)
+        boresight = aim - apc
+        cos_off = np.sum(los * boresight, axis=-1) / (slant * np.linalg.norm(boresight, axis=-1))
+        off = np.arccos(np.clip(cos_off, -1.0, 1.0))
+        gains = db_to_linear(r.tx_gain_db + r.rx_gain_db - r.system_loss_db)
+        power = (
+            radar_power_w * gains * r.wavelength_m**2 * self.scene.rcs_m2[target] / ((4.0 * math.pi) ** 3 * slant**4)
+        )
+        return slant, np.sqrt(power) * one_way_pattern(off, math.radians(r.beamwidth_deg))
+
+    def _subgroups(self, apc, vel, acc, presum) -> int:
+        """Sub-groups per presum span so that the quadratic range term stays below the phase tolerance."""
+        if presum == 1:
+            return 1
+        los = apc[:, None, :] - self.scene.positions_m[None, :, :]
+        slant = np.linalg.norm(los, axis=-1)
+        rdot = np.sum(los * vel[:, None, :], axis=-1) / slant
+        rddot = (np.sum(vel * vel, axis=-1)[:, None] + np.sum(los * acc[:, None, :], axis=-1) - rdot**2) / slant
+        half_span = presum / (2.0 * self.radar.prf_hz)
+        worst = float(np.max(np.abs(rddot)))
+        if worst == 0.0:
+            return 1
+        allowed = math.sqrt(self.phase_tolerance_rad * self.radar.wavelength_m / (2.0 * math.pi * worst))
+        return int(min(presum, max(1, math.ceil(half_span / allowed))))
+
+    def _fast(self, apc, vel, acc, aim, gate, ns, radar_power_w, presum) -> NDArray:
+        r = self.radar
+        prf, tp, fc, kr, fs = (
+            r.prf_hz,
+            r.pulse_duration_s,
+            r.carrier_frequency_hz,
+            self.chirp_rate_hz_per_s,
+            self.sample_rate_hz,
+        )
+        groups = self._subgroups(apc, vel, acc, presum)
+        bounds = np.linspace(0, presum, groups + 1).round().astype(int)
+        max_rate = (
+            float(np.max(np.linalg.norm(vel, axis=-1))) + float(np.max(np.linalg.norm(acc, axis=-1))) * presum / prf
+        )
+        width = int(math.ceil((tp + 2.0 * max_rate * presum / (C * prf)) * fs)) + 3
+        pad = width + 1
+        out = np.zeros((apc.shape[0], ns + 2 * pad), dtype=complex)
+        rows = np.arange(apc.shape[0])[:, None]
+        t0 = 2.0 * gate / C
+        for ka, kb in zip(bounds[:-1], bounds[1:] - 1):
+            kc = 0.5 * (ka + kb)  # sub-group centre (raw index)
+            tau = (kc - (presum - 1) / 2.0) / prf
+            apc_g = apc + vel * tau + 0.5 * acc * tau**2
+            vel_g = vel + acc * tau
+            for target in range(self.scene.num_targets):
+                slant, amp = self._amplitude(apc_g, aim, target, radar_power_w)
+                rdot = np.sum((apc_g - self.scene.positions_m[target]) * vel_g, axis=-1) / slant
+                delay = 2.0 * slant / C
+                step = 2.0 * rdot / (C * prf)  # delay change per raw pulse (s)
+                half = abs(step) * (kb - ka) / 2.0
+                first = np.ceil((delay - tp / 2.0 - half - t0) * fs).astype(int) - 1
+                n = np.clip(first, -pad, ns + pad - width)[:, None] + np.arange(width)[None, :]
+                u = t0[:, None] + n / fs - delay[:, None]  # fast time relative to the sub-group delay
+                step_c = np.where(step == 0.0, 1e-300, step)[:, None]
+                lo = kc + (u - tp / 2.0) / step_c
+                hi = kc + (u + tp / 2.0) / step_c
+                k_lo = np.maximum(ka, np.ceil(np.minimum(lo, hi)))
+                k_hi = np.minimum(kb, np.floor(np.maximum(lo, hi)))
+                count = np.maximum(k_hi - k_lo + 1.0, 0.0)
+                x = -2.0 * math.pi * (fc + kr * u) * step[:, None]
+                sin_half = np.sin(x / 2.0)
+                small = np.abs(sin_half) < 1e-12
+                dirichlet = np.where(small, count, np.sin(count * x / 2.0) / np.where(small, 1.0, sin_half))
+                phase = x * (0.5 * (k_lo + k_hi) - kc) + math.pi * kr * u**2 - 2.0 * math.pi * fc * delay[:, None]
+                values = ((amp[:, None] / presum) * dirichlet) * np.exp(1j * phase)
+                out[rows, n + pad] += values  # indices are distinct within a row
+        return out[:, pad : pad + ns]
+
+    def _exact(self, apc, vel, acc, aim, gate, ns, radar_power_w, presum, noise, t) -> NDArray:
+        """Every raw pulse synthesised at its exact delay, then averaged (reference path, slow)."""
+        r = self.radar
+        tp, fc, kr = r.pulse_duration_s, r.carrier_frequency_hz, self.chirp_rate_hz_per_s
+        fast = 2.0 * gate[:, None] / C + np.arange(ns)[None, :] / self.sample_rate_hz
+        total = np.zeros((apc.shape[0], ns), dtype=complex)
+        for k in range(presum):
+            tau = (k - (presum - 1) / 2.0) / r.prf_hz
+            apc_k = apc + vel * tau + 0.5 * acc * tau**2
+            for target in range(self.scene.num_targets):
+                slant, amp = self._amplitude(apc_k, aim, target, radar_power_w)
+                delay = 2.0 * slant[:, None] / C
+                u = fast - delay
+                inside = np.abs(u) <= tp / 2.0
+                total += np.where(
+                    inside, amp[:, None] * np.exp(1j * (math.pi * kr * u**2 - 2.0 * math.pi * fc * delay)), 0.0
+                )
+            if noise:
+                total += self._noise(t + tau, total.shape, self.noise_power_w)
+        return total / presum
+
+    def _noise(self, t: NDArray, shape: tuple[int, int], power_w: float) -> NDArray:
+        """Circular Gaussian noise, E|n|^2 = power_w, seeded by (seed, first pulse time in ns): reproducible."""
+        key = int(round(float(t[0]) * 1e9)) % (2**63)
+        rng = np.random.default_rng([self.seed, key])
+        scale = math.sqrt(power_w / 2.0)
+        return scale * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
+
+
+def synthesizer_from_parameters(
+    radar: RadarParams, scene: Mapping[str, Any], seed: int = 0, **options: Any
+) -> EchoSynthesizer:
+    """Convenience: EchoSynthesizer from the YAML ``scene`` section."""
+    return EchoSynthesizer(radar, scene_from_parameters(scene), seed, **options)

@@ -1,0 +1,82 @@
+"""Presummed pulse timing of a sweep and its grouping into echo blocks (ROS-free).
+
+Presummed pulse i of a sweep averages the raw pulses at S + i T_ps + j / PRF, j = 0..presum-1,
+with T_ps = presum / PRF; its time stamp is the mean of those, S + i T_ps + (presum - 1) / (2 PRF).
+Block k holds pulses [k P, (k + 1) P) and stands for the raw-data window
+[S + k P T_ps, S + (k + 1) P T_ps). The last raw pulses of a sweep that do not fill a presummed
+pulse are still counted as raw flow on the link, but carry no echo.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class Synthesizer(Protocol):
+    """What the streamer needs from ``haps_sim.echo.EchoSynthesizer``."""
+
+    def presum_factor(self, ring_radius_m: float, altitude_m: float, revolution_s: float) -> int: ...
+
+    def synthesize(self, t_s: NDArray, apc_m: NDArray, radar_power_w: float, presum: int, *,
+                   velocity_mps: NDArray, acceleration_mps2: NDArray, aim_m: NDArray): ...
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    """One echo block: sequence number, sweep (0-based), raw-data window and pulse times (s)."""
+
+    seq: int
+    sweep: int
+    start_s: float
+    end_s: float
+    pulse_times_s: NDArray
+    presum: int
+    raw_bits_per_pulse: float
+
+
+def plan_sweep_blocks(sweep: int, sweep_start_s: float, sweep_duration_s: float, prf_hz: float, presum: int,
+                      pulses_per_block: int, raw_rate_bps: float, first_seq: int) -> list[BlockSpec]:
+    """The blocks of one sweep; ``raw_rate_bps`` is D_min of the sweep (full-swath volume)."""
+    if presum < 1 or int(presum) != presum:
+        raise ValueError(f"presum factor must be a positive integer, got {presum!r}")
+    if pulses_per_block < 1:
+        raise ValueError(f"platform_sim.pulses_per_block: must be >= 1, got {pulses_per_block!r}")
+    presummed_interval_s = presum / prf_hz
+    count = int(math.floor(sweep_duration_s / presummed_interval_s + 1e-9))
+    offset_s = (presum - 1) / (2.0 * prf_hz)
+    raw_bits_per_pulse = raw_rate_bps * presummed_interval_s
+    blocks = []
+    for k, first in enumerate(range(0, count, pulses_per_block)):
+        last = min(first + pulses_per_block, count)
+        index = np.arange(first, last)
+        blocks.append(BlockSpec(
+            seq=first_seq + k, sweep=sweep,
+            start_s=sweep_start_s + first * presummed_interval_s,
+            end_s=sweep_start_s + last * presummed_interval_s,
+            pulse_times_s=sweep_start_s + index * presummed_interval_s + offset_s,
+            presum=int(presum), raw_bits_per_pulse=float(raw_bits_per_pulse)))
+    return blocks
+
+
+def parse_echo_sweeps(text: str, num_sweeps: int) -> tuple[int, ...]:
+    """``platform_sim.echo_sweeps``: 'all', 'none' or a comma list of 1-based sweeps -> 0-based tuple."""
+    value = str(text).strip().lower()
+    if value == "all":
+        return tuple(range(num_sweeps))
+    if value in ("none", ""):
+        return ()
+    sweeps = []
+    for item in value.split(","):
+        try:
+            m = int(item)
+        except ValueError:
+            raise ValueError(f"platform_sim.echo_sweeps: {text!r} is not 'all', 'none' or a list like '1,3'") from None
+        if not 1 <= m <= num_sweeps:
+            raise ValueError(f"platform_sim.echo_sweeps: sweep {m} outside 1..{num_sweeps} (value {text!r})")
+        sweeps.append(m - 1)
+    return tuple(sorted(set(sweeps)))

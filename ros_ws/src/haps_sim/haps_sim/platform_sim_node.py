@@ -1,0 +1,276 @@
+"""The ``platform_sim`` node: flies the latched plan on sim time and publishes what the platform does.
+
+Translation only: ``MissionSimulator`` (ROS-free) does the work; this node turns the plan message
+into a ``Schedule``, each ``StepReport`` into /clock, /odom, /battery, /downlink/state,
+/downlink/echo and /diagnostics messages. Stepping: one step per call of ``step()``; with
+``platform_sim.autostep`` a steady-clock timer calls it once per executor turn (period
+step_s / real_time_factor, or 0 for as fast as possible), so a subscriber in the same executor,
+which takes one message per topic per turn, never falls behind (see docs/simulator.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from haps_interfaces import topics
+from haps_interfaces.link_codec import link_state_to_msg
+from haps_interfaces.plan_codec import msg_to_schedule
+from haps_model.params import ParameterError, from_flat
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import BatteryState, JointState, PointCloud2
+from trajectory_msgs.msg import JointTrajectory
+
+from .attitude import body_twist, quaternion_xyzw, rpy_of_state
+from .parameters import NODE_NAME, default_parameters, split_parameters
+from .simulator import Delivery, MissionSimulator, StepReport
+
+POWER_STATUS = "platform_sim: power"
+PLAN_STATUS = "platform_sim: plan"
+TRANSITION_STATUS = "platform_sim: transition"
+
+
+def time_msg(t_s: float) -> Time:
+    """Sim seconds -> builtin_interfaces/Time (nanosecond rounding)."""
+    ns = int(round(t_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def default_synthesizer_factory(radar, scene_values: dict[str, Any], seed: int):
+    """The real echo synthesiser of haps_sim.echo for the YAML scene."""
+    from .echo import EchoSynthesizer, scene_from_parameters
+
+    return EchoSynthesizer(radar, scene_from_parameters(scene_values), seed=seed)
+
+
+class PlatformSimNode(Node):
+    """Platform simulator node; constructible in-process (``context=``, ``parameter_overrides=``)."""
+
+    def __init__(self, node_name: str = NODE_NAME, *,
+                 synthesizer_factory: Callable[[Any, dict[str, Any], int], Any] | None = None, **node_kwargs: Any):
+        super().__init__(node_name, **node_kwargs)
+        values = self._declare_all(default_parameters())
+        model_flat, self._scene, self.sim_config, self.node_config = split_parameters(values)
+        self.params = from_flat(model_flat, source=f"{node_name} parameters")
+        self._synthesizer_factory = synthesizer_factory or default_synthesizer_factory
+        self.sim: MissionSimulator | None = None
+        self._pending: deque[Delivery] = deque()
+        self._telemetry_steps = round(self.node_config.telemetry_period_s / self.sim_config.step_s)
+        self._last_battery_j = self.params.energy.battery_initial_j
+        self.published = {"clock": 0, "odom": 0, "battery": 0, "link": 0, "echo": 0}
+        self._done = False
+        qos = topics.QOS
+        self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos[topics.CLOCK])
+        self._pub_odom = self.create_publisher(Odometry, topics.ODOM, qos[topics.ODOM])
+        self._pub_battery = self.create_publisher(BatteryState, topics.BATTERY, qos[topics.BATTERY])
+        self._pub_link = self.create_publisher(JointState, topics.DOWNLINK_STATE, qos[topics.DOWNLINK_STATE])
+        self._pub_echo = self.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
+        self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, qos[topics.PLAN_SCHEDULE])
+        if self.node_config.autostep:
+            rtf = self.node_config.real_time_factor
+            period = self.sim_config.step_s / rtf if rtf > 0 else 0.0
+            self.create_timer(period, self.step, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"waiting for the plan on {topics.PLAN_SCHEDULE} (step {self.sim_config.step_s} s, "
+                               f"echo sweeps {self.sim_config.echo_sweeps!r})")
+
+    # ------------------------------------------------------------------ parameters
+
+    def _declare_all(self, defaults: dict[str, Any]) -> dict[str, Any]:
+        """Declare every parameter with its YAML default; overrides come from the node options."""
+        dynamic = ParameterDescriptor(dynamic_typing=True)  # 1000 and 1000.0 are both accepted
+        values = {}
+        for name, default in defaults.items():
+            values[name] = self.declare_parameter(name, default, dynamic).value
+        return values
+
+    # ------------------------------------------------------------------ plan
+
+    @property
+    def finished(self) -> bool:
+        """True once the mission is over (end of plan or brown-out) and every echo is published."""
+        return self._done and not self._pending
+
+    def _on_plan(self, msg: JointTrajectory) -> None:
+        if self.sim is not None and self.sim.step_index > 0:
+            self.get_logger().warning("new plan ignored: the mission is already being flown")
+            return
+        try:
+            p = self.params
+            schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
+            synthesizer = None
+            if self.sim_config.echo_sweeps.strip().lower() not in ("none", ""):
+                synthesizer = self._synthesizer_factory(p.radar, self._scene, self.sim_config.seed)
+            self.sim = MissionSimulator(p, schedule, self.sim_config, synthesizer)
+        except (ValueError, ParameterError, ImportError) as err:
+            text = f"plan rejected: {err}"
+            self.get_logger().error(text)
+            self._diagnose(DiagnosticStatus.ERROR, PLAN_STATUS, text, 0.0)
+            return
+        self.get_logger().info(f"plan accepted: {schedule.num_sweeps} sweeps x {schedule.slots_per_sweep} slots, "
+                               f"mission ends at t = {self.sim.end_time_s:.0f} s")
+        for check in self.sim.transition_checks():
+            if not check["ok"]:
+                text = (f"{check['name']}: speed {check['speed_mps']:.1f} m/s outside "
+                        f"[{check['stall_speed_mps']:.1f}, {check['speed_max_mps']:.1f}] m/s over "
+                        f"{check['duration_s']:.0f} s (flown anyway)")
+                self.get_logger().warning(text)
+                self._diagnose(DiagnosticStatus.WARN, TRANSITION_STATUS, text, 0.0)
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self) -> bool:
+        """Advance one step (or publish held-back echoes); False once the mission is over."""
+        if self._pending:
+            self._publish_pending()
+            return True
+        if self._done:
+            return False
+        if self.sim is None or self._pub_echo.get_subscription_count() < self.node_config.min_echo_subscribers:
+            return True
+        report = self.sim.step()
+        if report is None:
+            self._done = True
+            return False
+        self._publish_step(report)
+        if self.sim.finished:
+            self._finish(report)
+        return True
+
+    def summary(self) -> dict[str, Any]:
+        """The simulator's summary (energies, battery, link, brown-out) and message counts."""
+        out = self.sim.summary() if self.sim else {"finished": False, "plan": None}
+        out["published"] = dict(self.published)
+        return out
+
+    def _publish_step(self, report: StepReport) -> None:
+        stamp = time_msg(report.t_end_s)
+        self._pub_clock.publish(ClockMsg(clock=stamp))
+        self.published["clock"] += 1
+        self._pending.extend(report.deliveries)
+        self._publish_pending()
+        if self.sim.step_index % self._telemetry_steps == 0 or self.sim.finished:
+            self._publish_telemetry(report, stamp)
+        if report.drops:
+            self.get_logger().warning(f"on-board buffer full: echo blocks {[seq for seq, _ in report.drops]} dropped")
+
+    def _publish_pending(self) -> None:
+        from haps_interfaces.echo_codec import block_to_msg
+
+        for _ in range(min(self.node_config.max_echo_per_step, len(self._pending))):
+            delivery = self._pending.popleft()
+            self._pub_echo.publish(block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse,
+                                                time_msg(delivery.t_s)))
+            self.published["echo"] += 1
+
+    def _publish_telemetry(self, report: StepReport, stamp: Time) -> None:
+        self._pub_odom.publish(self._odometry(report, stamp))
+        self._pub_battery.publish(self._battery(report, stamp))
+        self._pub_link.publish(link_state_to_msg(report.link, stamp))
+        for key in ("odom", "battery", "link"):
+            self.published[key] += 1
+
+    def _finish(self, report: StepReport) -> None:
+        self._done = True
+        if report.brownout:
+            self.get_logger().error(report.brownout)
+            self._diagnose(DiagnosticStatus.ERROR, POWER_STATUS, report.brownout, report.t_end_s)
+        else:
+            s = self.sim.summary()
+            text = (f"mission complete at t = {report.t_end_s:.0f} s, "
+                    f"battery {100 * s['battery']['final_ratio']:.1f} %, "
+                    f"{s['link']['delivered_blocks']} echo blocks delivered, {s['link']['dropped_blocks']} dropped")
+            self.get_logger().info(text)
+            self._diagnose(DiagnosticStatus.OK, POWER_STATUS, text, report.t_end_s)
+
+    # ------------------------------------------------------------------ messages
+
+    def _odometry(self, report: StepReport, stamp: Time) -> Odometry:
+        state = report.state
+        msg = Odometry()
+        msg.header.stamp, msg.header.frame_id, msg.child_frame_id = stamp, topics.MAP_FRAME, topics.BASE_FRAME
+        position = msg.pose.pose.position
+        position.x, position.y, position.z = (float(v) for v in state.position_m)
+        q = msg.pose.pose.orientation
+        q.x, q.y, q.z, q.w = quaternion_xyzw(*rpy_of_state(state))
+        linear, angular = body_twist(state)
+        msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = (float(v) for v in linear)
+        msg.twist.twist.angular.x, msg.twist.twist.angular.y, msg.twist.twist.angular.z = (float(v) for v in angular)
+        return msg
+
+    def _battery(self, report: StepReport, stamp: Time) -> BatteryState:
+        e = self.params.energy
+        dt = report.t_end_s - report.t_start_s
+        flow_w = (report.battery_j - self._last_battery_j) / dt if dt > 0 else 0.0
+        self._last_battery_j = report.battery_j
+        volts = self.node_config.battery_nominal_voltage_v
+        nan = math.nan
+        msg = BatteryState()
+        msg.header.stamp = stamp
+        msg.header.frame_id = topics.BASE_FRAME
+        msg.voltage = volts if volts > 0 else nan
+        msg.temperature = nan
+        msg.current = flow_w / volts if volts > 0 else nan          # < 0 discharging
+        msg.charge = report.battery_j / 3600.0 / volts if volts > 0 else nan
+        msg.capacity = e.battery_capacity_j / 3600.0 / volts if volts > 0 else nan
+        msg.design_capacity = msg.capacity
+        msg.percentage = min(max(report.battery_j / e.battery_capacity_j, 0.0), 1.0)
+        if report.battery_j >= e.battery_capacity_j and report.powers.surplus_w >= 0:
+            msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_FULL
+        elif flow_w > 0:
+            msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_CHARGING
+        elif flow_w < 0:
+            msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
+        else:
+            msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING
+        msg.power_supply_health = (BatteryState.POWER_SUPPLY_HEALTH_DEAD if report.brownout
+                                   else BatteryState.POWER_SUPPLY_HEALTH_GOOD)
+        msg.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LION
+        msg.present = True
+        msg.location = topics.BASE_FRAME
+        return msg
+
+    def _diagnose(self, level: bytes, name: str, message: str, t_s: float) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = time_msg(t_s)
+        battery = self.sim.battery_j if self.sim else self.params.energy.battery_initial_j
+        msg.status = [DiagnosticStatus(level=level, name=name, message=message, hardware_id="haps",
+                                       values=[KeyValue(key="time_s", value=f"{t_s:.6f}"),
+                                               KeyValue(key="battery_j", value=f"{battery:.3f}")])]
+        self._pub_diag.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run haps_sim platform_sim``: fly the plan, then exit once every echo is acknowledged."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlatformSimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+            if not node.node_config.autostep:
+                node.step()
+        node._pub_echo.wait_for_all_acked(Duration(seconds=5.0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,298 @@
+"""One mission flown step by step: flight, energy books, echo blocks and the downlink (ROS-free).
+
+``MissionSimulator.step()`` flies one fixed step and returns a ``StepReport`` (what the node
+publishes); ``summary()`` gives the flown energies and link figures for the mission summary.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from haps_model import radar
+from haps_model.params import ModelParams, ParameterError
+from haps_model.schedule import Schedule
+
+from .downlink import DownlinkQueue, QueuedBlock
+from .echo_stream import BlockSpec, Synthesizer, parse_echo_sweeps, plan_sweep_blocks
+from .flight import (
+    LEAD_IN,
+    SWEEP,
+    TRANSITION,
+    FlightPlan,
+    FlightState,
+    StepPowers,
+    battery_advance,
+    check_plan,
+    climb_power_w,
+)
+
+ENERGY_KEYS = ("duration_s", "propulsion_j", "climb_j", "radar_j", "comm_j", "harvest_j",
+               "battery_change_j", "curtailed_j")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulator's own parameters (``platform_sim.*`` in the mission YAML)."""
+
+    step_s: float = 1.0
+    echo_sweeps: str = "1"
+    pulses_per_block: int = 64
+    buffer_capacity_bits: float = 8.0e9
+    seed: int = 0
+    transition_climb_power: bool = False
+    record_history: bool = False
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> SimConfig:
+        """Build from ``{key: value}`` (keys without the ``platform_sim.`` prefix); unknown keys ignored."""
+        kwargs = {f: values[f] for f in cls.__dataclass_fields__ if f in values}
+        config = cls(**kwargs)
+        config.validate()
+        return config
+
+    def validate(self) -> None:
+        if not (isinstance(self.step_s, (int, float)) and self.step_s > 0 and math.isfinite(self.step_s)):
+            raise ParameterError(f"platform_sim.step_s: must be a positive number, got {self.step_s!r}")
+        if isinstance(self.pulses_per_block, bool) or not isinstance(self.pulses_per_block, int) \
+                or self.pulses_per_block < 1:
+            raise ParameterError("platform_sim.pulses_per_block: must be an integer >= 1, "
+                                 f"got {self.pulses_per_block!r}")
+        if not (self.buffer_capacity_bits > 0 and math.isfinite(self.buffer_capacity_bits)):
+            raise ParameterError("platform_sim.buffer_capacity_bits: must be positive, "
+                                 f"got {self.buffer_capacity_bits!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError(f"platform_sim.seed: must be a non-negative integer, got {self.seed!r}")
+
+
+@dataclass
+class Delivery:
+    """An echo block delivered by the downlink: publish it stamped ``t_s``."""
+
+    seq: int
+    t_s: float
+    block: Any                 # haps_sim.echo.EchoBlock
+    raw_bits_per_pulse: float
+    sweep: int
+
+
+@dataclass
+class StepReport:
+    """One flown step: the state at its end and everything the node publishes for it."""
+
+    t_start_s: float
+    t_end_s: float
+    state: FlightState
+    powers: StepPowers
+    battery_j: float
+    link: dict[str, float]
+    deliveries: list[Delivery] = field(default_factory=list)
+    drops: list[tuple[int, float]] = field(default_factory=list)  # (block seq, drop time s)
+    brownout: str | None = None
+    phase_started: str | None = None
+
+
+class MissionSimulator:
+    """Fly ``schedule`` under ``params``; echo blocks come from ``synthesizer`` (None: volumes only)."""
+
+    def __init__(self, params: ModelParams, schedule: Schedule, config: SimConfig | None = None,
+                 synthesizer: Synthesizer | None = None):
+        self.params, self.schedule = params, schedule
+        self.config = config or SimConfig()
+        self.config.validate()
+        check_plan(params, schedule)
+        self.flight = FlightPlan(params, schedule, self.config.step_s, self.config.transition_climb_power)
+        self.echo_sweeps = parse_echo_sweeps(self.config.echo_sweeps, schedule.num_sweeps) if synthesizer else ()
+        self.synthesizer = synthesizer
+        self.queue = DownlinkQueue(self.config.buffer_capacity_bits, 0.0, self.config.record_history)
+        self.raw_rate_bps = np.asarray(radar.raw_data_rate_bps(params.radar, self.flight.altitudes_m), dtype=float)
+        self.step_index = 0
+        self.battery_j = params.energy.battery_initial_j
+        self.battery_min_j = self.battery_j
+        self.floor_j = params.energy.battery_reserve_j
+        self.brownout: dict[str, Any] | None = None
+        self.finished = False
+        self.books = {p.name: dict.fromkeys(ENERGY_KEYS, 0.0) for p in self.flight.phases}
+        self.min_margin_bps = math.inf
+        self.max_latency_s = 0.0
+        self.undelivered_blocks = 0
+        self._specs: dict[int, BlockSpec] = {}
+        self._ready: dict[int, Any] = {}
+        self._next_seq = 0
+        self.history: dict[str, list[float]] | None = (
+            {k: [] for k in ("t0_s", "t1_s", "p_mot_w", "p_climb_w", "p_rad_w", "p_com_w", "p_har_w",
+                             "battery_j", "curtailed_j", "capacity_bps", "required_bps", "slot")}
+            if self.config.record_history else None)
+
+    # ------------------------------------------------------------------ stepping
+
+    @property
+    def time_s(self) -> float:
+        return self.queue.time_s
+
+    @property
+    def end_time_s(self) -> float:
+        return self.flight.end_time_s
+
+    def step(self) -> StepReport | None:
+        """Fly one step; None once the mission is over (end of plan or brown-out)."""
+        if self.finished:
+            return None
+        k, h = self.step_index, self.flight.step_s
+        phase = self.flight.phase_of_step(k)
+        t0, t1 = k * h, (k + 1) * h
+        started = None
+        if k == phase.first_step:
+            started = phase.name
+            if phase.kind == SWEEP and phase.index in self.echo_sweeps:
+                self._schedule_sweep_blocks(phase.index)
+        mid = self.flight.state_at(0.5 * (t0 + t1), phase)
+        powers = self.flight.step_powers(mid)
+        if phase.kind == LEAD_IN:
+            flown, exhausted, curtailed = h, False, 0.0
+        else:
+            result = battery_advance(self.params.energy, self.battery_j, powers.surplus_w, h, self.floor_j)
+            flown, exhausted, curtailed = result.duration_s, result.exhausted, result.curtailed_j
+            self._book(phase.name, powers, flown, result.level_j - self.battery_j, curtailed)
+            self.battery_j = result.level_j
+            self.battery_min_j = min(self.battery_min_j, self.battery_j)
+        t_stop = t0 + flown
+        capacity, distance = self.flight.link_capacity_bps(mid, powers.p_com_w)  # P_Com = 0 in the lead-in
+        required = float(self.raw_rate_bps[phase.index]) if phase.kind == SWEEP else 0.0
+        if phase.kind == SWEEP:
+            self.min_margin_bps = min(self.min_margin_bps, capacity - required)
+        events = self.queue.advance(t_stop, required, capacity)
+        for block in events.completed:
+            self._synthesize(block)
+        deliveries = [self._delivery(block) for block in events.delivered]
+        for block in events.dropped:
+            self._specs.pop(block.seq, None)
+        if self.history is not None:
+            self._record(t0, t_stop, powers, curtailed, capacity, required)
+        state = self.flight.state_at(t_stop, phase)
+        brownout = None
+        self.step_index += 1
+        if exhausted:
+            brownout = self._brown_out(t_stop, phase.name, powers)
+        elif self.step_index >= self.flight.end_step:
+            self.finished = True
+            self.undelivered_blocks = len(self.queue.abandon())
+        link_state = {"slot": float(powers.slot + 1), "capacity_bps": capacity, "required_bps": required,
+                      "distance_m": distance, "p_com_w": powers.p_com_w, "buffer_bits": self.queue.backlog_bits,
+                      "delivered_bits": self.queue.delivered_bits, "dropped_blocks": float(self.queue.dropped_blocks),
+                      "generated_blocks": float(self.queue.generated_blocks)}
+        return StepReport(t0, t_stop, state, powers, self.battery_j, link_state, deliveries,
+                          [(b.seq, b.dropped_s) for b in events.dropped], brownout, started)
+
+    def run(self) -> list[StepReport]:
+        """Fly to the end (convenience for tests and offline use)."""
+        reports = []
+        while (report := self.step()) is not None:
+            reports.append(report)
+        return reports
+
+    # ------------------------------------------------------------------ internals
+
+    def _schedule_sweep_blocks(self, m: int) -> None:
+        flight = self.flight
+        presum = int(self.synthesizer.presum_factor(float(flight.radii_m[m]), float(flight.altitudes_m[m]),
+                                                    flight.sweep_duration_s))
+        specs = plan_sweep_blocks(m, float(flight.sweep_start_s[m]), flight.sweep_duration_s,
+                                  self.params.radar.prf_hz, presum, self.config.pulses_per_block,
+                                  float(self.raw_rate_bps[m]), self._next_seq)
+        for spec in specs:
+            self.queue.schedule_block(spec.seq, spec.start_s, spec.end_s)
+            self._specs[spec.seq] = spec
+        self._next_seq += len(specs)
+
+    def _synthesize(self, block: QueuedBlock) -> None:
+        spec = self._specs[block.seq]
+        apc = self.flight.circle_positions_m(spec.sweep, spec.pulse_times_s)
+        velocity, acceleration = self.flight.circle_motion(spec.sweep, spec.pulse_times_s)
+        slot = self.flight.slot_index(0.5 * (spec.start_s + spec.end_s), spec.sweep)
+        self._ready[block.seq] = self.synthesizer.synthesize(
+            spec.pulse_times_s, apc, float(self.schedule.p_rad_w[slot]), spec.presum, velocity_mps=velocity,
+            acceleration_mps2=acceleration, aim_m=self.flight.boresight_aim_m(spec.sweep, apc))
+
+    def _delivery(self, block: QueuedBlock) -> Delivery:
+        spec = self._specs.pop(block.seq)
+        self.max_latency_s = max(self.max_latency_s, block.delivered_s - block.end_s)
+        return Delivery(block.seq, block.delivered_s, self._ready.pop(block.seq), spec.raw_bits_per_pulse, spec.sweep)
+
+    def _book(self, name: str, powers: StepPowers, dt: float, battery_change: float, curtailed: float) -> None:
+        book = self.books[name]
+        book["duration_s"] += dt
+        book["propulsion_j"] += powers.p_mot_w * dt
+        book["climb_j"] += powers.p_climb_w * dt
+        book["radar_j"] += powers.p_rad_w * dt
+        book["comm_j"] += powers.p_com_w * dt
+        book["harvest_j"] += powers.p_har_w * dt
+        book["battery_change_j"] += battery_change
+        book["curtailed_j"] += curtailed
+
+    def _record(self, t0: float, t1: float, powers: StepPowers, curtailed: float, capacity: float,
+                required: float) -> None:
+        h = self.history
+        for key, value in (("t0_s", t0), ("t1_s", t1), ("p_mot_w", powers.p_mot_w), ("p_climb_w", powers.p_climb_w),
+                           ("p_rad_w", powers.p_rad_w), ("p_com_w", powers.p_com_w), ("p_har_w", powers.p_har_w),
+                           ("battery_j", self.battery_j), ("curtailed_j", curtailed), ("capacity_bps", capacity),
+                           ("required_bps", required), ("slot", powers.slot)):
+            h[key].append(value)
+
+    def _brown_out(self, t_s: float, phase: str, powers: StepPowers) -> str:
+        self.undelivered_blocks = len(self.queue.abandon())
+        self.finished = True
+        message = (f"brown-out at t = {t_s:.3f} s during {phase}: battery reached the reserve "
+                   f"{self.floor_j:.1f} J (draw {powers.draw_w:.1f} W > harvest {powers.p_har_w:.1f} W); "
+                   f"radar and downlink stopped, {self.undelivered_blocks} echo blocks lost on board")
+        self.brownout = {"time_s": t_s, "phase": phase, "message": message}
+        return message
+
+    # ------------------------------------------------------------------ results
+
+    def transition_checks(self) -> list[dict[str, Any]]:
+        """Speed of every ring transfer against V_max and the stall speed at both ends."""
+        from haps_model.energy import stall_speed_mps
+
+        p, out = self.params, []
+        for m in range(self.schedule.num_sweeps - 1):
+            _, _, duration, speed = self.flight.transition_geometry(m)
+            z = self.flight.altitudes_m[m:m + 2]
+            stall = float(np.max(stall_speed_mps(p.platform, p.atmosphere, z)))
+            climb_j = climb_power_w(p.platform, max(float(z[1] - z[0]), 0.0) / duration) * duration
+            out.append({"name": f"transition_{m + 1}_{m + 2}", "speed_mps": speed, "duration_s": duration,
+                        "speed_max_mps": p.platform.speed_max_mps, "stall_speed_mps": stall,
+                        "ok": stall <= speed <= p.platform.speed_max_mps,
+                        "climb_shaft_energy_j": climb_j, "climb_energy_booked": self.config.transition_climb_power})
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """Flown energies per phase, battery and link figures, brown-out (JSON-ready)."""
+        def total(kind: str) -> dict[str, float]:
+            names = [p.name for p in self.flight.phases if p.kind == kind]
+            return {key: float(sum(self.books[n][key] for n in names)) for key in ENERGY_KEYS}
+
+        e = self.params.energy
+        plan_final = float(self.schedule.energy_j[-1])
+        return {
+            "time_s": self.time_s, "end_time_s": self.end_time_s, "finished": self.finished,
+            "completed": self.finished and self.brownout is None,
+            "brownout": self.brownout,
+            "battery": {"initial_j": e.battery_initial_j, "final_j": self.battery_j, "min_j": self.battery_min_j,
+                        "capacity_j": e.battery_capacity_j, "final_ratio": self.battery_j / e.battery_capacity_j,
+                        "plan_final_j": plan_final},
+            "energy": {name: {k: float(v) for k, v in book.items()} for name, book in self.books.items()
+                       if not name.startswith(LEAD_IN)},
+            "energy_totals": {"sweeps": total(SWEEP), "transitions": total(TRANSITION)},
+            "transitions": self.transition_checks(),
+            "link": {"min_margin_bps": self.min_margin_bps if math.isfinite(self.min_margin_bps) else None,
+                     "delivered_bits": self.queue.delivered_bits, "dropped_bits": self.queue.dropped_bits,
+                     "dropped_blocks": self.queue.dropped_blocks, "generated_blocks": self.queue.generated_blocks,
+                     "delivered_blocks": self.queue.delivered_blocks, "undelivered_blocks": self.undelivered_blocks,
+                     "max_backlog_bits": self.queue.max_backlog_bits, "max_latency_s": self.max_latency_s,
+                     "buffer_capacity_bits": self.queue.buffer_capacity_bits},
+            "echo_sweeps": [m + 1 for m in self.echo_sweeps],
+        }

@@ -1,0 +1,188 @@
+"""The platform_sim node in-process (fresh rclpy Context per test), link codec, parameters."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from haps_interfaces.link_codec import LINK_STATE_NAMES, LinkStateError, link_state_to_msg, msg_to_link_state
+from haps_model.params import ParameterError
+from haps_sim.parameters import default_parameters, split_parameters
+from haps_sim.simulator import SimConfig
+from test_sim_helpers import FakeSynthesizer, default_plan, with_battery
+
+pytestmark = pytest.mark.ros
+
+
+def test_link_state_round_trip_and_validation():
+    from builtin_interfaces.msg import Time
+
+    state = {name: float(i) for i, name in enumerate(LINK_STATE_NAMES)}
+    msg = link_state_to_msg(state, Time(sec=12))
+    assert list(msg.name) == list(LINK_STATE_NAMES) and msg_to_link_state(msg) == state
+    msg.name[3] = "distance_km"
+    with pytest.raises(LinkStateError, match="distance_km"):
+        msg_to_link_state(msg)
+    with pytest.raises(LinkStateError, match="p_com_w"):
+        link_state_to_msg({k: v for k, v in state.items() if k != "p_com_w"}, Time())
+    msg = link_state_to_msg({**state, "dropped_blocks": 1.5}, Time())
+    with pytest.raises(LinkStateError, match="dropped_blocks"):
+        msg_to_link_state(msg)
+
+
+def test_yaml_defaults_match_the_dataclass_and_bad_values_are_named():
+    values = default_parameters()
+    _, scene, sim, node = split_parameters(values)
+    assert sim == SimConfig() and "target_east_m" in scene
+    assert node.telemetry_period_s / sim.step_s == round(node.telemetry_period_s / sim.step_s)
+    with pytest.raises(ParameterError, match="telemetry_period_s: 2.5"):
+        split_parameters({**values, "platform_sim.telemetry_period_s": 2.5, "platform_sim.step_s": 2.0})
+    with pytest.raises(ParameterError, match="pulses_per_block"):
+        split_parameters({**values, "platform_sim.pulses_per_block": 0})
+
+
+def _overrides(**extra):
+    from rclpy.parameter import Parameter
+
+    values = {"platform_sim.step_s": 10.0, "platform_sim.telemetry_period_s": 100.0,
+              "model.energy.transition_time_quantum_s": 10.0, **extra}
+    return [Parameter(name, value=value) for name, value in values.items()]
+
+
+class _Listener:
+    """Subscribes to everything platform_sim publishes and keeps the messages."""
+
+    def __init__(self, context):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from haps_interfaces import topics
+        from nav_msgs.msg import Odometry
+        from rclpy.node import Node
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import BatteryState, JointState, PointCloud2
+
+        self.node = Node("sim_test_listener", context=context)
+        self.got = {k: [] for k in ("clock", "odom", "battery", "link", "echo", "diag")}
+        clock_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as rclpy's TimeSource
+        for key, msg_type, topic, qos in (
+                ("clock", Clock, topics.CLOCK, clock_qos), ("odom", Odometry, topics.ODOM, topics.QOS[topics.ODOM]),
+                ("battery", BatteryState, topics.BATTERY, topics.QOS[topics.BATTERY]),
+                ("link", JointState, topics.DOWNLINK_STATE, topics.QOS[topics.DOWNLINK_STATE]),
+                ("echo", PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO]),
+                ("diag", DiagnosticArray, topics.DIAGNOSTICS, topics.QOS[topics.DIAGNOSTICS])):
+            self.node.create_subscription(msg_type, topic, lambda m, k=key: self.got[k].append(m), qos)
+
+
+def _publish_plan(context, schedule, corrupt=False):
+    from builtin_interfaces.msg import Time
+    from haps_interfaces import topics
+    from haps_interfaces.plan_codec import schedule_to_msg
+    from rclpy.node import Node
+    from trajectory_msgs.msg import JointTrajectory
+
+    node = Node("sim_test_planner", context=context)
+    pub = node.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE, topics.QOS[topics.PLAN_SCHEDULE])
+    msg = schedule_to_msg(schedule, Time(sec=1))
+    if corrupt:
+        msg.joint_names[2] = "altitude"
+    pub.publish(msg)
+    return node, pub
+
+
+def _spin(executor, until, turns=200000):
+    for _ in range(turns):
+        if until():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return until()
+
+
+def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
+    from haps_interfaces.echo_codec import msg_to_block
+    from haps_sim.platform_sim_node import PlatformSimNode
+    from rclpy.executors import SingleThreadedExecutor
+
+    params, schedule = default_plan(with_battery(default_plan()[0], 3000.0))  # enough for the transitions
+    listener = _Listener(ros_context)
+    planner, _ = _publish_plan(ros_context, schedule)
+    sim = PlatformSimNode(context=ros_context, synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
+                          parameter_overrides=_overrides(**{"model.energy.battery_initial_wh": 3000.0,
+                                                            "model.energy.battery_capacity_wh": 3000.0}))
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (listener.node, planner, sim):
+        executor.add_node(node)
+    try:
+        assert _spin(executor, lambda: sim.finished)
+        end = sim.sim.end_time_s
+        generated = sim.summary()["link"]["generated_blocks"]
+        got = listener.got
+        published = sim.summary()["published"]
+        def power_status():
+            return [s for a in got["diag"] for s in a.status if s.name == "platform_sim: power"]
+
+        assert _spin(executor, lambda: len(got["echo"]) == generated and power_status() and got["clock"]
+                     and got["clock"][-1].clock.sec == int(end) and len(got["odom"]) == published["odom"]
+                     and len(got["link"]) == published["link"], turns=2000)
+        summary = sim.summary()
+        assert summary["completed"] and summary["published"]["clock"] == round(end / 10.0)
+        assert len(got["odom"]) == summary["published"]["odom"] > 0  # nothing lost between nodes
+        assert len(got["link"]) == summary["published"]["link"]
+        odom = got["odom"][-1]
+        assert (odom.header.frame_id, odom.child_frame_id) == ("map", "base_link")
+        assert odom.twist.twist.linear.x == pytest.approx(schedule.speed_mps[-1], rel=1e-9)
+        battery = got["battery"][-1]
+        assert math.isnan(battery.voltage) and 0.0 <= battery.percentage <= 1.0
+        assert battery.power_supply_status == battery.POWER_SUPPLY_STATUS_DISCHARGING
+        link = msg_to_link_state(got["link"][-1])
+        assert link["generated_blocks"] == generated and link["dropped_blocks"] == 0
+        blocks = [msg_to_block(m) for m in got["echo"]]
+        assert [seq for _, seq, _ in blocks] == list(range(generated))
+        for msg, (block, _, _) in zip(got["echo"], blocks):
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            assert stamp >= block.t_s[-1]
+        status = power_status()[0]
+        assert status.level == status.OK and "complete" in status.message
+        warnings = [s for a in got["diag"] for s in a.status if s.name == "platform_sim: transition"]
+        assert len(warnings) == sum(not c["ok"] for c in summary["transitions"])
+    finally:
+        for node in (listener.node, planner, sim):
+            node.destroy_node()
+
+
+def test_node_rejects_a_bad_plan_then_reports_a_brown_out(ros_context):
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from haps_sim.platform_sim_node import PlatformSimNode
+    from rclpy.executors import SingleThreadedExecutor
+
+    params = with_battery(default_plan()[0], 30.0)
+    _, schedule = default_plan(params)
+    listener = _Listener(ros_context)
+    planner, pub = _publish_plan(ros_context, schedule, corrupt=True)
+    sim = PlatformSimNode(context=ros_context, synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
+                          parameter_overrides=_overrides(**{"model.energy.battery_initial_wh": 30.0,
+                                                            "model.energy.battery_capacity_wh": 30.0}))
+    executor = SingleThreadedExecutor(context=ros_context)
+    for node in (listener.node, planner, sim):
+        executor.add_node(node)
+    try:
+        got = listener.got
+        assert _spin(executor, lambda: got["diag"], turns=2000)
+        rejected = got["diag"][0].status[0]
+        assert rejected.level == DiagnosticStatus.ERROR and "altitude" in rejected.message
+        assert sim.sim is None and sim.step()  # still up, still waiting
+        from builtin_interfaces.msg import Time
+        from haps_interfaces.plan_codec import schedule_to_msg
+
+        pub.publish(schedule_to_msg(schedule, Time(sec=2)))
+        assert _spin(executor, lambda: sim.finished, turns=20000)
+        assert _spin(executor, lambda: any(s.name == "platform_sim: power" for a in got["diag"] for s in a.status),
+                     turns=2000)
+        power = [s for a in got["diag"] for s in a.status if s.name == "platform_sim: power"][0]
+        assert power.level == DiagnosticStatus.ERROR and "brown-out" in power.message
+        summary = sim.summary()
+        assert summary["brownout"] and summary["battery"]["final_j"] == 0.0 and not sim.step()
+        assert _spin(executor, lambda: got["battery"] and got["battery"][-1].percentage == 0.0, turns=2000)
+        assert got["battery"][-1].power_supply_health == got["battery"][-1].POWER_SUPPLY_HEALTH_DEAD
+    finally:
+        for node in (listener.node, planner, sim):
+            node.destroy_node()
