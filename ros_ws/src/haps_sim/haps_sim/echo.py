@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from haps_interfaces.echo_codec import EchoBlock  # noqa: F401  (re-exported: the synthesiser's output)
 from haps_model.params import BOLTZMANN_J_PER_K, SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
 from numpy.typing import ArrayLike, NDArray
 
@@ -96,26 +97,6 @@ def scene_from_parameters(scene: Mapping[str, Any]) -> Scene:
             f"{positions[i, 1]!r}) m lies outside scene_diameter_m {diameter!r}"
         )
     return Scene(positions_m=positions, rcs_m2=rcs.copy(), diameter_m=float(diameter))
-
-
-@dataclass(frozen=True)
-class EchoBlock:
-    """Presummed pulses of one downlink block (docs/interfaces.md ``/downlink/echo``)."""
-
-    t_s: NDArray  # (P,) pulse times (sim time, s): mean time of the raw pulses averaged
-    apc_m: NDArray  # (P, 3) antenna phase centre per pulse, map frame
-    range_start_m: NDArray  # (P,) slant range of fast-time sample 0
-    sample_rate_hz: float
-    presum: int
-    iq: NDArray  # (P, Ns) complex64 baseband samples
-
-    @property
-    def num_pulses(self) -> int:
-        return int(self.t_s.size)
-
-    @property
-    def num_samples(self) -> int:
-        return int(self.iq.shape[1])
 
 
 def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:

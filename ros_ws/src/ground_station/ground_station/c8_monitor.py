@@ -1,0 +1,221 @@
+"""Real-time check of the link constraint C8 (D_c > D_min), slot by slot (ROS-free).
+
+Inputs: the plan (slot altitudes -> required rate D_min from haps_model.radar.raw_data_rate_bps), the link
+telemetry of ``/downlink/state`` (model capacity D_c, backlog, cumulative delivered bits and drop counts)
+and the received echo blocks (raw_bits they stand for, block_seq for gaps). Levels, per slot:
+
+* ERROR: D_c < D_min, or blocks lost (a block_seq gap or a rise of the on-board drop count);
+* WARN: 0 <= (D_c - D_min) / D_min < warn_fraction, or the backlog has grown for ``backlog_growth_slots``
+  consecutive telemetry samples, or a block arrived out of order;
+* OK otherwise.
+Each status is DiagnosticArray-ready (name, level, message, key/value strings).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from haps_model import radar as radar_model
+from haps_model.params import RadarParams
+from numpy.typing import ArrayLike
+
+OK, WARN, ERROR = 0, 1, 2  # diagnostic_msgs/DiagnosticStatus levels
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
+STATE_KEYS = (
+    "slot",
+    "capacity_bps",
+    "required_bps",
+    "distance_m",
+    "p_com_w",
+    "buffer_bits",
+    "delivered_bits",
+    "dropped_blocks",
+    "generated_blocks",
+)
+
+
+@dataclass
+class C8Status:
+    name: str
+    level: int
+    message: str
+    slot: int
+    values: dict[str, str] = field(default_factory=dict)
+
+
+def parse_link_state(names: list[str], positions: ArrayLike) -> dict[str, float]:
+    """/downlink/state name/position pairs -> dict; raises ValueError naming a missing or non-finite key."""
+    values = dict(zip(list(names), [float(v) for v in positions]))
+    if len(names) != len(list(positions)):
+        raise ValueError(f"/downlink/state: {len(names)} names but {len(list(positions))} values")
+    for key in ("slot", "capacity_bps"):
+        if key not in values:
+            raise ValueError(f"/downlink/state: missing '{key}' (names {list(names)})")
+    for key, value in values.items():
+        if not math.isfinite(value):
+            raise ValueError(f"/downlink/state: '{key}' is not finite ({value!r})")
+    return values
+
+
+class C8Monitor:
+    """Slot-by-slot C8 margins, backlog trend and block gaps; see the module docstring."""
+
+    NAME = "ground_station: C8 downlink rate"
+
+    def __init__(
+        self, radar: RadarParams, slot_duration_s: float, warn_fraction: float = 0.1, backlog_growth_slots: int = 3
+    ):
+        if not (math.isfinite(warn_fraction) and 0.0 <= warn_fraction < 10.0):
+            raise ValueError(f"ground_station.warn_fraction: must be in [0, 10), got {warn_fraction!r}")
+        if (
+            isinstance(backlog_growth_slots, bool)
+            or int(backlog_growth_slots) != backlog_growth_slots
+            or backlog_growth_slots < 1
+        ):
+            raise ValueError(
+                f"ground_station.backlog_growth_slots: must be an integer >= 1, got {backlog_growth_slots!r}"
+            )
+        self.radar = radar
+        self.slot_duration_s = float(slot_duration_s)
+        self.warn_fraction = float(warn_fraction)
+        self.backlog_growth_slots = int(backlog_growth_slots)
+        self.required_by_slot: np.ndarray | None = None
+        self._last_seq: int | None = None
+        self._last_backlog: float | None = None
+        self._growth = 0
+        self._last_dropped = 0.0
+        self._pending_gap = 0
+        self._pending_disorder = 0
+        self._received_bits_by_slot: dict[int, float] = {}
+        self._current_slot = 0
+        self.status = C8Status(self.NAME, OK, "no link telemetry yet", 0)
+        # run summary
+        self.min_margin_bps = math.inf
+        self.min_margin_fraction = math.inf
+        self.violations = 0
+        self.slots_in_violation: set[int] = set()
+        self.slots_in_warning: set[int] = set()
+        self.gaps = 0
+        self.gap_events = 0
+        self.out_of_order = 0
+        self.blocks_received = 0
+        self.bits_received = 0.0
+        self.telemetry_samples = 0
+        self.dropped_blocks = 0
+
+    def set_plan_altitudes(self, slot_altitudes_m: ArrayLike) -> None:
+        """Per-slot altitudes z(n), n = 1..MN (from /plan/schedule): D_min(n) of eq. (17)."""
+        z = np.asarray(slot_altitudes_m, dtype=float)
+        if z.ndim != 1 or z.size == 0 or not np.all(np.isfinite(z)):
+            raise ValueError(f"plan altitudes must be a finite 1-D array, got shape {z.shape}")
+        self.required_by_slot = radar_model.raw_data_rate_bps(self.radar, z)
+
+    def on_block(self, block_seq: int, raw_bits: float, stamp_s: float) -> None:
+        """A received echo block: delivered volume and sequence gaps (gaps raise ERROR at the next status)."""
+        self.blocks_received += 1
+        self.bits_received += raw_bits
+        slot = self._current_slot
+        self._received_bits_by_slot[slot] = self._received_bits_by_slot.get(slot, 0.0) + raw_bits
+        if self._last_seq is not None:
+            if block_seq > self._last_seq + 1:
+                missing = block_seq - self._last_seq - 1
+                self.gaps += missing
+                self.gap_events += 1
+                self._pending_gap += missing
+            elif block_seq <= self._last_seq:
+                self.out_of_order += 1
+                self._pending_disorder += 1
+        if self._last_seq is None or block_seq > self._last_seq:
+            self._last_seq = block_seq
+
+    def on_link_state(self, values: Mapping[str, float], stamp_s: float) -> C8Status:
+        """One /downlink/state sample -> the current status (also kept in ``self.status``)."""
+        self.telemetry_samples += 1
+        slot = int(round(values["slot"]))
+        self._current_slot = slot
+        capacity = float(values["capacity_bps"])
+        required, source = self._required(slot, values)
+        margin = capacity - required
+        fraction = margin / required if required > 0 else math.inf
+        self.min_margin_bps = min(self.min_margin_bps, margin)
+        self.min_margin_fraction = min(self.min_margin_fraction, fraction)
+        backlog = values.get("buffer_bits")
+        if backlog is not None:
+            self._growth = self._growth + 1 if (self._last_backlog is not None and backlog > self._last_backlog) else 0
+            self._last_backlog = backlog
+        dropped = values.get("dropped_blocks", self._last_dropped)
+        new_drops = max(0.0, dropped - self._last_dropped)
+        self._last_dropped = dropped
+        self.dropped_blocks = int(dropped)
+        level, reasons = OK, []
+        if capacity < required:
+            level = ERROR
+            reasons.append(f"C8 violated: D_c {capacity:.4g} < D_min {required:.4g} bit/s")
+            self.violations += 1
+            self.slots_in_violation.add(slot)
+        if self._pending_gap or new_drops:
+            level = ERROR
+            reasons.append(f"{self._pending_gap} block(s) missing in sequence, {int(new_drops)} dropped on board")
+        if level < ERROR:
+            if fraction < self.warn_fraction:
+                level = WARN
+                reasons.append(f"margin {100 * fraction:.2f} % below {100 * self.warn_fraction:.0f} %")
+            if self._growth >= self.backlog_growth_slots:
+                level = WARN
+                reasons.append(f"backlog growing for {self._growth} samples")
+            if self._pending_disorder:
+                level = WARN
+                reasons.append(f"{self._pending_disorder} block(s) out of order")
+        if level == WARN:
+            self.slots_in_warning.add(slot)
+        delivered = self._received_bits_by_slot.get(slot, 0.0) / self.slot_duration_s
+        self.status = C8Status(
+            self.NAME,
+            level,
+            "; ".join(reasons) or f"C8 holds, margin {100 * fraction:.2f} %",
+            slot,
+            {
+                "slot": str(slot),
+                "capacity_bps": f"{capacity:.12g}",
+                "required_bps": f"{required:.12g}",
+                "required_source": source,
+                "margin_bps": f"{margin:.12g}",
+                "margin_fraction": f"{fraction:.12g}",
+                "delivered_rate_bps": f"{delivered:.12g}",
+                "backlog_bits": f"{backlog if backlog is not None else float('nan'):.12g}",
+                "missing_blocks_total": str(self.gaps),
+                "dropped_blocks_total": str(self.dropped_blocks),
+                "violations_total": str(self.violations),
+                "stamp_s": f"{stamp_s:.3f}",
+            },
+        )
+        self._pending_gap = 0
+        self._pending_disorder = 0
+        return self.status
+
+    def _required(self, slot: int, values: Mapping[str, float]) -> tuple[float, str]:
+        if self.required_by_slot is not None and 1 <= slot <= self.required_by_slot.size:
+            return float(self.required_by_slot[slot - 1]), "plan"
+        if "required_bps" in values:
+            return float(values["required_bps"]), "telemetry"
+        raise ValueError(f"/downlink/state slot {slot}: no plan altitude and no required_bps to compare D_c with")
+
+    def summary(self) -> dict:
+        return {
+            "min_margin_bps": None if math.isinf(self.min_margin_bps) else self.min_margin_bps,
+            "min_margin_fraction": None if math.isinf(self.min_margin_fraction) else self.min_margin_fraction,
+            "violations": self.violations,
+            "slots_in_violation": sorted(self.slots_in_violation),
+            "slots_in_warning": sorted(self.slots_in_warning),
+            "missing_blocks": self.gaps,
+            "gap_events": self.gap_events,
+            "out_of_order_blocks": self.out_of_order,
+            "dropped_blocks_on_board": self.dropped_blocks,
+            "blocks_received": self.blocks_received,
+            "raw_bits_received": self.bits_received,
+            "telemetry_samples": self.telemetry_samples,
+            "last_level": LEVEL_NAMES[self.status.level],
+        }

@@ -1,0 +1,111 @@
+"""Form the image again from a recorded MCAP (no ROS graph): the node's code, fed from the file.
+
+Reads /plan/schedule (if recorded), /downlink/state and /downlink/echo in log-time order with the
+``mcap`` reader and decodes the CDR payloads with rclpy.serialization (no rclpy context is needed).
+
+    python -m ground_station.offline run.mcap [--output-dir DIR] [--params user.yaml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from haps_interfaces import topics
+from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.plan_codec import msg_to_schedule
+from haps_model.params import ModelParams, load_params
+from haps_sim.echo import Scene, scene_from_parameters
+from mcap.reader import make_reader
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState, PointCloud2
+from trajectory_msgs.msg import JointTrajectory
+
+from .c8_monitor import parse_link_state
+from .config import GroundStationConfig, config_from_parameters, default_node_parameters, default_scene
+from .station import GroundStation, StationResult
+
+_TYPES = {topics.DOWNLINK_ECHO: PointCloud2, topics.DOWNLINK_STATE: JointState, topics.PLAN_SCHEDULE: JointTrajectory}
+
+
+def form_image_from_mcap(
+    path: str | Path,
+    params: ModelParams | None = None,
+    scene: Scene | None = None,
+    config: GroundStationConfig | None = None,
+    params_file: str | None = None,
+) -> StationResult:
+    """Replay the recorded echoes, link states and plan through GroundStation; returns its result."""
+    params = params or load_params(params_file)
+    scene = scene or scene_from_parameters(default_scene(params_file))
+    config = config or config_from_parameters(default_node_parameters(params_file))
+    station = GroundStation(params, scene, config)
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        for _schema, channel, message in reader.iter_messages(topics=list(_TYPES), log_time_order=True):
+            try:
+                msg = deserialize_message(message.data, _TYPES[channel.topic])
+            except Exception as exc:  # noqa: BLE001 - rclpy raises RMWError for a corrupt CDR payload
+                reason = f"{channel.topic} at log time {message.log_time} ns: undecodable CDR payload ({exc})"
+                if channel.topic == topics.DOWNLINK_ECHO:
+                    station.reject(reason)
+                else:
+                    print(reason, file=sys.stderr)
+                continue
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if channel.topic == topics.PLAN_SCHEDULE:
+                try:
+                    station.set_plan(
+                        msg_to_schedule(
+                            msg,
+                            params.mission.num_sweeps,
+                            params.mission.slot_duration_s,
+                            params.energy.battery_initial_j,
+                        )
+                    )
+                except ValueError as exc:
+                    print(f"plan rejected: {exc}", file=sys.stderr)
+            elif channel.topic == topics.DOWNLINK_STATE:
+                try:
+                    station.on_link_state(parse_link_state(list(msg.name), list(msg.position)), stamp)
+                except ValueError as exc:
+                    print(f"link state rejected: {exc}", file=sys.stderr)
+            else:
+                try:
+                    block, seq, raw_bits = msg_to_block(msg, max_bytes=config.max_echo_bytes)
+                except EchoMessageError as exc:
+                    station.reject(str(exc))
+                    continue
+                station.on_block(block, seq, raw_bits, stamp)
+    return station.finalize()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("mcap", help="recorded mission (.mcap)")
+    parser.add_argument("--params", default=None, help="user parameter file merged over the defaults")
+    parser.add_argument("--output-dir", default=None, help="write final_image.png, subaperture.png, quality.json here")
+    args = parser.parse_args(argv)
+    config = config_from_parameters(
+        {**default_node_parameters(args.params), **({"output_dir": args.output_dir} if args.output_dir else {})}
+    )
+    result = form_image_from_mcap(args.mcap, config=config, params_file=args.params)
+    print(
+        json.dumps(
+            {
+                "subapertures": result.quality["subapertures_formed"],
+                "c8": result.c8,
+                "rejected_blocks": result.rejected_blocks,
+                "outputs": result.outputs,
+            },
+            indent=2,
+            default=str,
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

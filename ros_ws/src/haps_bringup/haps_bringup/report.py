@@ -1,0 +1,120 @@
+"""The mission's report: plan.json and Figs. 4-9 (planner), mission figures read back from the
+recording, and summary.json. ROS-free except for deserialising recorded messages."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+WH = 3600.0
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def energy_summary(plan_result, sim_summary: dict[str, Any]) -> dict[str, Any]:
+    """Planned, flown (sweeps) and transition energy drawn from the battery (Wh), with the books."""
+    totals = sim_summary.get("energy_totals", {})
+    sweeps, transitions = totals.get("sweeps", {}), totals.get("transitions", {})
+    return {
+        "planned": plan_result.energy_used_wh,
+        "flown": -sweeps.get("battery_change_j", 0.0) / WH,
+        "transitions": -transitions.get("battery_change_j", 0.0) / WH,
+        "flown_books_wh": {k.removesuffix("_j"): v / WH for k, v in sweeps.items() if k.endswith("_j")},
+        "transition_books_wh": {k.removesuffix("_j"): v / WH for k, v in transitions.items() if k.endswith("_j")},
+    }
+
+
+def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
+    """Per target over all sub-aperture images: worst position error (cells), mean -3 dB widths,
+    worst PSLR and ISLR; plus the combined image's position error and widths. Full detail per
+    sub-aperture stays in quality.json."""
+    imaging = quality.get("imaging", quality)
+    subapertures = imaging.get("subapertures", [])
+    if not subapertures:
+        return {"subapertures_formed": 0, "targets": []}
+    per_target: dict[int, list[dict[str, Any]]] = {}
+    for sub in subapertures:
+        for target in sub["targets"]:
+            per_target.setdefault(target["index"], []).append(target)
+    combined = {t["index"]: t for t in imaging.get("combined", {}).get("targets", [])}
+    targets = []
+    for index, rows in sorted(per_target.items()):
+        error = max(math.hypot(r["error_range_cells"], r["error_cross_cells"]) for r in rows)
+        entry = {
+            "index": index, "true_east_m": rows[0]["true_east_m"], "true_north_m": rows[0]["true_north_m"],
+            "position_error_cells_max": error,
+            "width_range_m_mean": float(np.mean([r["width_range_m"] for r in rows])),
+            "width_cross_m_mean": float(np.mean([r["width_cross_m"] for r in rows])),
+            "pslr_db_max": max(max(r["pslr_range_db"], r["pslr_cross_db"]) for r in rows),
+            "islr_db_max": max(max(r["islr_range_db"], r["islr_cross_db"]) for r in rows),
+            "subapertures_passing": sum(all(r["checks"].values()) for r in rows),
+        }
+        if index in combined:
+            c = combined[index]
+            entry["combined_position_error_m"] = math.hypot(c["error_east_m"], c["error_north_m"])
+            entry["combined_width_m"] = [c["width_east_m"], c["width_north_m"]]
+        targets.append(entry)
+    theory = subapertures[0].get("theory", {})
+    return {"subapertures_formed": imaging.get("subapertures_formed"),
+            "subapertures_passing": imaging.get("subapertures_passing"),
+            "theory": theory, "combined_theory_width_m": imaging.get("combined", {}).get("theory_width_east_m"),
+            "targets": targets}
+
+
+def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_path: Path | None) -> dict[str, Any]:
+    """plan.json + figures, mission figures, summary.json; returns the summary."""
+    from haps_planner.cli import write_plan_outputs
+
+    result = planner.last_result
+    write_plan_outputs(out_dir, planner.last_params, planner.last_settings, result)
+    sim_summary = sim.summary()
+    c8 = station.c8 if station is not None else {}
+    summary = {
+        "run_dir": str(out_dir),
+        "completed": sim_summary.get("completed", False),
+        "brownout": sim_summary.get("brownout"),
+        "N_star": result.n_star,
+        "altitudes_m": result.altitudes_m.tolist(),
+        "coverage_km2": result.coverage_km2,
+        "coverage_paper_km2": result.coverage_paper_km2,
+        "energy_Wh": energy_summary(result, sim_summary),
+        "battery_final_ratio": sim_summary["battery"]["final_ratio"],
+        "battery_plan_final_ratio": sim_summary["battery"]["plan_final_j"] / sim_summary["battery"]["capacity_j"],
+        "link": {
+            "min_margin_bps": sim_summary["link"]["min_margin_bps"],
+            "dropped_blocks": sim_summary["link"]["dropped_blocks"],
+            "c8_violations": c8.get("violations", c8.get("c8_violations")),
+            "c8": {k: (len(v) if isinstance(v, list) else v) for k, v in c8.items()},
+            "downlink": sim_summary["link"],
+        },
+        "image": image_summary(station.quality if station is not None else {}),
+        "outputs": dict(station.outputs) if station is not None else {},
+        "messages": {"published": sim_summary.get("published", {})},
+        "wall_s": wall_s,
+    }
+    if mcap_path is not None and mcap_path.exists():
+        from .mission_figures import mission_figures, recorded_counts
+
+        summary["messages"]["recorded"] = recorded_counts(mcap_path)
+        from haps_model.transitions import slot_start_times_s
+
+        starts = slot_start_times_s(planner.last_params, result.schedule)
+        summary["figures"] = [p.name for p in mission_figures(mcap_path, result.schedule, out_dir, starts)]
+    (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    return summary

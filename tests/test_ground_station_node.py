@@ -1,0 +1,118 @@
+"""The ground_station node in-process: echo blocks + link states in, /diagnostics and images out."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from ground_station.config import default_scene
+from ground_station.ground_station_node import GroundStationNode
+from ground_station.synthetic import Circle, arc_blocks
+from haps_interfaces import topics
+from haps_interfaces.echo_codec import block_to_msg
+from haps_sim.echo import EchoSynthesizer, scene_from_parameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
+
+pytestmark = pytest.mark.ros
+
+
+def _stamp(seconds: float) -> Time:
+    ns = int(round(seconds * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _link_state(slot: int, capacity: float, required: float, stamp_s: float) -> JointState:
+    msg = JointState()
+    msg.header.stamp = _stamp(stamp_s)
+    msg.name = [
+        "slot",
+        "capacity_bps",
+        "required_bps",
+        "distance_m",
+        "p_com_w",
+        "buffer_bits",
+        "delivered_bits",
+        "dropped_blocks",
+        "generated_blocks",
+    ]
+    msg.position = [float(slot), capacity, required, 3e4, 1.0, 0.0, 0.0, 0.0, 0.0]
+    return msg
+
+
+def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_path):
+    scene = scene_from_parameters(default_scene())
+    circle = Circle.csar(model_params, 22000.0, 2600.0)
+    blocks = arc_blocks(EchoSynthesizer(model_params.radar, scene), circle, 9.0, 12.5, 3.0, pulses_per_block=64)
+    overrides = [
+        Parameter("ground_station.image_size_px", value=400),
+        Parameter("ground_station.pixel_spacing_m", value=0.45),
+        Parameter("ground_station.output_dir", value=str(tmp_path)),
+        Parameter("ground_station.diagnostics_period_s", value=0.0),
+    ]
+    node = GroundStationNode(context=ros_context, parameter_overrides=overrides)
+    peer = __import__("rclpy").create_node("gs_test_peer", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    diagnostics, images, finals = [], [], []
+    peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diagnostics.append, topics.QOS[topics.DIAGNOSTICS])
+    peer.create_subscription(Image, topics.SUBAPERTURE_IMAGE, images.append, topics.QOS[topics.SUBAPERTURE_IMAGE])
+    peer.create_subscription(Image, topics.FINAL_IMAGE, finals.append, topics.QOS[topics.FINAL_IMAGE])
+    echo_pub = peer.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
+    state_pub = peer.create_publisher(JointState, topics.DOWNLINK_STATE, topics.QOS[topics.DOWNLINK_STATE])
+
+    def spin_until(condition, timeout_s=30.0):
+        deadline = time.monotonic() + timeout_s
+        while not condition() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        return condition()
+
+    try:
+        assert spin_until(
+            lambda: (
+                echo_pub.get_subscription_count() > 0
+                and state_pub.get_subscription_count() > 0
+                and peer.count_publishers(topics.DIAGNOSTICS) > 0
+            ),
+            10.0,
+        )
+        spin_until(lambda: False, 0.3)  # let discovery settle for the subscriptions of the peer
+        required = 3.2e7
+        state_pub.publish(_link_state(1, 1.5 * required, required, 10.0))
+        state_pub.publish(_link_state(2, 0.8 * required, required, 30.0))  # forced C8 violation
+        assert spin_until(lambda: len(diagnostics) >= 2)
+        levels = [d.status[0].level for d in diagnostics]
+        assert levels[:2] == [b"\x00", b"\x02"]
+        assert "C8 violated" in diagnostics[1].status[0].message
+
+        bad = block_to_msg(blocks[0], 0, 1e6, _stamp(11.0))
+        bad.fields[2] = PointField(name="y", offset=16, datatype=PointField.FLOAT64, count=1)
+        echo_pub.publish(bad)  # malformed: rejected and counted, node keeps going
+        for seq, block in enumerate(blocks):
+            echo_pub.publish(block_to_msg(block, seq, 1e6, _stamp(float(block.t_s[-1]))))
+        assert spin_until(lambda: len(images) >= 1 and node.station.monitor.blocks_received == len(blocks), 60.0)
+        assert node.station.rejected == 1 and "fields" in node.station.rejections[0]
+        image = images[0]
+        assert image.encoding == "32FC1" and image.header.frame_id == "map" and image.height == image.width == 400
+        magnitude = np.frombuffer(bytes(image.data), dtype="<f4").reshape(400, 400)
+        assert np.isfinite(magnitude).all() and magnitude.max() > 0
+        # the brightest pixel is a lattice target (row 0 north, col 0 west)
+        row, col = np.unravel_index(np.argmax(magnitude), magnitude.shape)
+        east, north = (col - 199.5) * 0.45, (199.5 - row) * 0.45
+        assert np.min(np.hypot(scene.positions_m[:, 0] - east, scene.positions_m[:, 1] - north)) < 2.0
+
+        result = node.finalize()
+        assert spin_until(lambda: len(finals) == 1, 10.0)
+        assert result.c8["violations"] == 1 and result.c8["slots_in_violation"] == [2]
+        assert result.rejected_blocks == 1 and result.quality["subapertures_formed"] == 1
+        assert (tmp_path / "quality.json").exists() and (tmp_path / "final_image.png").exists()
+        assert node.finalize() is result
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
