@@ -18,8 +18,9 @@ _haps_req_stamp="$(_haps_hash < "$_haps_root/requirements.txt")"
 if [ "$(cat "$_haps_venv/.requirements.stamp" 2>/dev/null)" != "$_haps_req_stamp" ]; then
   echo "[bootstrap] installing pinned requirements (first run takes about a minute)" >&2
   "$_haps_venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-      -r "$_haps_root/requirements.txt" 2>&1 | grep -v "is ignored: it is neither" >&2
-  [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "[bootstrap] pip install failed" >&2; return 1 2>/dev/null || exit 1; }
+      -r "$_haps_root/requirements.txt" > "$_haps_venv/pip-install.log" 2>&1 \
+    || { grep -v "is ignored: it is neither" "$_haps_venv/pip-install.log" >&2
+         echo "[bootstrap] pip install failed (log: $_haps_venv/pip-install.log)" >&2; return 1 2>/dev/null || exit 1; }
   echo "$_haps_req_stamp" > "$_haps_venv/.requirements.stamp"
 fi
 

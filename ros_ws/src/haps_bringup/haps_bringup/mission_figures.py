@@ -65,18 +65,24 @@ def mission_figures(mcap_path: Path, schedule: Schedule, out_dir: Path, slot_sta
     ax.legend()
     paths.append(_save(fig, out_dir / "mission_battery.png"))
     if "capacity_bps" in series:
-        fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        fig, (top, middle, bottom) = plt.subplots(3, 1, figsize=(8, 7.5), sharex=True)
         t = series["link_t_s"] / 3600
         top.plot(t, series["capacity_bps"] / 1e6, label="capacity D_c")
-        top.plot(t, series["required_bps"] / 1e6, label="required D_min")
+        top.plot(t, series["required_bps"] / 1e6, "--", label="required D_min")
         top.set_ylabel("Mbit/s")
         top.set_title("Downlink (C8) as flown")
         top.legend()
-        top.grid(alpha=0.3)
+        sweeping = series["required_bps"] > 0
+        margin = np.full_like(t, np.nan)
+        margin[sweeping] = 100 * (series["capacity_bps"][sweeping] / series["required_bps"][sweeping] - 1)
+        middle.plot(t, margin, color="tab:green")
+        middle.axhline(0.0, color="k", lw=0.8)
+        middle.set_ylabel("C8 margin [%]")
         bottom.plot(t, series["buffer_bits"] / 8e6, color="tab:red")
         bottom.set_ylabel("on-board backlog [MB]")
         bottom.set_xlabel("sim time [h]")
-        bottom.grid(alpha=0.3)
+        for ax in (top, middle, bottom):
+            ax.grid(alpha=0.3)
         paths.append(_save(fig, out_dir / "mission_downlink.png"))
     return paths
 
