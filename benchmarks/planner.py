@@ -23,12 +23,17 @@ OUT = Path(__file__).resolve().parent / "results" / "planner.json"
 
 def main(repeats: int = 15) -> dict:
     params = load_params()
+    # One pass of each search (the paper's Algorithm 1 over every N; the exact reference), on the
+    # same parameters; then the default plan, which re-plans once to reserve the ring transitions.
     t = time.perf_counter()
-    result = plan(params, PlannerSettings(method="algorithm1"))
+    result = plan(params, PlannerSettings(method="algorithm1", reserve_transitions=False))
     algorithm1_s = time.perf_counter() - t
     t = time.perf_counter()
-    exact = plan(params, PlannerSettings(method="exact"))
+    exact = plan(params, PlannerSettings(method="exact", reserve_transitions=False))
     exact_s = time.perf_counter() - t
+    t = time.perf_counter()
+    default = plan(params, PlannerSettings())
+    default_plan_s = time.perf_counter() - t
     n = result.n_star
     terms = ModelTerms(params)
     start = feasible_start(params, n, PowerPolicy())
@@ -58,6 +63,9 @@ def main(repeats: int = 15) -> dict:
         "gap_rel": max(0.0, 1.0 - result.coverage_km2 / exact_cov),
         "exact_certified_gap_rel_at_n_star": None if exact_at_n is None else exact_at_n.gap_rel,
         "repeats": repeats,
+        "default_plan_s": default_plan_s,
+        "default_plan_passes": default.transition_iterations,
+        "default_plan_transition_reserve_wh": default.transition_reserve_wh,
     }
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(doc, indent=1))
