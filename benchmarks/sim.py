@@ -13,6 +13,7 @@ Run: ``. scripts/bootstrap.sh && ROS_DOMAIN_ID=13 python benchmarks/sim.py``
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -29,7 +30,7 @@ from haps_interfaces.echo_codec import block_to_msg  # noqa: E402
 from haps_interfaces.plan_codec import schedule_to_msg  # noqa: E402
 from haps_model import load_params  # noqa: E402
 from haps_model.params import load_document, ros_parameters  # noqa: E402
-from haps_model.schedule import build_schedule, evaluate  # noqa: E402
+from haps_model.schedule import evaluate  # noqa: E402
 from haps_sim.echo import synthesizer_from_parameters  # noqa: E402
 from haps_sim.platform_sim_node import PlatformSimNode  # noqa: E402
 from haps_sim.simulator import MissionSimulator, SimConfig  # noqa: E402
@@ -40,16 +41,20 @@ from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-ALTITUDES_M, SLOTS = [20000.0, 25000.0, 28000.0], 152  # feasible under the defaults, nearest to [24, 26, 28] km
-# The default 1.8 kWh battery covers the plan but not the two ring transitions, so the flown default mission
-# browns out in sweep 3; the timing runs use the MODEL_NOTES battery (3 kWh) so that every sweep is flown.
-BATTERY_WH = 3000.0
 ECHO_BLOCKS = 150
 RESULTS = Path(__file__).resolve().parent / "results" / "sim.json"
 
 
+@functools.cache
+def default_plan():
+    """The planner's default plan (Algorithm 1, ring transitions held in reserve), solved once."""
+    from haps_planner.algorithm1 import plan as solve
+
+    return solve(load_params()).schedule
+
+
 def plan(params):
-    schedule = build_schedule(params, ALTITUDES_M, SLOTS)
+    schedule = default_plan()
     assert evaluate(params, schedule).satisfied(), "benchmark plan must be feasible"
     return schedule
 
@@ -78,13 +83,11 @@ class Sink(Node):
 def graph(echo_sweeps: str, synthesizer_factory=None):
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "13")))
-    params = load_params().replace(energy={"battery_initial_wh": BATTERY_WH, "battery_capacity_wh": BATTERY_WH})
+    params = load_params()
     planner = Node("bench_planner", context=context)
     pub = planner.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE, topics.QOS[topics.PLAN_SCHEDULE])
     pub.publish(schedule_to_msg(plan(params), Time(sec=1)))
-    overrides = [Parameter("platform_sim.echo_sweeps", value=echo_sweeps),
-                 Parameter("model.energy.battery_initial_wh", value=BATTERY_WH),
-                 Parameter("model.energy.battery_capacity_wh", value=BATTERY_WH)]
+    overrides = [Parameter("platform_sim.echo_sweeps", value=echo_sweeps)]
     sim = PlatformSimNode(context=context, parameter_overrides=overrides, synthesizer_factory=synthesizer_factory)
     sink = Sink(context)
     executor = SingleThreadedExecutor(context=context)
@@ -165,7 +168,7 @@ def throughput(deliveries) -> dict:
 
 
 def default_outcome() -> dict:
-    """The default parameters (1.8 kWh) flown ROS-free: where the mission ends."""
+    """The default parameters and plan flown ROS-free: where the mission ends."""
     params = load_params()
     sim = MissionSimulator(params, plan(params))
     sim.run()
@@ -180,7 +183,9 @@ def main() -> None:
     with_echo = realtime_factor("1")
     rates = throughput(echo_blocks(ECHO_BLOCKS))
     result = {
-        "plan": {"altitudes_m": ALTITUDES_M, "slots_per_sweep": SLOTS, "battery_wh": BATTERY_WH, "step_s": 1.0},
+        "plan": {"altitudes_m": default_plan().sweep_altitudes_m.tolist(),
+                 "slots_per_sweep": default_plan().slots_per_sweep,
+                 "battery_wh": load_params().energy.battery_initial_wh, "step_s": 1.0},
         "realtime_factor": {"no_echo": no_echo["realtime_factor"], "echo_dds": with_echo["realtime_factor"]},
         "runs": {"no_echo": no_echo, "echo_dds": with_echo},
         "echo_MBps": rates["echo_MBps"], "baseline_MBps": rates["baseline_MBps"],
