@@ -100,6 +100,11 @@ class C8Monitor:
         self.slots_in_warning: set[int] = set()
         self.gaps = 0
         self.gap_events = 0
+        # Sequence numbers count the mission's blocks from 0, so a station started (or restarted) late knows
+        # what it missed before its first block: spans are inclusive (first, last) block_seq never received.
+        self.first_block_seq: int | None = None
+        self.missing_spans: list[tuple[int, int]] = []
+        self.first_telemetry_stamp_s: float | None = None
         self.out_of_order = 0
         self.blocks_received = 0
         self.bits_received = 0.0
@@ -119,21 +124,29 @@ class C8Monitor:
         self.bits_received += raw_bits
         slot = self._current_slot
         self._received_bits_by_slot[slot] = self._received_bits_by_slot.get(slot, 0.0) + raw_bits
-        if self._last_seq is not None:
-            if block_seq > self._last_seq + 1:
-                missing = block_seq - self._last_seq - 1
-                self.gaps += missing
-                self.gap_events += 1
-                self._pending_gap += missing
-            elif block_seq <= self._last_seq:
-                self.out_of_order += 1
-                self._pending_disorder += 1
+        if self._last_seq is None:
+            self.first_block_seq = block_seq
+            if block_seq > 0:
+                self._note_gap(0, block_seq - 1)
+        elif block_seq > self._last_seq + 1:
+            self._note_gap(self._last_seq + 1, block_seq - 1)
+        elif block_seq <= self._last_seq:
+            self.out_of_order += 1
+            self._pending_disorder += 1
         if self._last_seq is None or block_seq > self._last_seq:
             self._last_seq = block_seq
+
+    def _note_gap(self, first: int, last: int) -> None:
+        self.missing_spans.append((first, last))
+        self.gaps += last - first + 1
+        self.gap_events += 1
+        self._pending_gap += last - first + 1
 
     def on_link_state(self, values: Mapping[str, float], stamp_s: float) -> C8Status:
         """One /downlink/state sample -> the current status (also kept in ``self.status``)."""
         self.telemetry_samples += 1
+        if self.first_telemetry_stamp_s is None:
+            self.first_telemetry_stamp_s = float(stamp_s)
         slot = int(round(values["slot"]))
         self._current_slot = slot
         capacity = float(values["capacity_bps"])
@@ -212,6 +225,9 @@ class C8Monitor:
             "slots_in_warning": sorted(self.slots_in_warning),
             "missing_blocks": self.gaps,
             "gap_events": self.gap_events,
+            "first_block_seq": self.first_block_seq,
+            "missing_spans": [list(span) for span in self.missing_spans],
+            "first_telemetry_stamp_s": self.first_telemetry_stamp_s,
             "out_of_order_blocks": self.out_of_order,
             "dropped_blocks_on_board": self.dropped_blocks,
             "blocks_received": self.blocks_received,

@@ -89,6 +89,8 @@ class GroundStationNode(Node):
         if self._last_diag_s is None or stamp - self._last_diag_s >= period or status.level != self._last_level:
             self._publish_diagnostics(status, msg.header.stamp)
             self._last_diag_s, self._last_level = stamp, status.level
+        if self.result is None and self.station.sweep_over(self.blocks_received):
+            self.finalize()
 
     def _on_echo(self, msg: PointCloud2) -> None:
         self.blocks_received += 1  # accepted or rejected: the mission runner drains until all arrived
@@ -106,7 +108,7 @@ class GroundStationNode(Node):
                 f"({result.missing_pulses} missing); quality "
                 f"{'passes' if all(all(t.checks.values()) for t in result.targets) else 'fails'}"
             )
-        if self.station.sweep_complete and self.result is None:
+        if self.result is None and self.station.sweep_over(self.blocks_received):
             self.finalize()
 
     # ------------------------------------------------------------- outputs

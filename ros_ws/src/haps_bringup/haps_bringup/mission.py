@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from haps_model.params import ParameterError, load_document
+from haps_model.params import ParameterError, load_document, load_params, ros_parameters
 
 from .progress import ProgressLine
 from .report import write_summary
@@ -41,10 +41,33 @@ class MissionOptions:
     domain_id: int | None = None
     timeout_s: float = 1800.0
     extra: dict[str, Any] = field(default_factory=dict)
+    plan_extras: bool = True  # benchmarks, second solve with the moved base station, Figs. 4-9 (False: plan.json only)
 
 
 def default_run_dir(root: Path = Path("outputs")) -> Path:
     return root / dt.datetime.now().strftime("run_%Y%m%d_%H%M%S")
+
+
+class PublicationTally:
+    """Counts every message each node publishes, per topic (summary["messages"]["published_by_topic"]).
+
+    The recorder's counts are then compared with what was sent, topic by topic ("no message dropped between
+    nodes"). It wraps each publisher's ``publish`` right after the node is built, before the executor spins
+    (the nodes publish from callbacks; the planner only once its first solve, seconds later, is done).
+    """
+
+    def __init__(self) -> None:
+        self.counts: dict[str, int] = {}
+
+    def attach(self, node) -> None:
+        for publisher in node.publishers:
+            topic, send = publisher.topic_name, publisher.publish
+
+            def counted(msg, _topic=topic, _send=send):
+                _send(msg)
+                self.counts[_topic] = self.counts.get(_topic, 0) + 1
+
+            publisher.publish = counted
 
 
 def effective_parameters(options: MissionOptions, out_dir: Path) -> Path:
@@ -56,7 +79,33 @@ def effective_parameters(options: MissionOptions, out_dir: Path) -> Path:
         document = deep_merge(document, options.extra)
     path = out_dir / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
+    validate_parameters(path)
     return path
+
+
+def validate_parameters(path: Path) -> None:
+    """Reject unknown keys and bad values of every section before any node starts: rclpy silently ignores a
+    params-file entry no node declares, so a misspelt key would otherwise run the mission with the default."""
+    from ground_station.config import config_from_parameters, default_node_parameters
+    from haps_planner.settings import planner_settings_from_mapping
+    from haps_sim.parameters import default_parameters, split_parameters
+
+    from .faults import faults_from_document
+
+    document = load_document(path)
+    load_params(path)  # model: unknown keys, ranges, relations
+    split_parameters(default_parameters(path))  # platform_sim section
+    known = set(default_node_parameters())
+    given = default_node_parameters(path)
+    unknown = sorted(set(given) - known)
+    if unknown:
+        raise ParameterError(f"ground_station.{unknown[0]}: unknown parameter (value {given[unknown[0]]!r})")
+    config_from_parameters(given)
+    try:
+        planner_settings_from_mapping(ros_parameters(document, "planner"))
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from exc
+    faults_from_document(document)
 
 
 class Mission:
@@ -71,6 +120,9 @@ class Mission:
         self.out_dir = Path(options.out_dir or default_run_dir())
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.params_file = effective_parameters(options, self.out_dir)
+        from .faults import FaultDriver, faults_from_document  # fault scenarios (docs/faults.md)
+
+        self.faults = FaultDriver(faults_from_document(yaml.safe_load(self.params_file.read_text())))
         self.context = Context()
         init_kwargs = {} if options.domain_id is None else {"domain_id": options.domain_id}
         # Global arguments of the context: every node reads the one params file, as under ros2 run.
@@ -78,6 +130,7 @@ class Mission:
                    **init_kwargs)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes: dict[str, Any] = {}
+        self.tally = PublicationTally()
         try:
             self._create_nodes()
         except BaseException:
@@ -103,11 +156,16 @@ class Mission:
                 parameter_overrides=[Parameter("use_sim_time", value=True)])
         self.nodes["ground_station"] = GroundStationNode(
             **kwargs, parameter_overrides=[Parameter("ground_station.output_dir", value=str(self.out_dir))])
-        self.nodes["platform_sim"] = PlatformSimNode(**kwargs)
+        sim_overrides = self.faults.overrides("platform_sim")  # e.g. a smaller battery than the plan assumes
+        self.nodes["platform_sim"] = PlatformSimNode(**kwargs, parameter_overrides=sim_overrides)
         self.nodes["planner"] = PlannerNode(**kwargs)
+        for name, node in self.nodes.items():
+            if name != "recorder":
+                self.tally.attach(node)
         for name, node in self.nodes.items():
             if name != "platform_sim":  # joins once the plan exists: its as-fast-as-possible timer would
                 self.executor.add_node(node)  # otherwise starve the planner's solver thread of the GIL
+        self.faults.attach(self)
 
     @property
     def sim(self):
@@ -133,16 +191,18 @@ class Mission:
         self.wait_for_plan(progress, deadline)
         while not self.sim.finished:
             self.executor.spin_once(timeout_sec=0.05)
+            self.faults.on_turn(self)
             progress.update(self._progress_fields(planner))
             if time.monotonic() > deadline:
                 raise TimeoutError(f"mission did not finish within {self.options.timeout_s:.0f} s of wall time")
+        self.faults.before_finish(self)
         self._drain()
         progress.close(self._progress_fields(planner))
 
     def _drain(self, quiet_s: float = 0.5, limit_s: float = 30.0) -> None:
         """Let the last messages reach the ground station and the recorder."""
         station = self.nodes["ground_station"]
-        published = self.sim.published.get("echo", 0)
+        published = self.faults.echo_expected_at_station(self)  # = echo published when no fault restarts the GS
         start = time.monotonic()
         while time.monotonic() - start < limit_s:
             self.executor.spin_once(timeout_sec=0.02)
@@ -176,7 +236,9 @@ class Mission:
         if "recorder" in self.nodes:
             self.nodes["recorder"].close()
         return write_summary(self.out_dir, planner=planner, sim=self.sim, station=station, wall_s=wall_s,
-                             mcap_path=self.out_dir / "mission.mcap" if "recorder" in self.nodes else None)
+                             mcap_path=self.out_dir / "mission.mcap" if "recorder" in self.nodes else None,
+                             published_by_topic=dict(self.tally.counts), faults=self.faults.report(self, station),
+                             plan_extras=self.options.plan_extras)
 
     def close(self) -> None:
         import rclpy

@@ -28,8 +28,10 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -150,6 +152,13 @@ class Recorder(Node):
         for name, default, descriptor in specs:
             if descriptor is None:
                 self.declare_parameter(name, default)
+            elif not default:  # rclpy types an empty list as BYTE_ARRAY and would refuse a -p list of names
+                self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
+                try:
+                    values[name] = list(self.get_parameter(name).value)
+                except ParameterUninitializedException:  # not overridden: the empty default
+                    values[name] = []
+                continue
             else:
                 self.declare_parameter(name, default, descriptor)
             values[name] = self.get_parameter(name).value

@@ -9,6 +9,12 @@ so that ``use_sim_time`` subscribers see the recorded time line.
 
 Publishing runs on a background thread (precise sleeps, independent of any executor); the
 :class:`Replayer` node itself has no callbacks, so it can sit in any executor or none.
+
+With ``lockstep=True`` there is no thread: a steady timer of the node publishes the next message, one
+per executor turn, in log-time order and as fast as the executor turns (``rate`` is ignored). Put the
+node in the subscribers' executor: rclpy's executor runs a ready timer once and takes one message per
+ready subscription per turn, so an in-process subscriber never falls behind, however long its callback
+takes (a free-running thread would overflow its keep_last queue while it forms an image).
 """
 
 from __future__ import annotations
@@ -18,10 +24,11 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -91,6 +98,7 @@ class Replayer(Node):
         clock_rate_hz: float = 20.0,
         start_paused: bool = False,
         startup_delay_s: float = 0.5,
+        lockstep: bool = False,
         node_name: str = "replayer",
         **node_kwargs: Any,
     ) -> None:
@@ -122,6 +130,9 @@ class Replayer(Node):
         self._thread: threading.Thread | None = None
         self.published: list[tuple[str, int]] = []
         self.error: BaseException | None = None
+        self._lockstep = lockstep
+        self._pending_messages: Iterator[BagMessage] | None = None
+        self._lockstep_timer = None
 
     # ----------------------------------------------------------------------- control
 
@@ -135,7 +146,14 @@ class Replayer(Node):
         }
 
     def start(self) -> None:
-        """Start playing on a background thread (no-op if already started)."""
+        """Start playing on a background thread, or on the lockstep timer (no-op if already started)."""
+        if self._lockstep:
+            if self._lockstep_timer is None:
+                self._pending_messages = iter(self._reader.messages(list(self.channels)))
+                self._lockstep_begin_s = time.monotonic() + self._startup_delay  # subscribers match first
+                steady = Clock(clock_type=ClockType.STEADY_TIME)
+                self._lockstep_timer = self.create_timer(0.0, self._publish_next, clock=steady)
+            return
         if self._thread is None:
             self._thread = threading.Thread(target=self._run_safely, name="replay", daemon=True)
             self._thread.start()
@@ -152,6 +170,8 @@ class Replayer(Node):
         """Abort playback and join the thread."""
         self._stop.set()
         self._running.set()
+        if self._lockstep:
+            self._done.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
 
@@ -170,6 +190,23 @@ class Replayer(Node):
         super().destroy_node()
 
     # ----------------------------------------------------------------------- playback
+
+    def _publish_next(self) -> None:
+        """Lockstep: publish one message per call (paused: none); done after the last."""
+        if self._done.is_set() or not self._running.is_set() or time.monotonic() < self._lockstep_begin_s:
+            return
+        try:
+            msg = next(self._pending_messages, None) if not self._stop.is_set() else None
+            if msg is None:
+                self._lockstep_timer.cancel()
+                self._done.set()
+                return
+            self._publish(msg)
+        except Exception as err:  # noqa: BLE001 - reported through self.error, as on the thread
+            self.error = err
+            self.get_logger().error(f"replay failed: {err!r}")
+            self._lockstep_timer.cancel()
+            self._done.set()
 
     def _run_safely(self) -> None:
         try:

@@ -77,12 +77,20 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
             "targets": targets}
 
 
-def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_path: Path | None) -> dict[str, Any]:
-    """plan.json + figures, mission figures, summary.json; returns the summary."""
+def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_path: Path | None,
+                  published_by_topic: dict[str, int] | None = None,
+                  faults: dict[str, Any] | None = None, plan_extras: bool = True) -> dict[str, Any]:
+    """plan.json + figures, mission figures, summary.json; returns the summary. ``published_by_topic``:
+    messages every node sent, per topic (the mission runner's tally), stored next to the recorded counts."""
     from haps_planner.cli import write_plan_outputs
 
     result = planner.last_result
-    write_plan_outputs(out_dir, planner.last_params, planner.last_settings, result)
+    if plan_extras:
+        write_plan_outputs(out_dir, planner.last_params, planner.last_settings, result)
+    else:  # quick runs (fault tests): plan.json without the benchmarks, the second solve and the figures
+        from haps_planner.cli import plan_to_json
+
+        (out_dir / "plan.json").write_text(json.dumps(_jsonable(plan_to_json(result, {})), indent=1))
     sim_summary = sim.summary()
     c8 = station.c8 if station is not None else {}
     summary = {
@@ -105,9 +113,15 @@ def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_p
         },
         "image": image_summary(station.quality if station is not None else {}),
         "outputs": dict(station.outputs) if station is not None else {},
-        "messages": {"published": sim_summary.get("published", {})},
+        # /downlink/echo messages the ground station refused (malformed, oversized), with the reasons
+        "echo_rejected": {"count": station.rejected_blocks if station is not None else 0,
+                          "reasons": list(station.rejections[:20]) if station is not None else []},
+        "messages": {"published": sim_summary.get("published", {}),
+                     "published_by_topic": dict(sorted((published_by_topic or {}).items()))},
         "wall_s": wall_s,
     }
+    if faults is not None:
+        summary["faults"] = faults  # haps_bringup.faults: what was injected and what the graph saw
     if mcap_path is not None and mcap_path.exists():
         from .mission_figures import mission_figures, recorded_counts
 

@@ -101,6 +101,7 @@ platform_sim:
       battery_nominal_voltage_v: 0.0    # fixed pack voltage (V) for current and Ah in /battery; 0 = not modelled (NaN)
       max_echo_per_step: 1              # echo messages published per step at most; the rest wait (sim time holds) for later turns
       min_echo_subscribers: 0           # hold the sim until /downlink/echo has this many subscribers (separate processes)
+      max_echo_rate_hz: 0.0             # echo messages per wall second at most (separate processes: subscribers' keep_last 200 must not overflow); 0 = no bound
 planner:
   ros__parameters:
     planner:
@@ -132,3 +133,23 @@ ground_station:
       output_dir: ""                    # write final_image.png, subaperture.png, quality.json here ("" = do not write)
       csar_sweep: 1                     # sweep (1-based) imaged as the CSAR circle; its end triggers the final image
       diagnostics_period_s: 1.0         # sim-time period (s) of /diagnostics publication
+mission:
+  ros__parameters:
+    # Fault scenarios of haps-mission (haps_bringup.faults, docs/faults.md); every default injects nothing.
+    # Times are sim seconds; a fault acts at the first simulator step boundary at or after its time.
+    faults:
+      downlink_outage:
+        start_slot: 0                   # first plan slot (1-based, over all sweeps) with link capacity 0
+        num_slots: 0                    # slots without link (P_Com still drawn); 0 = no outage
+      base_station_move:
+        time_s: 0.0                     # sim time (s) the base station moves (planner re-plans); 0 = never
+        position_m: [20000.0, 20000.0, 0.0]  # new (x_s, y_s, z_s) of the base station (m)
+      sim_battery_wh: 0.0               # simulator battery (initial = capacity, Wh) unlike the planner's E_Ini; 0 = same
+      ground_station_restart:
+        stop_time_s: 0.0                # sim time (s) the ground station node is destroyed; 0 = never
+        restart_time_s: 0.0             # sim time (s) a new ground station node starts (> stop_time_s)
+      recorder_kill_time_s: 0.0         # sim time (s) the MCAP writer is abandoned unclosed (as SIGKILL); 0 = never
+      bad_echo:
+        time_s: 0.0                     # sim time (s) bad blocks are published on /downlink/echo; 0 = never
+        malformed: 0                    # blocks with a wrong field layout
+        oversized: 0                    # blocks one byte above ground_station.max_echo_bytes

@@ -30,6 +30,7 @@ class NodeConfig:
     battery_nominal_voltage_v: float = 0.0
     max_echo_per_step: int = 1
     min_echo_subscribers: int = 0
+    max_echo_rate_hz: float = 0.0
 
     def validate(self, step_s: float) -> None:
         if not (self.real_time_factor >= 0 and math.isfinite(self.real_time_factor)):
@@ -39,6 +40,10 @@ class NodeConfig:
         if not (self.telemetry_period_s > 0 and abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) and round(ratio)):
             raise ParameterError(f"platform_sim.telemetry_period_s: {self.telemetry_period_s!r} s is not a positive "
                                  f"whole number of steps of {step_s!r} s")
+        if isinstance(self.max_echo_rate_hz, bool) or not isinstance(self.max_echo_rate_hz, (int, float)) \
+                or not (self.max_echo_rate_hz >= 0 and math.isfinite(self.max_echo_rate_hz)):
+            raise ParameterError("platform_sim.max_echo_rate_hz: must be >= 0 (0 = no bound), "
+                                 f"got {self.max_echo_rate_hz!r}")
         if not (self.battery_nominal_voltage_v >= 0 and math.isfinite(self.battery_nominal_voltage_v)):
             raise ParameterError(f"platform_sim.battery_nominal_voltage_v: must be >= 0 (0 = not modelled), "
                                  f"got {self.battery_nominal_voltage_v!r}")

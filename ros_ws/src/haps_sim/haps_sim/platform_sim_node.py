@@ -11,6 +11,7 @@ which takes one message per topic per turn, never falls behind (see docs/simulat
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -23,7 +24,7 @@ from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ParameterError, from_flat
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -39,6 +40,7 @@ from .simulator import Delivery, MissionSimulator, StepReport
 POWER_STATUS = "platform_sim: power"
 PLAN_STATUS = "platform_sim: plan"
 TRANSITION_STATUS = "platform_sim: transition"
+BASE_STATION_PARAM = "model.link.base_station_m"
 
 
 def time_msg(t_s: float) -> Time:
@@ -70,6 +72,10 @@ class PlatformSimNode(Node):
         self._last_battery_j = self.params.energy.battery_initial_j
         self.published = {"clock": 0, "odom": 0, "battery": 0, "link": 0, "echo": 0}
         self._done = False
+        self._last_echo_wall_s = -math.inf  # steady clock of the last echo publication
+        self.paused = False  # the mission runner holds sim time (e.g. while the planner re-plans)
+        self.plans_received = 0
+        self._link_outage: tuple[int, int] | None = None
         qos = topics.QOS
         self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos[topics.CLOCK])
         self._pub_odom = self.create_publisher(Odometry, topics.ODOM, qos[topics.ODOM])
@@ -81,7 +87,14 @@ class PlatformSimNode(Node):
         if self.node_config.autostep:
             rtf = self.node_config.real_time_factor
             period = self.sim_config.step_s / rtf if rtf > 0 else 0.0
-            self.create_timer(period, self.step, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            # The stepping timer runs only while there is work: an as-fast-as-possible timer with nothing to
+            # do (no plan yet, paused for a re-plan, done) would busy-spin the executor and starve other
+            # threads of the GIL (the planner solves in one). A 20 Hz idle timer re-arms it.
+            self._step_timer = self.create_timer(period, self._autostep, clock=steady)
+            self._idle_timer = self.create_timer(0.05, self._wake, clock=steady)
+        self.add_on_set_parameters_callback(self._check_base_station)
+        self.add_post_set_parameters_callback(self._move_base_station)
         self.get_logger().info(f"waiting for the plan on {topics.PLAN_SCHEDULE} (step {self.sim_config.step_s} s, "
                                f"echo sweeps {self.sim_config.echo_sweeps!r})")
 
@@ -102,9 +115,36 @@ class PlatformSimNode(Node):
         """True once the mission is over (end of plan or brown-out) and every echo is published."""
         return self._done and not self._pending
 
+    def set_link_outage(self, first_slot: int, num_slots: int) -> None:
+        """Fault injection: link capacity 0 on those plan slots (1-based); applied once the plan is in."""
+        self._link_outage = (first_slot, num_slots)
+        if self.sim is not None:
+            self.sim.set_link_outage(first_slot, num_slots)
+
+    def _check_base_station(self, parameters) -> SetParametersResult:
+        for p in parameters:
+            if p.name == BASE_STATION_PARAM:
+                try:
+                    self.params.replace(link={"base_station_m": tuple(p.value)})
+                except (ParameterError, TypeError, ValueError) as err:
+                    return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _move_base_station(self, parameters) -> None:
+        """model.link.base_station_m changed: the link distance uses the new position from the next step."""
+        for p in parameters:
+            if p.name == BASE_STATION_PARAM:
+                position = tuple(float(v) for v in p.value)
+                self.params = self.params.replace(link={"base_station_m": position})
+                if self.sim is not None:
+                    self.sim.move_base_station(position)
+                self.get_logger().info(f"base station moved to {position} m at t = "
+                                       f"{self.sim.time_s if self.sim else 0.0:.1f} s")
+
     def _on_plan(self, msg: JointTrajectory) -> None:
+        self.plans_received += 1
         if self.sim is not None and self.sim.step_index > 0:
-            self.get_logger().warning("new plan ignored: the mission is already being flown")
+            self._adopt_plan(msg)
             return
         try:
             p = self.params
@@ -113,6 +153,8 @@ class PlatformSimNode(Node):
             if self.sim_config.echo_sweeps.strip().lower() not in ("none", ""):
                 synthesizer = self._synthesizer_factory(p.radar, self._scene, self.sim_config.seed)
             self.sim = MissionSimulator(p, schedule, self.sim_config, synthesizer)
+            if self._link_outage is not None:
+                self.sim.set_link_outage(*self._link_outage)
         except (ValueError, ParameterError, ImportError) as err:
             text = f"plan rejected: {err}"
             self.get_logger().error(text)
@@ -128,7 +170,46 @@ class PlatformSimNode(Node):
                 self.get_logger().warning(text)
                 self._diagnose(DiagnosticStatus.WARN, TRANSITION_STATUS, text, 0.0)
 
+    def _adopt_plan(self, msg: JointTrajectory) -> None:
+        """A plan during the flight: its P_Com from the next slot on (MissionSimulator.adopt_plan)."""
+        p = self.params
+        try:
+            schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
+            record = self.sim.adopt_plan(schedule)
+        except ValueError as err:
+            text = f"new plan not adopted at t = {self.sim.time_s:.1f} s: {err}"
+            self.get_logger().warning(text)
+            self._diagnose(DiagnosticStatus.WARN, PLAN_STATUS, text, self.sim.time_s)
+            return
+        text = (f"new plan adopted at t = {record['time_s']:.1f} s: P_Com from slot {record['first_slot']} on "
+                f"(largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad kept")
+        level = DiagnosticStatus.OK
+        if record["geometry_difference_max_m"] > 1.0:
+            level = DiagnosticStatus.WARN
+            text += (f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
+                     "from the flown one, so its P_Com may not meet C8 here")
+        self.get_logger().info(text) if level == DiagnosticStatus.OK else self.get_logger().warning(text)
+        self._diagnose(level, PLAN_STATUS, text, self.sim.time_s)
+
     # ------------------------------------------------------------------ stepping
+
+    def has_work(self) -> bool:
+        """True when ``step()`` would publish or fly (not waiting for a plan, subscribers or a re-plan)."""
+        if self._pending:
+            return True
+        if self._done or self.paused or self.sim is None:
+            return False
+        return self._pub_echo.get_subscription_count() >= self.node_config.min_echo_subscribers
+
+    def _autostep(self) -> None:
+        if self.has_work():
+            self.step()
+        else:
+            self._step_timer.cancel()
+
+    def _wake(self) -> None:
+        if self._step_timer.is_canceled() and self.has_work():
+            self._step_timer.reset()
 
     def step(self) -> bool:
         """Advance one step (or publish held-back echoes); False once the mission is over."""
@@ -137,6 +218,8 @@ class PlatformSimNode(Node):
             return True
         if self._done:
             return False
+        if self.paused:
+            return True
         if self.sim is None or self._pub_echo.get_subscription_count() < self.node_config.min_echo_subscribers:
             return True
         report = self.sim.step()
@@ -168,7 +251,13 @@ class PlatformSimNode(Node):
     def _publish_pending(self) -> None:
         from haps_interfaces.echo_codec import block_to_msg
 
+        rate = self.node_config.max_echo_rate_hz
         for _ in range(min(self.node_config.max_echo_per_step, len(self._pending))):
+            # Across processes nothing paces the sim to its subscribers: a wall-clock bound on the echo rate
+            # keeps the keep_last queues from overflowing (the block waits, sim time holds: step()).
+            if rate > 0 and time.monotonic() - self._last_echo_wall_s < 1.0 / rate:
+                return
+            self._last_echo_wall_s = time.monotonic()
             delivery = self._pending.popleft()
             self._pub_echo.publish(block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse,
                                                 time_msg(delivery.t_s)))
@@ -263,7 +352,9 @@ def main(args: list[str] | None = None) -> None:
             executor.spin_once(timeout_sec=0.1)
             if not node.node_config.autostep:
                 node.step()
-        node._pub_echo.wait_for_all_acked(Duration(seconds=5.0))
+        for publisher in (node._pub_echo, node._pub_clock, node._pub_odom, node._pub_battery, node._pub_link,
+                          node._pub_diag):  # the last step's telemetry and final status must not die with us
+            publisher.wait_for_all_acked(Duration(seconds=5.0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

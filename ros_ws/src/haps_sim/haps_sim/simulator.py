@@ -6,6 +6,7 @@ publishes); ``summary()`` gives the flown energies and link figures for the miss
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -122,6 +123,9 @@ class MissionSimulator:
         self._specs: dict[int, BlockSpec] = {}
         self._ready: dict[int, Any] = {}
         self._next_seq = 0
+        self.link_outage_slots: tuple[int, int] | None = None  # (first, last) 1-based plan slots, capacity 0
+        self.plan_adoptions: list[dict[str, Any]] = []
+        self.base_station_moves: list[dict[str, Any]] = []
         self.history: dict[str, list[float]] | None = (
             {k: [] for k in ("t0_s", "t1_s", "p_mot_w", "p_climb_w", "p_rad_w", "p_com_w", "p_har_w",
                              "battery_j", "curtailed_j", "capacity_bps", "required_bps", "slot")}
@@ -161,6 +165,8 @@ class MissionSimulator:
             self.battery_min_j = min(self.battery_min_j, self.battery_j)
         t_stop = t0 + flown
         capacity, distance = self.flight.link_capacity_bps(mid, powers.p_com_w)  # P_Com = 0 in the lead-in
+        if self._in_outage(phase.kind, powers.slot):
+            capacity = 0.0  # link lost (fault injection): P_Com is still drawn, nothing is carried
         required = float(self.raw_rate_bps[phase.index]) if phase.kind == SWEEP else 0.0
         if phase.kind == SWEEP:
             self.min_margin_bps = min(self.min_margin_bps, capacity - required)
@@ -193,6 +199,57 @@ class MissionSimulator:
         while (report := self.step()) is not None:
             reports.append(report)
         return reports
+
+    # ------------------------------------------------------------------ faults and re-planning
+
+    def set_link_outage(self, first_slot: int, num_slots: int) -> None:
+        """Force the link capacity to 0 on plan slots first_slot .. first_slot + num_slots - 1 (1-based)."""
+        total = self.schedule.num_slots
+        if isinstance(first_slot, bool) or not isinstance(first_slot, int) or not 1 <= first_slot <= total:
+            raise ValueError(f"link outage start_slot: must be an integer in [1, {total}], got {first_slot!r}")
+        room = total - first_slot + 1
+        if isinstance(num_slots, bool) or not isinstance(num_slots, int) or not 1 <= num_slots <= room:
+            raise ValueError(f"link outage num_slots: must be an integer in [1, {room}] "
+                             f"(plan has {total} slots), got {num_slots!r}")
+        self.link_outage_slots = (first_slot, first_slot + num_slots - 1)
+
+    def _in_outage(self, kind: str, slot: int) -> bool:
+        outage = self.link_outage_slots
+        return kind == SWEEP and outage is not None and outage[0] <= slot + 1 <= outage[1]
+
+    def move_base_station(self, position_m: tuple[float, float, float]) -> None:
+        """The base station is at ``position_m`` from now on: link distances (and D_c) use it."""
+        self.params = self.params.replace(link={"base_station_m": tuple(float(v) for v in position_m)})
+        self.flight.params = self.params
+        self.base_station_moves.append({"time_s": self.time_s, "position_m": list(self.params.link.base_station_m)})
+
+    def adopt_plan(self, schedule: Schedule) -> dict[str, Any]:
+        """Take a new plan's P_Com from the first slot that starts at or after the current sim time.
+
+        The geometry (rings, altitudes, speeds, transitions) and P_Rad stay those of the plan being flown:
+        the sweeps already flown cannot change and the flight was built from them. The slot in progress
+        finishes with the old P_Com. The plans must have the same M, N and Delta (ValueError otherwise).
+        Returns the adoption record (also kept in ``plan_adoptions``).
+        """
+        old = self.schedule
+        shape_old = (old.num_sweeps, old.slots_per_sweep, old.slot_duration_s)
+        shape_new = (schedule.num_sweeps, schedule.slots_per_sweep, schedule.slot_duration_s)
+        if shape_new != shape_old:
+            raise ValueError(f"new plan has (M, N, Delta) = {shape_new}, the flown plan {shape_old}: "
+                             "its powers cannot be mapped onto the flown slots")
+        first = int(np.searchsorted(self.flight.slot_start_s, self.time_s - 1e-9 * max(self.time_s, 1.0)))
+        if first >= old.num_slots:
+            raise ValueError(f"new plan arrived at t = {self.time_s:.1f} s, after the last slot started")
+        p_com = old.p_com_w.copy()
+        p_com[first:] = schedule.p_com_w[first:]
+        geometry_m = float(np.max(np.abs(np.stack([schedule.x_m - old.x_m, schedule.y_m - old.y_m,
+                                                    schedule.z_m - old.z_m])[:, first:])))
+        self.schedule = self.flight.schedule = dataclasses.replace(old, p_com_w=p_com)
+        record = {"time_s": self.time_s, "first_slot": first + 1,
+                  "p_com_change_max_w": float(np.max(np.abs(p_com[first:] - old.p_com_w[first:]))),
+                  "geometry_difference_max_m": geometry_m}
+        self.plan_adoptions.append(record)
+        return record
 
     # ------------------------------------------------------------------ internals
 
@@ -295,4 +352,7 @@ class MissionSimulator:
                      "max_backlog_bits": self.queue.max_backlog_bits, "max_latency_s": self.max_latency_s,
                      "buffer_capacity_bits": self.queue.buffer_capacity_bits},
             "echo_sweeps": [m + 1 for m in self.echo_sweeps],
+            "link_outage_slots": list(self.link_outage_slots) if self.link_outage_slots else None,
+            "plan_adoptions": list(self.plan_adoptions),
+            "base_station_moves": list(self.base_station_moves),
         }

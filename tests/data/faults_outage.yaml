@@ -1,0 +1,8 @@
+# Downlink outage of 4 slots (320 s with faults_small.yaml's 80 s slots) in the CSAR sweep: the on-board
+# buffer (8e9 bits, about 260 s of D_min) overflows, so the last blocks of the outage are dropped.
+mission:
+  ros__parameters:
+    faults:
+      downlink_outage:
+        start_slot: 5
+        num_slots: 4

@@ -1,0 +1,48 @@
+"""The reduced mission, flown once per test session and shared by the integration test modules.
+
+test_mission_integration.py and test_replay_mission.py both need the same in-process run (about 30 s on
+two shared cores); each asks for it through a module fixture, and the first caller pays for it.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from conftest import domain_id
+
+REDUCED_PARAMS = Path(__file__).resolve().parent / "data" / "reduced_mission.yaml"
+
+_RUNS: dict[str, MissionRun] = {}
+
+
+@dataclass(frozen=True)
+class MissionRun:
+    """What a finished run left behind: its folder and summary.json."""
+
+    out_dir: Path
+    summary: dict[str, Any]
+
+    @property
+    def mcap(self) -> Path:
+        return self.out_dir / "mission.mcap"
+
+    @property
+    def params_file(self) -> Path:
+        return self.out_dir / "params.yaml"
+
+
+def reduced_mission(tmp_root: Path) -> MissionRun:
+    """Run the reduced mission in-process once (under ``tmp_root``), then return the cached run."""
+    if "reduced" not in _RUNS:
+        from haps_bringup.mission import MissionOptions, run_mission
+
+        out_dir = tmp_root / "reduced_mission"
+        summary = run_mission(MissionOptions(params_path=REDUCED_PARAMS, out_dir=out_dir, progress=False,
+                                             domain_id=domain_id(), timeout_s=300.0))
+        on_disk = json.loads((out_dir / "summary.json").read_text())
+        assert on_disk["run_dir"] == summary["run_dir"]
+        _RUNS["reduced"] = MissionRun(out_dir, on_disk)
+    return _RUNS["reduced"]

@@ -1,0 +1,152 @@
+"""docker/ stays in step with the README and the packages: the image runs the README's main command,
+compose runs one service per node entry point with valid parameters, on loopback-only DDS, on an
+internal network. Contract with the README: the two commands in the fenced block right after a line
+``<!-- commands -->``."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCKERFILE = ROOT / "docker" / "Dockerfile"
+COMPOSE = ROOT / "docker" / "compose.yaml"
+MARKER = "<!-- commands -->"
+CONTRACT_COMMANDS = ["scripts/mission.sh", "scripts/test.sh"]  # what the README's block will hold
+NODE_ENTRIES = {"planner": ("haps_planner", "planner"), "platform_sim": ("haps_sim", "platform_sim"),
+                "ground_station": ("ground_station", "ground_station"), "recorder": ("haps_bringup", "recorder")}
+
+
+def commands_after_marker(text: str) -> list[str] | None:
+    """Non-empty lines of the first fenced block after the marker line; None without the marker."""
+    lines = text.splitlines()
+    try:
+        start = next(i for i, line in enumerate(lines) if line.strip() == MARKER)
+    except StopIteration:
+        return None
+    fence = next(i for i in range(start + 1, len(lines)) if lines[i].strip().startswith("```"))
+    assert all(not lines[i].strip() for i in range(start + 1, fence)), "the block must follow the marker"
+    end = next(i for i in range(fence + 1, len(lines)) if lines[i].strip().startswith("```"))
+    return [line.strip() for line in lines[fence + 1:end] if line.strip()]
+
+
+def readme_commands() -> list[str]:
+    found = commands_after_marker(README.read_text()) if README.exists() else None
+    return found if found is not None else CONTRACT_COMMANDS
+
+
+def console_scripts(package: str) -> set[str]:
+    text = (ROOT / "ros_ws" / "src" / package / "setup.py").read_text()
+    return set(re.findall(r"['\"]\s*([\w.-]+)\s*=\s*[\w.]+:\w+\s*['\"]", text))
+
+
+def compose_services() -> dict[str, dict]:
+    return yaml.safe_load(COMPOSE.read_text())["services"]  # SafeLoader resolves the << merge keys
+
+
+def entry_of(command: list[str]) -> tuple[str, str, list[str]] | None:
+    """(package, executable, ROS arguments) of the node a service command runs."""
+    words = shlex.split(command[-1]) if command[:2] == ["bash", "-c"] else list(command)
+    for i, word in enumerate(words):
+        match = re.search(r"install/lib/([\w]+)/([\w.-]+)$", word)
+        if match:
+            return match.group(1), match.group(2), words[i + 1:]
+        if word == "ros2" and words[i + 1:i + 2] == ["run"]:
+            return words[i + 2], words[i + 3], words[i + 4:]
+    return None
+
+
+def overrides(ros_args: list[str]) -> dict[str, str]:
+    return dict(ros_args[i + 1].split(":=", 1) for i, word in enumerate(ros_args) if word == "-p")
+
+
+def test_marker_parser_reads_the_block_right_after_the_marker():
+    text = f"# t\n\n{MARKER}\n```bash\nscripts/mission.sh\nscripts/test.sh\n```\n\n```\nother\n```\n"
+    assert commands_after_marker(text) == CONTRACT_COMMANDS
+    assert commands_after_marker("no marker here") is None
+
+
+def test_readme_block_holds_the_main_and_the_test_command():
+    if not README.exists() or commands_after_marker(README.read_text()) is None:
+        pytest.skip("README.md has no '<!-- commands -->' block yet (the lead writes it)")
+    assert readme_commands() == CONTRACT_COMMANDS
+
+
+def test_dockerfile_runs_the_main_command_and_names_the_test_command():
+    main, test = readme_commands()
+    text = DOCKERFILE.read_text()
+    cmd = [line for line in text.splitlines() if line.startswith("CMD ")]
+    assert len(cmd) == 1
+    assert " ".join(yaml.safe_load(cmd[0].removeprefix("CMD "))) == main
+    comments = [line for line in text.splitlines() if line.lstrip().startswith("#")]
+    assert any(test in line for line in comments)
+    for script in (main, test):
+        assert (ROOT / script).is_file()
+
+
+def test_compose_has_one_service_per_node_entry_point():
+    services = compose_services()
+    entries = {name: entry_of(list(s.get("command", []))) for name, s in services.items()}
+    nodes = {name: e for name, e in entries.items() if e is not None}
+    assert set(nodes) == set(NODE_ENTRIES)
+    for name, (package, executable, _args) in nodes.items():
+        assert (package, executable) == NODE_ENTRIES[name]
+        assert executable in console_scripts(package), (name, package, executable)
+
+
+def test_compose_parameters_exist_and_pace_the_simulator_for_separate_containers():
+    """Every -p names a parameter the node declares (a misspelt one is silently ignored by rclpy);
+    the sim waits for the station and the recorder and bounds its echo rate (haps_bringup/multiprocess.py)."""
+    from haps_model.params import load_document, ros_parameters
+
+    document = load_document()
+    recorder_names = {"output_path", "topics", "exclude_topics", "discovery_period_s", "chunk_size_bytes",
+                      "max_chunk_interval_s"}
+    for name, service in compose_services().items():
+        entry = entry_of(list(service.get("command", [])))
+        if entry is None:
+            continue
+        args = overrides(entry[2])
+        assert "--params-file" in entry[2], name
+        for key in args:
+            if name == "recorder":
+                assert key in recorder_names, key
+            else:
+                section, _, leaf = key.partition(".")
+                assert section == name and leaf in ros_parameters(document, name).get(name, {}), (name, key)
+        if name == "platform_sim":
+            assert int(args["platform_sim.min_echo_subscribers"]) == 2
+            assert float(args["platform_sim.max_echo_rate_hz"]) > 0
+            assert float(args["platform_sim.real_time_factor"]) > 0
+        if name == "ground_station":
+            assert args.get("ground_station.output_dir")
+
+
+def test_recorder_declares_the_names_compose_uses(ros_context, tmp_path):
+    from haps_bringup.recorder_node import Recorder
+
+    node = Recorder(output_path=str(tmp_path / "r.mcap"), context=ros_context)
+    try:
+        declared = set(node._parameters)
+    finally:
+        node.destroy_node()
+    args = overrides(entry_of(list(compose_services()["recorder"]["command"]))[2])
+    assert set(args) <= declared
+
+
+def test_every_service_keeps_dds_on_loopback_in_an_internal_network():
+    document = yaml.safe_load(COMPOSE.read_text())
+    for name, service in document["services"].items():
+        environment = service.get("environment", {})
+        if isinstance(environment, list):
+            environment = dict(item.split("=", 1) for item in environment)
+        assert environment.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST", name
+        networks = service.get("networks", [])
+        assert service.get("network_mode", "").startswith("service:") or networks, name
+        for network in networks:
+            assert document["networks"][network].get("internal") is True, (name, network)

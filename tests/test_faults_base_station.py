@@ -1,0 +1,71 @@
+"""Fault: the base station moves mid-mission; the planner re-plans and the simulator adopts the new P_Com
+from the next slot on (tests/data/faults_base_station.yaml)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from faults_helpers import assert_nothing_lost, decoded, link_states, run_scenario, scenario_extra
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return run_scenario("base_station", tmp_path_factory.mktemp("faults"))
+
+
+def _plans(run):
+    from trajectory_msgs.msg import JointTrajectory
+
+    return [np.array([p.positions for p in msg.points]) for _, msg in decoded(run.mcap, "/plan/schedule",
+                                                                                JointTrajectory)]
+
+
+def test_planner_replans_and_sim_adopts_from_the_next_slot(run):
+    from haps_model import load_params
+    from haps_model.schedule import Schedule
+    from haps_model.transitions import slot_start_times_s
+
+    spec = scenario_extra("base_station")["mission"]["ros__parameters"]["faults"]["base_station_move"]
+    old, new = _plans(run)  # two plans on /plan/schedule: the start-up one and the re-plan
+    params = load_params(run.out_dir / "params.yaml")
+    n = old.shape[0] // params.mission.num_sweeps
+    flown = Schedule.from_columns(old, n, params.mission.num_sweeps, params.mission.slot_duration_s, 0.0)
+    starts = slot_start_times_s(params, flown)
+    first = int(np.argmax(starts >= spec["time_s"]))  # first slot starting at or after the move (0-based)
+    adoption = run.summary["faults"]["base_station_move"]["adoption"]
+    assert run.summary["faults"]["base_station_move"]["replanned"] is True
+    assert adoption["time_s"] == spec["time_s"]  # sim time held while the planner solved
+    assert adoption["first_slot"] == first + 1
+    p_com = Schedule.COLUMNS.index("p_com_w")
+    assert np.max(np.abs(new[first:, p_com] - old[first:, p_com])) > 0.01  # the new plan really differs
+    for state in link_states(run.mcap):
+        slot = int(state["slot"])
+        if slot < 1:
+            continue
+        expected = new[slot - 1, p_com] if slot - 1 >= first else old[slot - 1, p_com]
+        assert state["p_com_w"] == pytest.approx(expected, rel=1e-12), slot
+
+
+def test_distances_use_the_new_position_after_the_move(run):
+    from nav_msgs.msg import Odometry
+
+    spec = scenario_extra("base_station")["mission"]["ros__parameters"]["faults"]["base_station_move"]
+    positions = {}
+    for _, msg in decoded(run.mcap, "/odom", Odometry):
+        p = msg.pose.pose.position
+        positions[round(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, 6)] = np.array([p.x, p.y, p.z])
+    checked = 0
+    for state in link_states(run.mcap):
+        t = round(state["stamp_s"], 6)
+        if t in positions and state["slot"] >= 1:
+            station = np.array(spec["position_m"]) if t > spec["time_s"] else np.zeros(3)
+            # the sim takes the distance at the step midpoint; the odometry is at the step end: 20 s x 70 m/s
+            assert abs(state["distance_m"] - np.linalg.norm(positions[t] - station)) < 20.0 * 70.0
+            checked += 1
+    assert checked > 100
+
+
+def test_no_recorded_message_lost(run):
+    assert_nothing_lost(run.summary)

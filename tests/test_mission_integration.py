@@ -1,0 +1,356 @@
+"""The whole reduced mission, in-process (haps_bringup.mission.run_mission), checked end to end:
+plan -> flight -> energy -> downlink/C8 -> image -> recording -> summary. One run per session
+(tests/mission_runs.py), shared with test_replay_mission.py."""
+
+from __future__ import annotations
+
+import math
+import re
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mission_runs import MissionRun, reduced_mission
+
+ROOT = Path(__file__).resolve().parents[1]
+INTERFACES_MD = ROOT / "docs" / "interfaces.md"
+ROSBAG2_REFERENCES = sorted(Path("/work/shared/reference/rosbag2").glob("*.mcap"))
+FLOAT32_RESOLUTION = 2.0**-24  # BatteryState.percentage is float32: rounding error of a value in [0, 1]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> MissionRun:
+    return reduced_mission(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture(scope="module")
+def model(run):
+    from haps_model.params import load_params
+
+    return load_params(run.params_file)
+
+
+@pytest.fixture(scope="module")
+def messages(run):
+    """Every recorded message, by topic, deserialised (haps_bringup.mcap_reader + rclpy)."""
+    from haps_bringup.mcap_reader import McapBagReader
+    from haps_bringup.recorder_node import message_class
+    from rclpy.serialization import deserialize_message
+
+    out: dict[str, list] = {}
+    for m in McapBagReader(run.mcap).messages():
+        out.setdefault(m.topic, []).append((m.log_time_ns, deserialize_message(m.data, message_class(m.type_name))))
+    return out
+
+
+@pytest.fixture(scope="module")
+def schedule(messages, model):
+    from haps_interfaces.plan_codec import msg_to_schedule
+
+    (_, msg), = messages["/plan/schedule"]
+    return msg_to_schedule(msg, model.mission.num_sweeps, model.mission.slot_duration_s,
+                           model.energy.battery_initial_j)
+
+
+@pytest.fixture(scope="module")
+def sim_step_s(run) -> float:
+    import yaml
+
+    doc = yaml.safe_load(run.params_file.read_text())
+    return float(doc["platform_sim"]["ros__parameters"]["platform_sim"]["step_s"])
+
+
+def interface_table() -> dict[str, tuple[str, str]]:
+    """docs/interfaces.md topic table: topic -> (pkg/msg/Type, QoS text)."""
+    rows = {}
+    for line in INTERFACES_MD.read_text().splitlines():
+        match = re.match(r"\|\s*`(/[^`]+)`\s*\|\s*([\w/]+)[^|]*\|([^|]*)\|", line)
+        if match:
+            package, name = match.group(2).split("/")
+            rows[match.group(1)] = (f"{package}/msg/{name}", match.group(3).strip())
+    return rows
+
+
+def stamp_s(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+# ---------------------------------------------------------------------------------------------- plan, flight
+
+
+def test_the_plan_reached_the_simulator_and_the_ground_station(run, messages):
+    """The sim flew it to the end (completed, no brown-out); the ground station compared C8 against the
+    plan's D_min on every sweep slot (required_source 'plan', only possible with the plan in hand)."""
+    assert run.summary["completed"] is True and run.summary["brownout"] is None
+    sources = {}
+    for _, msg in messages["/diagnostics"]:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name.startswith("ground_station") and int(values.get("slot", 0)) >= 1:
+                sources[int(values["slot"])] = values["required_source"]
+    assert sources and set(sources.values()) == {"plan"}
+
+
+def test_every_sweep_and_slot_was_flown_on_its_ring(messages, schedule, model):
+    """/downlink/state names every slot 1..MN; /odom during each sweep is on that sweep's planned ring
+    (radius x_m, altitude z_m) to float rounding."""
+    from haps_model.transitions import slot_start_times_s
+
+    slots = set()
+    for _, msg in messages["/downlink/state"]:
+        slots.add(int(round(dict(zip(msg.name, msg.position))["slot"])))
+    assert set(range(1, schedule.num_slots + 1)) <= slots
+    starts = slot_start_times_s(model, schedule)
+    n = schedule.slots_per_sweep
+    odom = [(stamp_s(m.header.stamp), m.pose.pose.position) for _, m in messages["/odom"]]
+    for sweep in range(schedule.num_sweeps):
+        t0, t1 = starts[sweep * n], starts[sweep * n] + n * schedule.slot_duration_s
+        inside = [p for t, p in odom if t0 < t <= t1]
+        assert len(inside) >= n  # telemetry at least once per slot
+        radius = np.hypot([p.x for p in inside], [p.y for p in inside])
+        np.testing.assert_allclose(radius, schedule.ring_radii_m[sweep], rtol=1e-9)
+        np.testing.assert_allclose([p.z for p in inside], schedule.sweep_altitudes_m[sweep], rtol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------- energy
+
+
+def test_flown_battery_is_the_plan_minus_the_transitions(run, schedule, model, sim_step_s):
+    """Sweeps fly the plan's powers exactly and the battery discharges on every step, so
+    final flown = plan final + the transitions' battery change, which haps_model.transitions computes
+    with the simulator's midpoint rule at its step: both to 1e-9 E_Ini (as tests/test_sim_flight.py)."""
+    from haps_model.transitions import transition_battery_change_j
+
+    e = model.energy
+    transitions_j = float(np.sum(transition_battery_change_j(model, schedule, step_s=sim_step_s)))
+    energy = run.summary["energy_Wh"]
+    assert energy["flown"] == pytest.approx(energy["planned"], rel=1e-9)
+    assert energy["transitions"] == pytest.approx(-transitions_j / 3600.0, rel=1e-9)
+    final_j = run.summary["battery_final_ratio"] * e.battery_capacity_j
+    assert final_j == pytest.approx(schedule.energy_j[-1] + transitions_j, abs=1e-9 * e.battery_initial_j)
+    assert final_j >= e.battery_reserve_j - 1e-9 * e.battery_initial_j  # the planner's reserve held
+
+
+def test_recorded_battery_follows_the_plan_slot_by_slot(messages, schedule, model, sim_step_s):
+    """/battery at every slot end on the telemetry grid (all of sweep 1, where the lead-in aligns them) =
+    plan E(n) + transitions flown before it, within float32 rounding of the percentage (+ 1e-9 E_Ini)."""
+    from haps_model.transitions import slot_start_times_s, transition_battery_change_j
+
+    e = model.energy
+    by_time = {round(stamp_s(m.header.stamp), 6): m.percentage for _, m in messages["/battery"]}
+    legs = np.concatenate([[0.0], np.cumsum(transition_battery_change_j(model, schedule, step_s=sim_step_s))])
+    ends = slot_start_times_s(model, schedule) + schedule.slot_duration_s
+    n = schedule.slots_per_sweep
+    tolerance = FLOAT32_RESOLUTION * e.battery_capacity_j + 1e-9 * e.battery_initial_j
+    checked = []
+    for i, t in enumerate(ends):
+        ratio = by_time.get(round(float(t), 6))
+        if ratio is not None:
+            assert abs(ratio * e.battery_capacity_j - (schedule.energy_j[i] + legs[i // n])) <= tolerance, i
+            checked.append(i)
+    assert set(range(n)) <= set(checked)
+
+
+# ---------------------------------------------------------------------------------------------- link, C8
+
+
+def test_c8_holds_with_the_plans_margin(run, schedule, model):
+    """No violation and nothing dropped; the plan keeps D_c >= (1 + mu) D_min, and the least P_Com makes it
+    an equality at the worst slot, so the flown margin is mu D_min(z_m) up to rounding (1e-9 of D_c)."""
+    from haps_model.radar import raw_data_rate_bps
+
+    link = run.summary["link"]
+    assert link["c8_violations"] == 0 and link["dropped_blocks"] == 0
+    assert link["c8"]["missing_blocks"] == 0 and link["downlink"]["max_backlog_bits"] == 0.0
+    mu = model.link.rate_margin
+    d_min = raw_data_rate_bps(model.radar, schedule.sweep_altitudes_m)
+    assert link["min_margin_bps"] >= mu * float(np.min(d_min)) - 1e-9 * float(np.max(d_min)) * (1 + mu)
+    assert link["c8"]["min_margin_fraction"] >= mu * (1 - 1e-6)
+
+
+# ---------------------------------------------------------------------------------------------- image
+
+
+def _quality(run) -> dict:
+    import json
+
+    return json.loads((run.out_dir / "quality.json").read_text())["imaging"]
+
+
+def worst_pslr_db(spacing_m: float, band_cell_m: float, image_snr_db: float) -> float:
+    """Worst PSLR a correct rect processor can show in the lattice: the -13.26 dB sidelobe (at 1.43 / B)
+    plus, in phase, the far sidelobes of two neighbours one spacing away (sinc envelope 1 / (pi d)) and
+    4 sigma of one quadrature of the thermal noise (image SNR ``image_snr_db``), all relative to the peak."""
+    sidelobe = 10 ** (-13.26 / 20.0)
+    distance = spacing_m / band_cell_m - 1.43  # from a neighbour to the first sidelobe, in 1 / B units
+    neighbours = 2.0 / (math.pi * distance)
+    noise = 4.0 * 10 ** (-image_snr_db / 20.0) / math.sqrt(2.0)
+    return 20.0 * math.log10(sidelobe + neighbours + noise)
+
+
+def test_every_subaperture_images_the_lattice_to_theory(run, model):
+    """36 sub-apertures of 10 deg; every target in each: peak within 0.1 cell, -3 dB widths within 5 %,
+    ISLR <= -9 dB, level spread <= 0.5 dB (SAR_NOTES). PSLR: median within 0.5 dB of the rect -13.26 dB
+    (noise and neighbours average out), worst below :func:`worst_pslr_db` for the nominal 70 m lattice and the
+    scene's ~42 dB image SNR (haps_mission.yaml, scene comment)."""
+    quality = _quality(run)
+    arc_deg = quality["config"]["subaperture_arc_deg"]
+    assert quality["subapertures_formed"] == round(360.0 / arc_deg)
+    pslrs = []
+    for sub in quality["subapertures"]:
+        theory = sub["theory"]
+        assert sub["missing_pulses"] == 0
+        limit_db = worst_pslr_db(70.0, theory["width_range_m"] / 0.886, 42.0)
+        for t in sub["targets"]:
+            where = f"sub-aperture {sub['index']}, target {t['index']}"
+            assert max(abs(t["error_range_cells"]), abs(t["error_cross_cells"])) <= 0.1, where
+            assert t["width_range_m"] == pytest.approx(theory["width_range_m"], rel=0.05), where
+            assert t["width_cross_m"] == pytest.approx(theory["width_cross_m"], rel=0.05), where
+            assert max(t["islr_range_db"], t["islr_cross_db"]) <= -9.0, where
+            assert max(t["pslr_range_db"], t["pslr_cross_db"]) <= limit_db, where
+            pslrs += [t["pslr_range_db"], t["pslr_cross_db"]]
+        assert sub["level_spread_db"] <= 0.5
+    assert float(np.median(pslrs)) == pytest.approx(-13.26, abs=0.5)
+
+
+def test_combined_image_puts_every_target_within_a_tenth_of_a_cell(run):
+    """Non-coherent combination: each peak within 0.1 of the combined PSF's -3 dB width (the cell) of
+    truth, widths within 5 % of that theory; summary.json carries the same per-target figures."""
+    combined = _quality(run)["combined"]
+    cell_m = combined["theory_width_east_m"]
+    assert len(combined["targets"]) == 9
+    for t in combined["targets"]:
+        assert math.hypot(t["error_east_m"], t["error_north_m"]) <= 0.1 * cell_m, t
+        assert t["width_east_m"] == pytest.approx(combined["theory_width_east_m"], rel=0.05)
+        assert t["width_north_m"] == pytest.approx(combined["theory_width_north_m"], rel=0.05)
+    targets = run.summary["image"]["targets"]
+    assert len(targets) == 9
+    for entry in targets:
+        for key in ("combined_position_error_m", "position_error_cells_max", "width_range_m_mean",
+                    "width_cross_m_mean", "pslr_db_max", "islr_db_max"):
+            assert math.isfinite(entry[key]), (entry["index"], key)
+        assert entry["combined_position_error_m"] <= 0.1 * cell_m
+
+
+def test_final_image_is_published_when_the_csar_sweep_ends(messages, schedule, model):
+    """The end-of-sweep trigger (telemetry after the sweep + every generated block arrived) fires without
+    echoes of later sweeps: the latched image is recorded before sweep 2 starts, not at mission end."""
+    from haps_model.transitions import slot_start_times_s
+
+    (_, image), = messages["/ground_station/image"]
+    assert (image.encoding, image.height, image.width) == ("32FC1", 448, 448)
+    sweep2_start = slot_start_times_s(model, schedule)[schedule.slots_per_sweep]
+    assert stamp_s(image.header.stamp) < sweep2_start
+
+
+# ---------------------------------------------------------------------------------------------- recording
+
+
+def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
+    """docs/interfaces.md is the contract: each topic present, its type, reliability and durability."""
+    from haps_bringup.mcap_reader import read_channels
+    from haps_bringup.mcap_schema import type_hash
+
+    channels = read_channels(run.mcap)
+    table = interface_table()
+    assert len(table) == 12
+    for topic, (type_name, qos_text) in table.items():
+        assert topic in channels, topic
+        channel = channels[topic]
+        assert channel.type_name == type_name, topic
+        assert channel.type_hash == type_hash(type_name)
+        offers = channel.qos_profiles
+        assert offers and all(q.is_reliable for q in offers), topic
+        assert all(q.is_transient_local == ("transient_local" in qos_text) for q in offers), topic
+
+
+def test_no_message_dropped_between_nodes(run, schedule):
+    """Recorded count = what the nodes published (the runner's per-topic tally), on every topic; the
+    ground station took every echo block the simulator sent; the latched plan is there once."""
+    published = run.summary["messages"]["published_by_topic"]
+    recorded = run.summary["messages"]["recorded"]
+    for topic in interface_table():
+        assert recorded.get(topic) == published.get(topic), topic
+    sim = run.summary["messages"]["published"]
+    assert recorded["/downlink/echo"] == sim["echo"] == run.summary["link"]["c8"]["blocks_received"]
+    assert sim["echo"] == run.summary["link"]["downlink"]["generated_blocks"]
+    assert recorded["/clock"] == sim["clock"] and recorded["/odom"] == sim["odom"]
+    assert recorded["/plan/schedule"] == 1 and recorded["/plan/path"] == 1
+    assert recorded["/plan/setpoint"] == schedule.num_slots  # one per slot (docs/interfaces.md)
+    assert run.summary["link"]["c8"]["telemetry_samples"] == published["/downlink/state"]
+
+
+def test_recording_decodes_with_mcap_ros2_and_counts_agree(run):
+    """An independent reader (mcap_ros2's decoder, from the schema text in the file) decodes the first
+    message of every channel; message counts per channel agree with haps_bringup.mcap_reader."""
+    from haps_bringup.mcap_reader import McapBagReader
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    ours = Counter(m.topic for m in McapBagReader(run.mcap).messages(log_time_order=False))
+    with open(run.mcap, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        stats = reader.get_summary().statistics
+        counts = {reader.get_summary().channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
+        assert counts == dict(ours)
+        first = {}
+        for _schema, channel, _message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            if channel.topic not in first:
+                first[channel.topic] = decoded
+            if len(first) == len(counts):
+                break
+    assert first["/plan/schedule"].joint_names[:3] == ["x_m", "y_m", "z_m"]
+    assert first["/downlink/echo"].fields[0].name == "t_s"
+    assert first["/ground_station/image"].encoding == "32FC1"
+
+
+@pytest.mark.skipif(not ROSBAG2_REFERENCES, reason="rosbag2 reference recordings missing")
+def test_recording_has_rosbag2s_structure(run):
+    """Against files rosbag2 itself wrote: profile, schema and message encodings, chunk compression, and
+    the channel metadata keys (ours adds topic_type_hash, as Jazzy's rosbag2 does)."""
+    from mcap.reader import make_reader
+
+    def structure(path: Path):
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            return (reader.get_header().profile, {s.encoding for s in summary.schemas.values()},
+                    {c.message_encoding for c in summary.channels.values()},
+                    {c.compression for c in summary.chunk_indexes},
+                    set().union(*(set(c.metadata) for c in summary.channels.values())),
+                    [m for m in reader.iter_metadata()])
+
+    ours = structure(run.mcap)
+    compressions = set()
+    for ref_path in ROSBAG2_REFERENCES:
+        ref = structure(ref_path)
+        assert ours[:3] == ref[:3], ref_path.name
+        compressions |= ref[3]
+        assert ref[4] <= ours[4] and ours[4] == {"offered_qos_profiles", "topic_type_hash"}
+    assert ours[3] == {"zstd"} and ours[3] <= compressions  # rosbag2 writes zstd chunks (or none: '')
+    total = sum(run.summary["messages"]["recorded"].values())
+    assert f"message_count: {total}" in ours[5][-1].metadata["serialized_metadata"]
+    assert (run.out_dir / "metadata.yaml").read_text().startswith("rosbag2_bagfile_information:")
+
+
+# ---------------------------------------------------------------------------------------------- outputs
+
+
+def test_summary_and_outputs(run, schedule, model):
+    """summary.json holds the headline figures; the run folder holds every output the README promises."""
+    from haps_model.geometry import coverage_exact_m2
+
+    s = run.summary
+    assert s["coverage_km2"] == pytest.approx(float(coverage_exact_m2(model.radar, schedule.sweep_altitudes_m)) / 1e6,
+                                              rel=1e-9)
+    assert set(s["energy_Wh"]) >= {"planned", "flown", "transitions"}
+    assert 0.0 <= s["battery_final_ratio"] <= 1.0
+    assert set(s["link"]) >= {"min_margin_bps", "dropped_blocks", "c8_violations"}
+    assert 0 < s["wall_s"] < 300
+    expected = ["mission.mcap", "metadata.yaml", "params.yaml", "plan.json", "summary.json", "quality.json",
+                "final_image.png", "subaperture.png", "mission_battery.png", "mission_downlink.png",
+                "fig4_convergence.png", "fig5_trajectory_3d.png", "fig6_comm_power.png", "fig7_sar_power.png",
+                "fig8_motion_harvest.png", "fig9_energy_ratio.png"]
+    missing = [name for name in expected if not (run.out_dir / name).is_file()]
+    assert not missing

@@ -1,0 +1,124 @@
+"""The reduced mission with every node in its own OS process (haps_bringup.multiprocess): the processes
+find each other over DDS on loopback, nothing is lost between them, and every one exits cleanly."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import domain_id
+from mission_runs import REDUCED_PARAMS
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    from haps_bringup.multiprocess import ProcessOptions, run_processes
+
+    out_dir = tmp_path_factory.mktemp("multiprocess")
+    summary = run_processes(ProcessOptions(params_path=REDUCED_PARAMS, out_dir=out_dir, domain_id=domain_id(),
+                                           timeout_s=150.0))
+    return out_dir, summary
+
+
+@pytest.fixture(scope="module")
+def recording(run):
+    """(topic -> list of deserialised messages) of the recorder process's MCAP."""
+    from haps_bringup.mcap_reader import McapBagReader
+    from haps_bringup.recorder_node import message_class
+    from rclpy.serialization import deserialize_message
+
+    out: dict[str, list] = {}
+    for m in McapBagReader(run[0] / "mission.mcap").messages():
+        out.setdefault(m.topic, []).append(deserialize_message(m.data, message_class(m.type_name)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def plan(run, recording):
+    """(model params, schedule, sim step s, telemetry period s) of the run."""
+    import yaml
+    from haps_interfaces.plan_codec import msg_to_schedule
+    from haps_model.params import load_params
+
+    params = load_params(run[0] / "params.yaml")
+    (msg,) = recording["/plan/schedule"]
+    schedule = msg_to_schedule(msg, params.mission.num_sweeps, params.mission.slot_duration_s,
+                               params.energy.battery_initial_j)
+    sim = yaml.safe_load((run[0] / "params.yaml").read_text())["platform_sim"]["ros__parameters"]["platform_sim"]
+    return params, schedule, float(sim["step_s"]), float(sim["telemetry_period_s"])
+
+
+def test_every_process_ran_its_console_entry_and_exited_cleanly(run):
+    """The sim ends by itself once its echoes are acknowledged; the others stop on the first SIGINT."""
+    _, summary = run
+    processes = summary["processes"]
+    assert set(processes) == {"recorder", "ground_station", "planner", "platform_sim"}
+    for name, proc in processes.items():
+        assert proc["returncode"] == 0, (name, proc["log"])
+        assert proc["command"][1:3] == ["--ros-args", "--params-file"] or proc["command"][:2] == ["ros2", "run"]
+    assert processes["platform_sim"]["signals"] == []
+    assert all(processes[n]["signals"] == ["SIGINT"] for n in ("recorder", "ground_station", "planner"))
+
+
+def test_the_processes_found_each_other(run, recording):
+    """Plan -> sim (flew to the end) and -> ground station (C8 against the plan's D_min); echoes -> station."""
+    _, summary = run
+    assert summary["completed"] is True
+    sources = set()
+    for msg in recording["/diagnostics"]:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if status.name.startswith("ground_station") and int(values.get("slot", 0)) >= 1:
+                sources.add(values["required_source"])
+    assert sources == {"plan"}
+
+
+def test_no_echo_block_lost_between_processes(run, recording):
+    """Blocks the sim generated (its last /downlink/state) = blocks the station took = blocks recorded,
+    sequence numbers 0..K-1 without a gap; nothing dropped on board."""
+    _, summary = run
+    generated = summary["messages"]["echo_generated"]
+    assert generated > 0 and summary["link"]["dropped_blocks"] == 0
+    assert summary["messages"]["echo_received_by_ground_station"] == generated
+    assert summary["messages"]["recorded"]["/downlink/echo"] == generated
+    from haps_interfaces.echo_codec import msg_to_block
+
+    sequences = sorted(msg_to_block(m)[1] for m in recording["/downlink/echo"])
+    assert sequences == list(range(generated))
+
+
+def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
+    """Counts from the plan alone: one /clock per step, telemetry every telemetry period and at the end,
+    one setpoint per slot, one station diagnostic per link sample (+ the sim's final status), and the
+    station's C8 monitor took every link sample."""
+    from haps_model.transitions import slot_start_times_s
+
+    _, summary = run
+    params, schedule, step_s, telemetry_s = plan
+    steps = round((slot_start_times_s(params, schedule)[-1] + schedule.slot_duration_s) / step_s)
+    every = round(telemetry_s / step_s)
+    telemetry = steps // every + (1 if steps % every else 0)
+    recorded = summary["messages"]["recorded"]
+    assert recorded["/clock"] == steps
+    assert recorded["/odom"] == recorded["/battery"] == recorded["/downlink/state"] == telemetry
+    assert recorded["/plan/setpoint"] == schedule.num_slots
+    assert recorded["/diagnostics"] == telemetry + 1
+    assert recorded["/plan/schedule"] == recorded["/ground_station/image"] == 1
+    assert summary["link"]["c8"]["telemetry_samples"] == telemetry
+
+
+def test_outputs_and_image_quality(run):
+    out_dir, summary = run
+    for name in ("mission.mcap", "metadata.yaml", "params.yaml", "plan.json", "summary.json", "quality.json",
+                 "final_image.png", "subaperture.png", "mission_battery.png", "mission_downlink.png"):
+        assert (out_dir / name).is_file(), name
+    quality = json.loads((out_dir / "quality.json").read_text())["imaging"]
+    assert quality["subapertures_formed"] == 36
+    cell_m = quality["combined"]["theory_width_east_m"]
+    errors = [math.hypot(t["error_east_m"], t["error_north_m"]) for t in quality["combined"]["targets"]]
+    assert len(errors) == 9 and max(errors) <= 0.1 * cell_m
+    assert summary["link"]["c8_violations"] == 0
+    assert 0.0 <= summary["battery_final_ratio"] <= 1.0 and np.isfinite(summary["coverage_km2"])
+    assert summary["wall_s"] < 120.0
