@@ -23,7 +23,7 @@ NODE_ENTRIES = {"planner": ("haps_planner", "planner"), "platform_sim": ("haps_s
 
 
 def commands_after_marker(text: str) -> list[str] | None:
-    """Non-empty lines of the first fenced block after the marker line; None without the marker."""
+    """Commands (shell comments dropped) of the first fenced block after the marker; None without it."""
     lines = text.splitlines()
     try:
         start = next(i for i, line in enumerate(lines) if line.strip() == MARKER)
@@ -32,7 +32,8 @@ def commands_after_marker(text: str) -> list[str] | None:
     fence = next(i for i in range(start + 1, len(lines)) if lines[i].strip().startswith("```"))
     assert all(not lines[i].strip() for i in range(start + 1, fence)), "the block must follow the marker"
     end = next(i for i in range(fence + 1, len(lines)) if lines[i].strip().startswith("```"))
-    return [line.strip() for line in lines[fence + 1:end] if line.strip()]
+    commands = [" ".join(shlex.split(line, comments=True)) for line in lines[fence + 1:end]]
+    return [c for c in commands if c]
 
 
 def readme_commands() -> list[str]:
@@ -66,7 +67,7 @@ def overrides(ros_args: list[str]) -> dict[str, str]:
 
 
 def test_marker_parser_reads_the_block_right_after_the_marker():
-    text = f"# t\n\n{MARKER}\n```bash\nscripts/mission.sh\nscripts/test.sh\n```\n\n```\nother\n```\n"
+    text = f"# t\n\n{MARKER}\n```bash\nscripts/mission.sh   # run\nscripts/test.sh\n```\n\n```\nother\n```\n"
     assert commands_after_marker(text) == CONTRACT_COMMANDS
     assert commands_after_marker("no marker here") is None
 

@@ -124,6 +124,8 @@ class GroundStationNode(Node):
                 f"C8 violations {self.result.c8['violations']}, missing blocks "
                 f"{self.result.c8['missing_blocks']}, rejected blocks {self.result.rejected_blocks}"
             )
+        else:
+            self.station.finalize()  # same images and quality; brings the C8 summary up to date
         return self.result
 
     def _publish_diagnostics(self, status: C8Status, stamp) -> None:
