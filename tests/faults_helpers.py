@@ -51,7 +51,7 @@ def run_scenario(name: str, out_root: Path, keep_mission: bool = False) -> Fault
 
 def decoded(mcap: Path, topic: str, msg_type) -> list[tuple[int, Any]]:
     """(log_time_ns, message) of every recorded message of ``topic`` (a truncated file reads to its last chunk)."""
-    from haps_bringup.mcap_reader import McapBagReader
+    from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
 
     return [(m.log_time_ns, deserialize_message(m.data, msg_type))

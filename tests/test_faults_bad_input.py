@@ -90,26 +90,27 @@ def test_haps_replay_on_a_foreign_file_fails_naming_it(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.run([sys.executable, "-m", "haps_bringup.replay", str(foreign), "--delay", "0"],
                           capture_output=True, text=True, timeout=60, env=env, cwd=ROOT)
-    assert proc.returncode != 0
-    assert f"{foreign}: not an MCAP file (starts with b'PK\\x03\\x04 thi'" in proc.stderr
+    assert proc.returncode == 2
+    assert f"haps-replay: {foreign}: not an MCAP file (starts with b'PK\\x03\\x04 thi'" in proc.stderr
+    assert "Traceback" not in proc.stderr
 
 
-def test_offline_imaging_of_a_foreign_file_raises_mcap_error(tmp_path):
+def test_offline_imaging_of_a_foreign_file_names_the_file(tmp_path):
     from ground_station.offline import form_image_from_mcap
-    from mcap.exceptions import InvalidMagic
+    from haps_interfaces.mcap_reader import McapFormatError
 
     foreign = tmp_path / "foreign.mcap"
     foreign.write_text("not a recording")
-    with pytest.raises(InvalidMagic, match="not a valid MCAP file, invalid magic"):
+    with pytest.raises(McapFormatError, match=f"{foreign}: not an MCAP file"):
         form_image_from_mcap(foreign)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (docs/faults.md): ground_station.offline reads through "
-                   "mcap.make_reader, not haps_bringup.mcap_reader, so a recording without footer is refused")
 def test_offline_imaging_of_a_truncated_recording_reads_to_the_last_chunk(tmp_path):
     from ground_station.offline import form_image_from_mcap
+    from haps_interfaces.mcap_reader import TruncatedMcapWarning
 
     truncated = tmp_path / "truncated.mcap"
     truncated.write_bytes(b"\x89MCAP0\r\n\x01\x02")  # the magic, then half a record
-    result = form_image_from_mcap(truncated)
+    with pytest.warns(TruncatedMcapWarning, match="truncated"):
+        result = form_image_from_mcap(truncated)
     assert result.c8["blocks_received"] == 0

@@ -36,7 +36,7 @@ def test_battery_never_negative_and_dead_at_the_end(run):
 
 
 def test_outputs_written_and_mcap_complete(run):
-    from haps_bringup.mcap_reader import McapBagReader
+    from haps_interfaces.mcap_reader import McapBagReader
 
     for name in ("summary.json", "plan.json", "params.yaml", "mission.mcap", "metadata.yaml"):
         assert (run.out_dir / name).exists(), name

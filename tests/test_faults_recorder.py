@@ -17,7 +17,7 @@ def run(tmp_path_factory):
 
 
 def test_mcap_reads_back_every_complete_chunk(run):
-    from haps_bringup.mcap_reader import McapBagReader, TruncatedMcapWarning
+    from haps_interfaces.mcap_reader import McapBagReader, TruncatedMcapWarning
 
     watch = run.mission.faults._recorder_watch
     record = run.summary["faults"]["recorder_kill"]

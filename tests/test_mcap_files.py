@@ -7,9 +7,9 @@ import warnings
 from pathlib import Path
 
 import pytest
-from haps_bringup.mcap_reader import McapBagReader, McapFormatError, read_messages
 from haps_bringup.mcap_recorder import McapBagWriter
-from haps_bringup.mcap_schema import QosSpec
+from haps_interfaces.mcap_reader import McapBagReader, McapFormatError, read_messages
+from haps_interfaces.mcap_schema import QosSpec
 from mcap.reader import make_reader
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader

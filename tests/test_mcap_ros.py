@@ -17,9 +17,9 @@ from mcap_fixtures import needs_ros, ros_context, spin_until
 pytestmark = [needs_ros, pytest.mark.ros]
 
 if True:  # imports after the skip marker so a ROS-less machine only skips
-    from haps_bringup.mcap_reader import McapBagReader, read_messages
     from haps_bringup.recorder_node import Recorder
     from haps_bringup.replay import Replayer
+    from haps_interfaces.mcap_reader import McapBagReader, read_messages
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message, serialize_message
@@ -284,7 +284,7 @@ def test_replay_reproduces_bytes_order_timing_and_latching(tmp_path: Path) -> No
 def test_replay_as_fast_as_possible_keeps_order(tmp_path: Path) -> None:
     import rclpy
     from haps_bringup.mcap_recorder import McapBagWriter
-    from haps_bringup.mcap_schema import QosSpec
+    from haps_interfaces.mcap_schema import QosSpec
     from std_msgs.msg import String
 
     bag = tmp_path / "fast.mcap"

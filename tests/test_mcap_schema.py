@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from haps_bringup.mcap_schema import (
+from haps_interfaces.mcap_schema import (
     DURATION_INFINITE_NS,
     QosSpec,
     build_schema_text,

@@ -33,9 +33,9 @@ def model(run):
 
 @pytest.fixture(scope="module")
 def messages(run):
-    """Every recorded message, by topic, deserialised (haps_bringup.mcap_reader + rclpy)."""
-    from haps_bringup.mcap_reader import McapBagReader
+    """Every recorded message, by topic, deserialised (haps_interfaces.mcap_reader + rclpy)."""
     from haps_bringup.recorder_node import message_class
+    from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
 
     out: dict[str, list] = {}
@@ -249,8 +249,8 @@ def test_final_image_is_published_when_the_csar_sweep_ends(messages, schedule, m
 
 def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
     """docs/interfaces.md is the contract: each topic present, its type, reliability and durability."""
-    from haps_bringup.mcap_reader import read_channels
-    from haps_bringup.mcap_schema import type_hash
+    from haps_interfaces.mcap_reader import read_channels
+    from haps_interfaces.mcap_schema import type_hash
 
     channels = read_channels(run.mcap)
     table = interface_table()
@@ -283,8 +283,8 @@ def test_no_message_dropped_between_nodes(run, schedule):
 
 def test_recording_decodes_with_mcap_ros2_and_counts_agree(run):
     """An independent reader (mcap_ros2's decoder, from the schema text in the file) decodes the first
-    message of every channel; message counts per channel agree with haps_bringup.mcap_reader."""
-    from haps_bringup.mcap_reader import McapBagReader
+    message of every channel; message counts per channel agree with haps_interfaces.mcap_reader."""
+    from haps_interfaces.mcap_reader import McapBagReader
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 

@@ -25,8 +25,8 @@ def run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def recording(run):
     """(topic -> list of deserialised messages) of the recorder process's MCAP."""
-    from haps_bringup.mcap_reader import McapBagReader
     from haps_bringup.recorder_node import message_class
+    from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
 
     out: dict[str, list] = {}

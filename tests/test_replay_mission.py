@@ -22,7 +22,7 @@ def run(tmp_path_factory) -> MissionRun:
 @pytest.fixture(scope="module")
 def live_image(run) -> np.ndarray:
     """The combined image as the live ground station published it (float32, latched topic)."""
-    from haps_bringup.mcap_reader import McapBagReader
+    from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import Image
 

@@ -1,7 +1,8 @@
 """Form the image again from a recorded MCAP (no ROS graph): the node's code, fed from the file.
 
 Reads /plan/schedule (if recorded), /downlink/state and /downlink/echo in log-time order with the
-``mcap`` reader and decodes the CDR payloads with rclpy.serialization (no rclpy context is needed).
+project's reader (haps_interfaces.mcap_reader) and decodes the CDR payloads with
+rclpy.serialization (no rclpy context is needed).
 
     python -m ground_station.offline run.mcap [--output-dir DIR] [--params user.yaml]
 """
@@ -15,10 +16,10 @@ from pathlib import Path
 
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ModelParams, load_params
 from haps_sim.echo import Scene, scene_from_parameters
-from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
@@ -42,44 +43,49 @@ def form_image_from_mcap(
     scene = scene or scene_from_parameters(default_scene(params_file))
     config = config or config_from_parameters(default_node_parameters(params_file))
     station = GroundStation(params, scene, config)
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        for _schema, channel, message in reader.iter_messages(topics=list(_TYPES), log_time_order=True):
-            try:
-                msg = deserialize_message(message.data, _TYPES[channel.topic])
-            except Exception as exc:  # noqa: BLE001 - rclpy raises RMWError for a corrupt CDR payload
-                reason = f"{channel.topic} at log time {message.log_time} ns: undecodable CDR payload ({exc})"
-                if channel.topic == topics.DOWNLINK_ECHO:
-                    station.reject(reason)
-                else:
-                    print(reason, file=sys.stderr)
-                continue
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-            if channel.topic == topics.PLAN_SCHEDULE:
-                try:
-                    station.set_plan(
-                        msg_to_schedule(
-                            msg,
-                            params.mission.num_sweeps,
-                            params.mission.slot_duration_s,
-                            params.energy.battery_initial_j,
-                        )
-                    )
-                except ValueError as exc:
-                    print(f"plan rejected: {exc}", file=sys.stderr)
-            elif channel.topic == topics.DOWNLINK_STATE:
-                try:
-                    station.on_link_state(parse_link_state(list(msg.name), list(msg.position)), stamp)
-                except ValueError as exc:
-                    print(f"link state rejected: {exc}", file=sys.stderr)
-            else:
-                try:
-                    block, seq, raw_bits = msg_to_block(msg, max_bytes=config.max_echo_bytes)
-                except EchoMessageError as exc:
-                    station.reject(str(exc))
-                    continue
-                station.on_block(block, seq, raw_bits, stamp)
+    # The project's reader: a foreign file is refused naming it, a truncated one (crashed recorder)
+    # is read up to its last complete chunk with a warning naming the byte offset.
+    for message in McapBagReader(path).messages(topics=list(_TYPES), log_time_order=True):
+        _feed(station, message, params, config)
     return station.finalize()
+
+
+def _feed(station: GroundStation, message, params: ModelParams, config: GroundStationConfig) -> None:
+    """One recorded message into the station, as the node's callbacks would hand it over."""
+    try:
+        msg = deserialize_message(message.data, _TYPES[message.topic])
+    except Exception as exc:  # noqa: BLE001 - rclpy raises RMWError for a corrupt CDR payload
+        reason = f"{message.topic} at log time {message.log_time_ns} ns: undecodable CDR payload ({exc})"
+        if message.topic == topics.DOWNLINK_ECHO:
+            station.reject(reason)
+        else:
+            print(reason, file=sys.stderr)
+        return
+    stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    if message.topic == topics.PLAN_SCHEDULE:
+        try:
+            station.set_plan(
+                msg_to_schedule(
+                    msg,
+                    params.mission.num_sweeps,
+                    params.mission.slot_duration_s,
+                    params.energy.battery_initial_j,
+                )
+            )
+        except ValueError as exc:
+            print(f"plan rejected: {exc}", file=sys.stderr)
+    elif message.topic == topics.DOWNLINK_STATE:
+        try:
+            station.on_link_state(parse_link_state(list(msg.name), list(msg.position)), stamp)
+        except ValueError as exc:
+            print(f"link state rejected: {exc}", file=sys.stderr)
+    else:
+        try:
+            block, seq, raw_bits = msg_to_block(msg, max_bytes=config.max_echo_bytes)
+        except EchoMessageError as exc:
+            station.reject(str(exc))
+            return
+        station.on_block(block, seq, raw_bits, stamp)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,7 +4,7 @@ Crash discipline: messages accumulate in an in-memory chunk; as soon as a chunk 
 (``chunk_size_bytes`` reached, or ``max_chunk_interval_s`` elapsed since the chunk's first
 message) it is compressed, written and the file is flushed to the OS. A process killed with
 SIGKILL therefore loses at most the chunk in progress; everything before it is on disk and
-readable by :mod:`haps_bringup.mcap_reader` (or ``mcap recover``). ``close()`` writes the summary,
+readable by :mod:`haps_interfaces.mcap_reader` (or ``mcap recover``). ``close()`` writes the summary,
 the final rosbag2 metadata record and, optionally, a rosbag2 ``metadata.yaml`` beside the file.
 """
 
@@ -19,9 +19,7 @@ from pathlib import Path
 from typing import IO, Self
 
 import mcap
-from mcap.writer import CompressionType, Writer
-
-from haps_bringup.mcap_schema import (
+from haps_interfaces.mcap_schema import (
     JAZZY_METADATA_VERSION,
     MESSAGE_ENCODING,
     PROFILE,
@@ -31,6 +29,7 @@ from haps_bringup.mcap_schema import (
     channel_metadata,
     qos_to_yaml_lines,
 )
+from mcap.writer import CompressionType, Writer
 
 DEFAULT_CHUNK_SIZE_BYTES = 1024 * 1024
 LIBRARY = f"haps_bringup mcap_recorder 0.1.0 (python mcap {getattr(mcap, '__version__', '?')})"

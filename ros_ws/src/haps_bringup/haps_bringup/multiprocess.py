@@ -244,9 +244,9 @@ def recording_facts(mcap_path: Path) -> dict[str, Any]:
     """What summary.json needs from the recording: counts, last link state and battery, plan status,
     the simulator's final power status, the link margin over the sweeps."""
     from haps_interfaces import topics
+    from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
 
-    from .mcap_reader import McapBagReader
     from .recorder_node import message_class
 
     facts: dict[str, Any] = {"counts": Counter(), "min_margin_bps": math.inf}

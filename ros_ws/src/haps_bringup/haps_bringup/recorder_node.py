@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
+from haps_interfaces.mcap_schema import QosSpec
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -41,7 +42,6 @@ from rclpy.qos import (
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from haps_bringup.mcap_recorder import DEFAULT_CHUNK_SIZE_BYTES, McapBagWriter
-from haps_bringup.mcap_schema import QosSpec
 
 #: keep_last depth of the recorder's subscriptions: deep enough that a burst of echo blocks
 #: is not dropped while the executor is busy writing a chunk.

@@ -28,14 +28,14 @@ from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import rclpy
+from haps_interfaces.mcap_reader import BagMessage, ChannelInfo, McapBagReader, McapFormatError
+from haps_interfaces.mcap_schema import DURATION_INFINITE_NS, QosSpec
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from haps_bringup.mcap_reader import BagMessage, ChannelInfo, McapBagReader
-from haps_bringup.mcap_schema import DURATION_INFINITE_NS, QosSpec
 from haps_bringup.recorder_node import message_class
 
 CLOCK_TOPIC = "/clock"
@@ -309,12 +309,17 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 
 def main(args: list[str] | None = None) -> None:
-    """Console entry ``haps-replay``."""
+    """Console entry ``haps-replay``; a file that is not a ROS 2 MCAP exits 2 with one line naming it."""
     argv = list(sys.argv) if args is None else ["haps-replay", *args]
     rclpy.init(args=argv)
     opts = parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     node = None
     try:
+        try:
+            McapBagReader(opts.bag).channels()
+        except (McapFormatError, OSError) as exc:
+            print(f"haps-replay: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
         node = Replayer(opts.bag, rate=opts.rate, topics=opts.topics,
                         publish_clock=not opts.no_clock, start_paused=opts.start_paused,
                         startup_delay_s=opts.delay)

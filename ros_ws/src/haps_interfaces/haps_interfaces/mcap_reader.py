@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Header, Message, Schema
 from mcap.stream_reader import StreamReader
 
-from haps_bringup.mcap_schema import (
+from haps_interfaces.mcap_schema import (
     MESSAGE_ENCODING,
     PROFILE,
     QosSpec,
