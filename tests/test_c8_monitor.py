@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from ground_station.c8_monitor import ERROR, OK, WARN, C8Monitor, parse_link_state
+from ground_station.c8_monitor import ERROR, OK, WARN, C8Monitor
 from haps_model import radar as radar_model
 
 ALTITUDE_M = 21000.0
@@ -105,10 +105,16 @@ def test_delivered_rate_from_block_volume(monitor, required, model_params):
     assert float(status.values["delivered_rate_bps"]) == pytest.approx(4 * 2.5e8 / model_params.mission.slot_duration_s)
 
 
-def test_parse_link_state_rejects_bad_input():
-    with pytest.raises(ValueError, match="capacity_bps"):
-        parse_link_state(["slot"], [1.0])
-    with pytest.raises(ValueError, match="not finite"):
-        parse_link_state(["slot", "capacity_bps"], [1.0, float("nan")])
+def test_link_state_decoder_rejects_bad_input():
+    """The station decodes /downlink/state with haps_interfaces.link_codec (the simulator's encoder's twin)."""
+    from haps_interfaces.link_codec import LINK_STATE_NAMES, msg_to_link_state
+    from sensor_msgs.msg import JointState
+
+    with pytest.raises(ValueError, match="missing .*capacity_bps"):
+        msg_to_link_state(JointState(name=["slot"], position=[1.0]))
+    values = [1.0] * len(LINK_STATE_NAMES)
+    values[LINK_STATE_NAMES.index("capacity_bps")] = float("nan")
+    with pytest.raises(ValueError, match="capacity_bps = nan is not finite"):
+        msg_to_link_state(JointState(name=list(LINK_STATE_NAMES), position=values))
     with pytest.raises(ValueError, match="warn_fraction"):
         C8Monitor(None, 20.0, warn_fraction=-1.0)

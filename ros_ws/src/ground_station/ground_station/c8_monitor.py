@@ -24,17 +24,6 @@ from numpy.typing import ArrayLike
 
 OK, WARN, ERROR = 0, 1, 2  # diagnostic_msgs/DiagnosticStatus levels
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR"}
-STATE_KEYS = (
-    "slot",
-    "capacity_bps",
-    "required_bps",
-    "distance_m",
-    "p_com_w",
-    "buffer_bits",
-    "delivered_bits",
-    "dropped_blocks",
-    "generated_blocks",
-)
 
 
 @dataclass
@@ -44,20 +33,6 @@ class C8Status:
     message: str
     slot: int
     values: dict[str, str] = field(default_factory=dict)
-
-
-def parse_link_state(names: list[str], positions: ArrayLike) -> dict[str, float]:
-    """/downlink/state name/position pairs -> dict; raises ValueError naming a missing or non-finite key."""
-    values = dict(zip(list(names), [float(v) for v in positions]))
-    if len(names) != len(list(positions)):
-        raise ValueError(f"/downlink/state: {len(names)} names but {len(list(positions))} values")
-    for key in ("slot", "capacity_bps"):
-        if key not in values:
-            raise ValueError(f"/downlink/state: missing '{key}' (names {list(names)})")
-    for key, value in values.items():
-        if not math.isfinite(value):
-            raise ValueError(f"/downlink/state: '{key}' is not finite ({value!r})")
-    return values
 
 
 class C8Monitor:

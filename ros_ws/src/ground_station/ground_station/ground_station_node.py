@@ -20,6 +20,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import from_flat, load_params, to_flat
 from haps_sim.echo import scene_from_parameters
@@ -28,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
-from .c8_monitor import C8Status, parse_link_state
+from .c8_monitor import C8Status
 from .config import NODE_SECTION, config_from_parameters, default_node_parameters, default_scene
 from .station import GroundStation, StationResult
 
@@ -81,7 +82,7 @@ class GroundStationNode(Node):
     def _on_state(self, msg: JointState) -> None:
         stamp = _seconds(msg.header.stamp)
         try:
-            status = self.station.on_link_state(parse_link_state(list(msg.name), list(msg.position)), stamp)
+            status = self.station.on_link_state(msg_to_link_state(msg), stamp)
         except ValueError as exc:
             self.get_logger().error(f"/downlink/state rejected: {exc}")
             return

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ModelParams, load_params
@@ -24,7 +25,6 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
-from .c8_monitor import parse_link_state
 from .config import GroundStationConfig, config_from_parameters, default_node_parameters, default_scene
 from .station import GroundStation, StationResult
 
@@ -76,7 +76,7 @@ def _feed(station: GroundStation, message, params: ModelParams, config: GroundSt
             print(f"plan rejected: {exc}", file=sys.stderr)
     elif message.topic == topics.DOWNLINK_STATE:
         try:
-            station.on_link_state(parse_link_state(list(msg.name), list(msg.position)), stamp)
+            station.on_link_state(msg_to_link_state(msg), stamp)
         except ValueError as exc:
             print(f"link state rejected: {exc}", file=sys.stderr)
     else:

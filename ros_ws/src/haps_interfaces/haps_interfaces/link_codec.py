@@ -48,6 +48,9 @@ def msg_to_link_state(msg: JointState) -> dict[str, float]:
     if unknown or missing:
         raise LinkStateError(f"link state names: unexpected {unknown}, missing {missing}")
     state = dict(zip(names, (float(v) for v in values)))
+    for name, value in state.items():
+        if not math.isfinite(value):
+            raise LinkStateError(f"link state {name} = {value!r} is not finite")
     for name in ("slot", "dropped_blocks", "generated_blocks"):
         value = state[name]
         if not (math.isfinite(value) and value >= 0 and value == int(value)):
