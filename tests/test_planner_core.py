@@ -11,7 +11,7 @@ from haps_model import build_schedule, evaluate, geometry, least_powers, load_pa
 from haps_model import energy as energy_model
 from haps_model.atmosphere import density_kg_per_m3
 from haps_planner.algorithm1 import PlanInfeasibleError, PlannerSettings, plan, run_benchmarks
-from haps_planner.exact import p6_exact, solve_exact
+from haps_planner.exact import ExactSettings, p6_exact, solve_exact
 from haps_planner.feasibility import SweepEvaluator, kinematic_n_range
 from haps_planner.sca import ModelTerms, P5Problem, ScaSettings
 
@@ -71,7 +71,9 @@ def test_final_plan_satisfies_every_constraint(params, result):
 
 def test_sca_within_1e3_of_certified_optimum_at_n_star(result):
     exact = result.exact_per_n[result.n_star]
-    assert exact.feasible and exact.gap_rel <= 1e-4
+    # the search stops at a certified radius gap <= tol; coverage = pi r^2, so its gap is <= 1 - (1 - tol)^2
+    tol = ExactSettings().tol_radius_rel
+    assert exact.feasible and exact.gap_rel <= 1.0 - (1.0 - tol) ** 2 + 1e-12
     assert result.coverage_km2 <= exact.coverage_upper_km2 * (1 + 1e-12)
     assert 1.0 - result.coverage_km2 / exact.coverage_upper_km2 <= 1e-3
 
@@ -182,3 +184,24 @@ def test_plan_reserves_the_ring_transitions(params, result):
     assert need_j > 0
     assert float(np.min(result.schedule.energy_j)) - need_j >= params.energy.battery_reserve_j - 1e-9
     assert result.transition_energy_wh == pytest.approx(need_j / 3600.0)
+
+
+@pytest.mark.parametrize("n", [120, 152])
+def test_margin_upper_bounds_hold_everywhere_in_the_box(params, n):
+    """The exact solver prunes a box when an interval bound of a margin is negative: every margin at
+    every point of the box must be at or below its bound (random boxes, random points, both policies)."""
+    from haps_planner.feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator
+
+    rng = np.random.default_rng(n)
+    moved = params.replace(link={"base_station_m": (2e4, 2e4, 0.0)})
+    for p, policy in ((params, PowerPolicy()), (moved, PowerPolicy()), (params, PowerPolicy(FIXED_RADAR, 10.0)),
+                      (params, PowerPolicy(FIXED_COMM, 2.0))):
+        ev = SweepEvaluator(p, n, policy)
+        lo = rng.uniform(20_000.0, 31_000.0, (400, 3))
+        hi = np.minimum(lo + rng.uniform(0.0, 3_000.0, (400, 3)), 32_000.0)
+        bounds = ev.margin_upper_bounds(lo, hi)
+        for _ in range(10):
+            z = lo + rng.uniform(0.0, 1.0, lo.shape) * (hi - lo)
+            assert np.all(ev.margins(z) <= bounds + 1e-12)
+        for corner in (lo, hi):  # the corners belong to the box as well
+            assert np.all(ev.margins(corner) <= bounds + 1e-12)

@@ -114,8 +114,7 @@ planner:
       sca_max_iterations: 40            # iteration cap of one (P5) SCA run
       sca_rel_tol: 1.0e-4               # (P5) stops at relative coverage change <= this (paper's delta_2)
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
-      exact_tol_radius_rel: 1.0e-5      # exact solver stops at certified relative radius gap <= this
-      exact_lipschitz_safety: 2.0       # factor on the sampled slopes in the exact solver's Lipschitz bounds
+      exact_tol_radius_rel: 2.0e-4      # exact solver stops at certified relative radius gap <= this (coverage gap <= 4e-4)
       setpoint_check_period_s: 1.0      # sim-time period (s) at which the node checks for a new slot to publish
 ground_station:
   ros__parameters:

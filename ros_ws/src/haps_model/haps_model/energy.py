@@ -17,10 +17,20 @@ def propulsion_power_w(platform: PlatformParams, atmosphere: AtmosphereParams, a
     the default mission the difference from dividing only the induced term is below 0.1 %).
     """
     rho = density_kg_per_m3(atmosphere, altitude_m, platform.gravity_mps2)
+    drag_power = parasitic_power_w(platform, rho, speed_mps) + induced_power_w(platform, rho, speed_mps)
+    return drag_power / (np.cos(bank_rad) ** 2 * platform.propulsive_efficiency)
+
+
+def parasitic_power_w(platform: PlatformParams, density_kg_per_m3: ArrayLike, speed_mps: ArrayLike) -> NDArray:
+    """rho V^3 S C / 2: the zero-lift drag term of eq. (29) (before the cos^2 and efficiency factors)."""
     v = np.asarray(speed_mps, dtype=float)
-    parasitic = 0.5 * rho * v**3 * platform.wing_area_m2 * platform.zero_lift_drag
-    induced = platform.induced_drag_factor * 2.0 * platform.weight_n**2 / (rho * platform.wing_area_m2 * v)
-    return (parasitic + induced) / (np.cos(bank_rad) ** 2 * platform.propulsive_efficiency)
+    return 0.5 * np.asarray(density_kg_per_m3, dtype=float) * v**3 * platform.wing_area_m2 * platform.zero_lift_drag
+
+
+def induced_power_w(platform: PlatformParams, density_kg_per_m3: ArrayLike, speed_mps: ArrayLike) -> NDArray:
+    """eps 2 W^2 / (rho S V): the induced drag term of eq. (29) (before the cos^2 and efficiency factors)."""
+    rho, v = np.asarray(density_kg_per_m3, dtype=float), np.asarray(speed_mps, dtype=float)
+    return platform.induced_drag_factor * 2.0 * platform.weight_n**2 / (rho * platform.wing_area_m2 * v)
 
 
 def stall_speed_mps(platform: PlatformParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike) -> NDArray:

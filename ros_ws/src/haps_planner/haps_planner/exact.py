@@ -9,8 +9,9 @@ the objective does not depend on the powers and every constraint loosens as a po
 Method: level-synchronous branch and bound on a uniform subdivision of the box, then a local
 polish. Each box B (centre z_c, half-widths w) is
 
-* pruned as infeasible if some margin satisfies g_j(z_c) + sum_i L_ji w_i < 0, where L_ji bounds
-  |dg_j / dz_i| on the whole box; then no point of B is feasible;
+* pruned as infeasible if an upper bound of some margin over the whole box is negative
+  (``SweepEvaluator.margin_upper_bounds``: interval bounds from the monotonicity of the model's
+  terms in the altitudes); then no point of B is feasible;
 * pruned as dominated if its largest objective c . z_c + |c| . w does not exceed the best
   feasible value found (LB);
 * otherwise split into 2^M children.
@@ -19,11 +20,8 @@ Certificate: every feasible point lies in a kept box or in a box pruned as domin
 optimum is at most UB = max over kept boxes of c . z_c + |c| . w, and the best feasible point
 found (a box centre or the polished point, both checked exactly) gives LB. The search stops when
 (UB - LB) / UB <= tol on the radius (coverage is pi radius^2, so its relative gap is at most
-2 tol). The Lipschitz bounds are the largest finite-difference slopes of each margin over a dense
-sample of the box, times a safety factor (``lipschitz_safety``, 2 by default): the margins are
-smooth (powers, exponentials and square roots of affine functions of z on a 12 km box) and their
-slopes vary by well under a factor 2 between neighbouring samples, but this is a numerical bound,
-not an interval-arithmetic proof; the test suite checks it against an independent brute force.
+2 tol). Both prunes use only proven bounds (the objective is linear; the margin bounds are
+interval bounds), so the certificate is a proof, up to floating-point rounding.
 
 The polish maximises c . z with SLSQP from the best box centre and then bisects back along the
 segment to that centre until the exact margins hold, so the returned point is feasible.
@@ -69,28 +67,9 @@ class ExactResult:
 @dataclass(frozen=True)
 class ExactSettings:
     initial_cells_per_axis: int = 8      # first subdivision of the altitude box
-    lipschitz_samples_per_axis: int = 9  # sample grid for the slope bounds
-    lipschitz_safety: float = 2.0        # factor on the sampled slopes
-    tol_radius_rel: float = 1.0e-5       # stop when (UB - LB) / UB <= tol on the radius
+    tol_radius_rel: float = 2.0e-4       # stop when (UB - LB) / UB <= tol on the radius
     max_levels: int = 24
     max_boxes: int = 400_000             # beyond this the search stops with the bound reached so far
-
-
-def lipschitz_bounds(evaluator: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int, safety: float) -> NDArray:
-    """L[j, i] >= |dg_j / dz_i| over the box, from finite differences on a sample grid (see module doc)."""
-    m = lo.size
-    axes = [np.linspace(lo[i], hi[i], samples) for i in range(m)]
-    grid = np.array(list(itertools.product(*axes)))
-    step = (hi - lo) / (samples - 1)
-    base = evaluator.margins(grid)
-    bounds = np.zeros((base.shape[1], m))
-    for i in range(m):
-        shifted = grid.copy()
-        shifted[:, i] += step[i]
-        inside = shifted[:, i] <= hi[i] + 1e-9
-        diff = np.abs(evaluator.margins(shifted[inside]) - base[inside]) / step[i]
-        bounds[:, i] = np.max(diff, axis=0)
-    return safety * bounds
 
 
 def solve_exact(params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None,
@@ -105,7 +84,6 @@ def solve_exact(params: ModelParams, slots_per_sweep: int, policy: PowerPolicy |
     lo = np.full(m, params.mission.altitude_min_m)
     hi = np.full(m, params.mission.altitude_max_m)
     c = ev.outer_coeffs
-    lip = lipschitz_bounds(ev, lo, hi, settings.lipschitz_samples_per_axis, settings.lipschitz_safety)
 
     k0 = settings.initial_cells_per_axis
     w = (hi - lo) / (2.0 * k0)
@@ -132,7 +110,7 @@ def solve_exact(params: ModelParams, slots_per_sweep: int, policy: PowerPolicy |
                 polished = polish(ev, best_z, lo, hi)
                 if polished is not None and c @ polished > best_val:
                     best_val, best_z = float(c @ polished), polished
-        possibly = np.all(g + lip @ w >= 0.0, axis=1)
+        possibly = np.all(ev.margin_upper_bounds(centres - w, centres + w) >= 0.0, axis=1)
         box_upper = centres @ c + np.abs(c) @ w
         keep = possibly & (box_upper > best_val)
         upper = float(np.max(box_upper[keep])) if np.any(keep) else best_val

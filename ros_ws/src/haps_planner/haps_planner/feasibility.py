@@ -21,8 +21,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from haps_model import atmosphere, geometry, link
 from haps_model import energy as energy_model
-from haps_model import geometry, link
 from haps_model.params import ModelParams
 from haps_model.schedule import least_powers, sweep_kinematics
 from numpy.typing import ArrayLike, NDArray
@@ -161,6 +161,66 @@ class SweepEvaluator:
         e_col = (e_min - p.energy.battery_reserve_j) / p.energy.battery_initial_j
         return np.concatenate(cols + [e_col[:, None]], axis=-1)
 
+    # ---- rigorous bounds over boxes ------------------------------------------------------------
+    def margin_upper_bounds(self, lo_m: ArrayLike, hi_m: ArrayLike) -> NDArray:
+        """Upper bounds of every margin over each box [lo, hi] of altitudes, shape (B, 6 M + 1).
+
+        Rigorous by monotonicity (interval arithmetic on the model's terms): every ring radius x_m
+        grows with every altitude (C1, C2 have positive coefficients), so V_m = omega x_m and the
+        bank angle atan(omega^2 x_m / g) are smallest at the low corner and largest at the high
+        one; density falls and stall speed, harvest, D_min and z^3 V rise with altitude; the
+        squared distance to the base station is a convex quadratic in x and in z, bounded below
+        on an interval by its vertex or an end point; P_Mot >= (parasitic(rho_min, V_lo) +
+        induced(rho_max, V_hi)) / (eta_p eta_e) since 1 / cos^2 >= 1; and the least battery level
+        is at most E_Ini + (sum of the sweep surpluses) Delta / eta_c whatever slots charge,
+        because a charging step stores eta_b p <= p / eta_c. If a bound is < 0 no point of the
+        box is feasible.
+        """
+        p = self.params
+        lo = np.atleast_2d(np.asarray(lo_m, dtype=float))
+        hi = np.atleast_2d(np.asarray(hi_m, dtype=float))
+        kin_lo, kin_hi = sweep_kinematics(p, lo, self.n), sweep_kinematics(p, hi, self.n)
+        g = p.platform.gravity_mps2
+        stall_lo = energy_model.stall_speed_mps(p.platform, p.atmosphere, lo)
+        v_lo, v_hi = kin_lo["speed_mps"], kin_hi["speed_mps"]
+        rate_lo = (1.0 + p.link.rate_margin) * kin_lo["data_rate_bps"]
+        x_lo, x_hi = kin_lo["radius_m"], kin_hi["radius_m"]
+        dz2_min = _quadratic_min(lo, hi, self._bs_z)
+        d2_max_min = _linear_quadratic_min(x_lo, x_hi, self._proj_min) + self._bs_xy2 + dz2_min
+        d2_mean_min = _linear_quadratic_min(x_lo, x_hi, self._proj_mean) + self._bs_xy2 + dz2_min
+        com_max_lo = link.min_comm_power_w(p.link, rate_lo, np.sqrt(np.maximum(d2_max_min, 0.0)))
+        com_sum_lo = self.n * link.min_comm_power_w(p.link, rate_lo, np.sqrt(np.maximum(d2_mean_min, 0.0)))
+        p_rad_lo = kin_lo["p_rad_min_w"]
+        if self.policy.mode == FIXED_RADAR:
+            p_rad_lo = np.full_like(lo, self.policy.value_w)
+        if self.policy.mode == FIXED_COMM:
+            com_sum_lo = np.full_like(lo, self.n * self.policy.value_w)
+        v_max, bank_max = p.platform.speed_max_mps, p.platform.bank_angle_max_rad
+        rad_max, com_max = p.radar.power_max_w, p.link.power_max_w
+        com_col = (com_max - (com_max_lo if self.policy.mode != FIXED_COMM else self.policy.value_w)) / com_max
+        if self.policy.mode == FIXED_COMM:
+            com_col = np.minimum(com_col, (self.policy.value_w - com_max_lo) / com_max)
+        c12 = ((self.policy.value_w - kin_lo["p_rad_min_w"]) / rad_max if self.policy.mode == FIXED_RADAR
+               else np.zeros_like(lo))
+        cols = [
+            (v_hi - stall_lo) / v_max,
+            (v_max - v_lo) / v_max,
+            (bank_max - geometry.bank_angle_rad(v_lo, x_lo, g)) / bank_max,
+            (rad_max - p_rad_lo) / rad_max,
+            com_col,
+            c12,
+        ]
+        rho_min = atmosphere.density_kg_per_m3(p.atmosphere, hi, g)
+        rho_max = atmosphere.density_kg_per_m3(p.atmosphere, lo, g)
+        p_mot_lo = (energy_model.parasitic_power_w(p.platform, rho_min, v_lo)
+                    + energy_model.induced_power_w(p.platform, rho_max, v_hi)) / p.platform.propulsive_efficiency
+        p_har_hi = energy_model.harvest_power_w(p.energy, p.atmosphere, hi, g)
+        surplus_hi = np.sum(self.n * (p_har_hi - p_mot_lo - p_rad_lo) - com_sum_lo, axis=-1)
+        e_hi = p.energy.battery_initial_j + surplus_hi * p.mission.slot_duration_s / p.energy.discharge_efficiency
+        e_hi = np.minimum(e_hi, p.energy.battery_capacity_j)
+        e_col = (e_hi - p.energy.battery_reserve_j) / p.energy.battery_initial_j
+        return np.concatenate(cols + [e_col[:, None]], axis=-1)
+
     def energy_used_j(self, sweep_altitudes_m: ArrayLike) -> NDArray:
         """E_Ini minus the least battery level, (B,): the energy a plan needs."""
         z = np.atleast_2d(np.asarray(sweep_altitudes_m, dtype=float))
@@ -235,3 +295,15 @@ def _last_true(pred, lo: int, hi: int) -> int:
             hi = mid
     return lo
 
+
+
+def _quadratic_min(lo: NDArray, hi: NDArray, centre: float) -> NDArray:
+    """min of (t - centre)^2 over t in [lo, hi] (elementwise)."""
+    nearest = np.clip(centre, lo, hi)
+    return (nearest - centre) ** 2
+
+
+def _linear_quadratic_min(lo: NDArray, hi: NDArray, p: float) -> NDArray:
+    """min of x^2 - 2 p x over x in [lo, hi] (vertex at x = p)."""
+    x = np.clip(p, lo, hi)
+    return x**2 - 2.0 * p * x

@@ -65,5 +65,4 @@ def settings_from_values(values: Mapping[str, Any]) -> PlannerSettings:
         reserve_transitions=reserve, transition_iterations=transition_iterations,
         method=method, coverage_rtol=number("coverage_rtol", positive=False), n_max=n_max, n_limit=n_limit or None,
         sca=ScaSettings(max_iterations=iterations, rel_tol=number("sca_rel_tol"), margin_rel=number("sca_margin_rel")),
-        exact=ExactSettings(tol_radius_rel=number("exact_tol_radius_rel"),
-                            lipschitz_safety=number("exact_lipschitz_safety")))
+        exact=ExactSettings(tol_radius_rel=number("exact_tol_radius_rel")))
