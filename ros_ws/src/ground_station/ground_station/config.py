@@ -30,6 +30,11 @@ def default_node_parameters(path: str | None = None) -> dict[str, Any]:
     values = ros_parameters(document, NODE_SECTION).get(NODE_SECTION, {})
     if not isinstance(values, Mapping):
         raise ParameterError(f"{NODE_SECTION}.ros__parameters.{NODE_SECTION}: expected a mapping")
+    if path is not None:  # a misspelt key would otherwise be ignored and the default used
+        known = set(default_node_parameters())
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ParameterError(f"{NODE_SECTION}.{unknown[0]}: unknown parameter (value {values[unknown[0]]!r})")
     return dict(values)
 
 

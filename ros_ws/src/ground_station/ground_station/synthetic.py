@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from haps_model import geometry
 from haps_model.params import ModelParams
 from haps_sim.echo import EchoBlock, EchoSynthesizer
 from numpy.typing import NDArray
@@ -21,7 +22,8 @@ class Circle:
 
     @classmethod
     def csar(cls, params: ModelParams, altitude_m: float, revolution_s: float) -> Circle:
-        return cls(altitude_m * math.tan(params.radar.look_angle_rad), altitude_m, revolution_s)
+        radius = float(geometry.ring_radii_m(params.radar, np.array([altitude_m]))[0])  # C1
+        return cls(radius, altitude_m, revolution_s)
 
     @property
     def rate_rad_s(self) -> float:

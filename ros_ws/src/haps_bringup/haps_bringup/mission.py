@@ -95,12 +95,7 @@ def validate_parameters(path: Path) -> None:
     document = load_document(path)
     load_params(path)  # model: unknown keys, ranges, relations
     split_parameters(default_parameters(path))  # platform_sim section
-    known = set(default_node_parameters())
-    given = default_node_parameters(path)
-    unknown = sorted(set(given) - known)
-    if unknown:
-        raise ParameterError(f"ground_station.{unknown[0]}: unknown parameter (value {given[unknown[0]]!r})")
-    config_from_parameters(given)
+    config_from_parameters(default_node_parameters(path))  # ground_station section
     try:
         planner_settings_from_mapping(ros_parameters(document, "planner"))
     except ValueError as exc:
@@ -176,7 +171,7 @@ class Mission:
         planner = self.nodes["planner"]
         while planner.last_result is None:
             self.executor.spin_once(timeout_sec=0.1)
-            progress.update(self._progress_fields(planner))
+            progress.update(lambda: self._progress_fields(planner))
             if planner.last_status and planner.last_status[0] == "ERROR" and not planner.is_solving():
                 raise RuntimeError(f"planner: {planner.last_status[1]}")
             if time.monotonic() > deadline:
@@ -192,12 +187,12 @@ class Mission:
         while not self.sim.finished:
             self.executor.spin_once(timeout_sec=0.05)
             self.faults.on_turn(self)
-            progress.update(self._progress_fields(planner))
+            progress.update(lambda: self._progress_fields(planner))
             if time.monotonic() > deadline:
                 raise TimeoutError(f"mission did not finish within {self.options.timeout_s:.0f} s of wall time")
         self.faults.before_finish(self)
         self._drain()
-        progress.close(self._progress_fields(planner))
+        progress.close(lambda: self._progress_fields(planner))
 
     def _drain(self, quiet_s: float = 0.5, limit_s: float = 30.0) -> None:
         """Let the last messages reach the ground station and the recorder."""

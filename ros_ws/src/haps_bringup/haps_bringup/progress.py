@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from typing import TextIO
+
+Fields = Callable[[], dict[str, str]]
 
 
 class ProgressLine:
@@ -23,12 +26,13 @@ class ProgressLine:
     def render(fields: dict[str, str], elapsed_s: float) -> str:
         return f"[{elapsed_s:6.1f} s] " + " | ".join(f"{k} {v}" for k, v in fields.items())
 
-    def update(self, fields: dict[str, str], force: bool = False) -> None:
+    def update(self, fields: Fields, force: bool = False) -> None:
+        """Redraw if due; ``fields`` is called only then (the caller's loop runs every executor turn)."""
         now = time.monotonic()
         if not self.enabled or (not force and now - self._last < self.period_s):
             return
         self._last = now
-        text = self.render(fields, now - self._start)
+        text = self.render(fields(), now - self._start)
         if self.interactive:
             self.stream.write("\r" + text.ljust(self._width))
             self._width = len(text)
@@ -36,7 +40,7 @@ class ProgressLine:
             self.stream.write(text + "\n")
         self.stream.flush()
 
-    def close(self, fields: dict[str, str]) -> None:
+    def close(self, fields: Fields) -> None:
         self.update(fields, force=True)
         if self.enabled and self.interactive:
             self.stream.write("\n")

@@ -31,6 +31,12 @@ def raw_data_rate_bps(radar: RadarParams, altitude_m: ArrayLike) -> NDArray:
     return radar.bits_per_complex_sample * radar.pulse_bandwidth_hz * echo_window_s(radar, altitude_m) * radar.prf_hz
 
 
+def receiver_noise_power_w(radar: RadarParams) -> float:
+    """K T F_n B_w: the receiver noise power of eq. (19)/(23), per complex sample at the pulse bandwidth."""
+    return (BOLTZMANN_J_PER_K * radar.receiver_temperature_k * db_to_linear(radar.noise_figure_db)
+            * radar.pulse_bandwidth_hz)
+
+
 def snr_coefficient(radar: RadarParams) -> float:
     """The altitude- and speed-free factor k of eq. (23): SNR = k P_Rad / (z^3 V).
 
@@ -40,9 +46,7 @@ def snr_coefficient(radar: RadarParams) -> float:
     numerator = (db_to_linear(radar.tx_gain_db + radar.rx_gain_db) * radar.wavelength_m**3
                  * db_to_linear(radar.sigma0_db) * SPEED_OF_LIGHT_MPS * radar.pulse_duration_s
                  * radar.prf_hz * math.cos(radar.look_angle_rad) ** 2)
-    denominator = (256.0 * math.pi**3 * BOLTZMANN_J_PER_K * radar.receiver_temperature_k
-                   * db_to_linear(radar.noise_figure_db) * radar.pulse_bandwidth_hz
-                   * db_to_linear(radar.system_loss_db))
+    denominator = 256.0 * math.pi**3 * receiver_noise_power_w(radar) * db_to_linear(radar.system_loss_db)
     return numerator / denominator
 
 

@@ -76,14 +76,10 @@ class ModelTerms:
             self.n_p = -math.log(p_t / p_b) / ln_tau
         else:  # isothermal: rho = rho_b exp(-(z - H1) / H)
             self.scale_height_m = -(z_ref[0] - self.h1) / math.log(rho_t / rho_b)
-        # P_Mot(z, V, 0) = rho A V^3 + B / (rho V) (eq. 29 at zero bank; A, B from two speeds)
-        one, two = np.array([1.0]), np.array([2.0])
+        # P_Mot(z, V, 0) = rho A V^3 + B / (rho V): eq. 29's two drag terms at rho = V = 1, over eta_p eta_e
         z0 = np.array([self.h1])
-        p1 = float(em.propulsion_power_w(pl, a, z0, one, 0.0)[0])
-        p2 = float(em.propulsion_power_w(pl, a, z0, two, 0.0)[0])
-        a_eff = (2.0 * p2 - p1) / 15.0  # p1 = a + b, p2 = 8 a + b / 2
-        self.mot_cubic = a_eff / rho_b              # A: coefficient of rho V^3
-        self.mot_inverse = (p1 - a_eff) * rho_b     # B: coefficient of 1 / (rho V)
+        self.mot_cubic = float(em.parasitic_power_w(pl, 1.0, 1.0)) / pl.propulsive_efficiency
+        self.mot_inverse = float(em.induced_power_w(pl, 1.0, 1.0)) / pl.propulsive_efficiency
         # P_Har = C exp(-k p(z)) (eq. 34-35)
         h_b = float(em.harvest_power_w(p.energy, a, z0, g)[0])
         h_t = float(em.harvest_power_w(p.energy, a, z_ref, g)[0])

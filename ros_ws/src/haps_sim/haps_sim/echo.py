@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 from haps_interfaces.echo_codec import EchoBlock  # noqa: F401  (re-exported: the synthesiser's output)
-from haps_model.params import BOLTZMANN_J_PER_K, SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
+from haps_model import radar as radar_model
+from haps_model.params import SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
 from numpy.typing import ArrayLike, NDArray
 
 C = SPEED_OF_LIGHT_MPS
@@ -140,8 +141,7 @@ class EchoSynthesizer:
     @property
     def noise_power_w(self) -> float:
         """k T F_n B_w, the receiver noise power per raw complex sample (the noise term of eq. 23)."""
-        r = self.radar
-        return BOLTZMANN_J_PER_K * r.receiver_temperature_k * db_to_linear(r.noise_figure_db) * r.pulse_bandwidth_hz
+        return radar_model.receiver_noise_power_w(self.radar)
 
     def nyquist_pulses_per_circle(self, ring_radius_m: float, altitude_m: float) -> float:
         """4 pi D sin(theta) / lambda_min: presummed pulses a full circle needs for the scene (SAR_NOTES)."""
