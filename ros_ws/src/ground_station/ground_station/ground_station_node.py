@@ -1,10 +1,15 @@
 """The ``ground_station`` node: C8 monitor on /diagnostics, streaming PFA imaging, final image.
 
-Subscribes /downlink/echo (PointCloud2 echo blocks, decoded and validated by haps_interfaces.echo_codec;
-a malformed or oversized block is logged with the reason, counted and skipped), /downlink/state (link
-telemetry) and /plan/schedule (latched). Publishes /diagnostics (C8 level per slot), each sub-aperture
-image as soon as it is formed on /ground_station/subaperture_image and the non-coherent combination on
-/ground_station/image (latched) when the CSAR sweep is over or on ``finalize()``.
+Subscribes downlink/echo (PointCloud2 echo blocks, decoded and validated by haps_interfaces.echo_codec;
+a malformed or oversized block is logged with the reason, counted and skipped), downlink/state (link
+telemetry), plan/schedule (latched) and clock. Publishes diagnostics (C8 level per slot), each sub-aperture
+image as soon as it is formed on ground_station/subaperture_image and the non-coherent combination on
+ground_station/image (latched) when the CSAR sweep is over or on ``finalize()``.
+
+Threads: the executor thread only decodes, does the link accounting (cheap) and queues each block; one
+worker thread images the queue (range compression, PFA, the final combination and the output files), so
+a sub-aperture that takes a second never holds up the link telemetry. The node acknowledges on flow/ack
+(haps_interfaces.flow) the sim time up to which both threads are done, so the simulator never outruns it.
 
 Images: sensor_msgs/Image 32FC1, magnitude (linear, sqrt(W) echo-amplitude units), header.frame_id 'map';
 a square grid of ``ground_station.image_size_px`` pixels of ``ground_station.pixel_spacing_m`` centred on
@@ -13,6 +18,9 @@ the map origin, row 0 = north edge (rows run north to south), column 0 = west ed
 
 from __future__ import annotations
 
+import queue
+import threading
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -20,12 +28,15 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import from_flat, load_params, to_flat
 from haps_sim.echo import scene_from_parameters
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
@@ -34,11 +45,16 @@ from .config import NODE_SECTION, config_from_parameters, default_node_parameter
 from .station import GroundStation, StationResult
 
 SCENE_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
+_FINALIZE = object()  # the worker's job that forms the final image
+_STOP = object()
+LOG_THROTTLE_S = 5.0
 
 
 class GroundStationNode(Node):
-    def __init__(self, *, context=None, parameter_overrides=None, node_name: str = "ground_station"):
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [])
+    def __init__(self, *, context=None, parameter_overrides=None, node_name: str = "ground_station",
+                 cli_args: list[str] | None = None):
+        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [],
+                         cli_args=[*topics.node_arguments()["cli_args"], *(cli_args or [])])
         for name, value in to_flat(load_params()).items():
             self.declare_parameter(name, value)
         for key, value in default_scene().items():
@@ -50,6 +66,10 @@ class GroundStationNode(Node):
         node_values = {k: self.get_parameter(f"{NODE_SECTION}.{k}").value for k in default_node_parameters()}
         self.config = config_from_parameters(node_values)
         self.station = GroundStation(params, scene, self.config)
+        self._lock = threading.Lock()  # the station's link monitor is shared by the executor and the worker
+        self._jobs: queue.Queue = queue.Queue()
+        self._outstanding: deque[float] = deque()  # stamps of the queued blocks, oldest first
+        self._clock_s = 0.0  # the latest /clock taken
         self.diagnostics_pub = self.create_publisher(
             DiagnosticArray, topics.DIAGNOSTICS, topics.QOS[topics.DIAGNOSTICS]
         )
@@ -57,23 +77,48 @@ class GroundStationNode(Node):
             Image, topics.SUBAPERTURE_IMAGE, topics.QOS[topics.SUBAPERTURE_IMAGE]
         )
         self.final_pub = self.create_publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
-        self.create_subscription(PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO])
-        self.create_subscription(JointState, topics.DOWNLINK_STATE, self._on_state, topics.QOS[topics.DOWNLINK_STATE])
-        self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, topics.QOS[topics.PLAN_SCHEDULE])
+        self._subs = [
+            self.create_subscription(PointCloud2, topics.DOWNLINK_ECHO, self._on_echo,
+                                     topics.QOS[topics.DOWNLINK_ECHO]),
+            self.create_subscription(JointState, topics.DOWNLINK_STATE, self._on_state,
+                                     topics.QOS[topics.DOWNLINK_STATE]),
+            self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan,
+                                     topics.QOS[topics.PLAN_SCHEDULE]),
+        ]
+        self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
+        self.flow = FlowAcknowledger(self, ready=self._ready)
         self._last_diag_s: float | None = None
         self._last_level: int | None = None
         self.subapertures_published = 0
         self.result: StationResult | None = None
         self.blocks_received = 0
+        self._finalize_queued = False
+        self._worker = threading.Thread(target=self._work, name="ground-station-imaging", daemon=True)
+        self._worker.start()
+
+    # -------------------------------------------------------------- flow control
+    def _ready(self) -> bool:
+        """Hello only with the plan in and a publisher matched on every subscribed stream."""
+        return self.station.sweep_window_s is not None and all(s.get_publisher_count() > 0 for s in self._subs)
+
+    def _handled_s(self) -> float:
+        """Sim time up to which every message taken is handled (the worker's queue included)."""
+        with self._lock:
+            return min(self._clock_s, self._outstanding[0] - 1e-6) if self._outstanding else self._clock_s
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self._clock_s = max(self._clock_s, time_to_seconds(msg.clock))
+        self.flow.ack(self._handled_s())
 
     # -------------------------------------------------------------- callbacks
     def _on_plan(self, msg: JointTrajectory) -> None:
         p = self.station.params
         try:
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
-            self.station.set_plan(schedule)
+            with self._lock:
+                self.station.set_plan(schedule)
         except ValueError as exc:
-            self.get_logger().error(f"/plan/schedule rejected: {exc}")
+            self.get_logger().error(f"plan/schedule rejected: {exc}")
             return
         self.get_logger().info(
             f"plan received: {schedule.num_slots} slots, CSAR window {self.station.sweep_window_s} s"
@@ -82,52 +127,117 @@ class GroundStationNode(Node):
     def _on_state(self, msg: JointState) -> None:
         stamp = _seconds(msg.header.stamp)
         try:
-            status = self.station.on_link_state(msg_to_link_state(msg), stamp)
+            with self._lock:
+                status = self.station.on_link_state(msg_to_link_state(msg), stamp)
         except ValueError as exc:
-            self.get_logger().error(f"/downlink/state rejected: {exc}")
+            self.get_logger().error(f"downlink/state rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
             return
         period = self.config.diagnostics_period_s
         if self._last_diag_s is None or stamp - self._last_diag_s >= period or status.level != self._last_level:
             self._publish_diagnostics(status, msg.header.stamp)
             self._last_diag_s, self._last_level = stamp, status.level
-        if self.result is None and self.station.sweep_over(self.blocks_received):
-            self.finalize()
+        self._finalize_if_over()
 
     def _on_echo(self, msg: PointCloud2) -> None:
-        self.blocks_received += 1  # accepted or rejected: the mission runner drains until all arrived
+        self.blocks_received += 1  # accepted or rejected: the sweep is over once all generated ones arrived
         try:
             block, seq, raw_bits = msg_to_block(msg, max_bytes=self.config.max_echo_bytes)
         except EchoMessageError as exc:
-            self.station.reject(str(exc))
-            self.get_logger().error(f"/downlink/echo block rejected ({self.station.rejected} so far): {exc}")
+            with self._lock:
+                self.station.reject(str(exc))
+                count = self.station.rejected
+            self.get_logger().error(f"downlink/echo block rejected ({count} so far): {exc}",
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+            self._finalize_if_over()
             return
-        for result in self.station.on_block(block, seq, raw_bits, _seconds(msg.header.stamp)):
-            self.subaperture_pub.publish(self._image_msg(np.abs(result.image), msg.header.stamp))
+        stamp_s = _seconds(msg.header.stamp)
+        with self._lock:
+            self.station.account_block(seq, raw_bits * block.num_pulses, stamp_s)
+            self._outstanding.append(stamp_s)
+        self._jobs.put((block, seq, raw_bits, stamp_s))
+        self._finalize_if_over()
+
+    def _finalize_if_over(self) -> None:
+        if not self._finalize_queued and self.station.sweep_over(self.blocks_received):
+            self._finalize_queued = True
+            self._jobs.put(_FINALIZE)
+
+    # -------------------------------------------------------------- worker
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not _STOP:
+            try:
+                if job is _FINALIZE:
+                    self.finalize()
+                else:
+                    self._image(*job)
+            except Exception as exc:  # noqa: BLE001 - one bad job must not end imaging; say what it was
+                self.get_logger().error(f"imaging failed: {type(exc).__name__}: {exc}",
+                                        throttle_duration_sec=LOG_THROTTLE_S)
+            finally:
+                if job is not _FINALIZE:
+                    with self._lock:
+                        self._outstanding.popleft()
+                self._jobs.task_done()
+                self.flow.ack(self._handled_s())
+        self._jobs.task_done()
+
+    def _image(self, block, seq: int, raw_bits: float, stamp_s: float) -> None:
+        self._publish_subapertures(self.station.image_block(block, seq, raw_bits, stamp_s), _stamp(stamp_s))
+
+    def _publish_subapertures(self, results, stamp) -> None:
+        for result in results:
+            self.subaperture_pub.publish(self._image_msg(np.abs(result.image), stamp))
             self.subapertures_published += 1
+            passes = all(all(t.checks.values()) for t in result.targets)
             self.get_logger().info(
                 f"sub-aperture {result.index} formed from {result.num_pulses} pulses "
-                f"({result.missing_pulses} missing); quality "
-                f"{'passes' if all(all(t.checks.values()) for t in result.targets) else 'fails'}"
+                f"({result.missing_pulses} missing); quality {'passes' if passes else 'fails'}"
             )
-        if self.result is None and self.station.sweep_over(self.blocks_received):
-            self.finalize()
+
+    def wait_idle(self, timeout_s: float = 60.0) -> bool:
+        """Until the worker has imaged every queued block (tests, the in-process runner)."""
+        done = threading.Event()
+        waiter = threading.Thread(target=lambda: (self._jobs.join(), done.set()), daemon=True)
+        waiter.start()
+        return done.wait(timeout_s)
 
     # ------------------------------------------------------------- outputs
     def finalize(self) -> StationResult:
-        """Form the last sub-aperture, combine, publish the final image (latched), write outputs."""
-        if self.result is None:
-            self.result = self.station.finalize()
-            stamp = self.get_clock().now().to_msg()
+        """Form the last sub-aperture, combine, publish the final image (latched), write outputs.
+
+        Called from the worker when the sweep is over; called directly (the runner, shutdown) it first waits
+        for the worker to image what is queued."""
+        if threading.current_thread() is not self._worker:
+            self.wait_idle()
+        if self.result is None:  # the last sub-aperture is published like every other
+            self._publish_subapertures(self.station.former.flush(), self.get_clock().now().to_msg())
+        with self._lock:
+            first = self.result is None
+            self.result = self.station.finalize()  # later calls bring the C8 summary up to date
+        if first:
             if self.station.former.results:
-                self.final_pub.publish(self._image_msg(self.result.combined_image, stamp))
+                self.final_pub.publish(self._image_msg(self.result.combined_image, self.get_clock().now().to_msg()))
             self.get_logger().info(
                 f"final image from {len(self.station.former.results)} sub-apertures; "
                 f"C8 violations {self.result.c8['violations']}, missing blocks "
                 f"{self.result.c8['missing_blocks']}, rejected blocks {self.result.rejected_blocks}"
             )
-        else:
-            self.station.finalize()  # same images and quality; brings the C8 summary up to date
         return self.result
+
+    def shutdown(self) -> None:
+        """Stop the worker after the queued blocks and write what has arrived (Ctrl-C, SIGTERM, end)."""
+        if self._worker.is_alive():
+            self._jobs.put(_STOP)
+            self._worker.join(timeout=60.0)
+        with self._lock:
+            self.result = self.station.finalize()
+
+    def destroy_node(self) -> None:
+        if self._worker.is_alive():
+            self._jobs.put(_STOP)
+            self._worker.join(timeout=60.0)
+        self.flow.close()
+        super().destroy_node()
 
     def _publish_diagnostics(self, status: C8Status, stamp) -> None:
         array = DiagnosticArray()
@@ -159,7 +269,15 @@ def _seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def _stamp(t_s: float):
+    from haps_interfaces.flow import seconds_to_time
+
+    return seconds_to_time(t_s)
+
+
 def main(args: Any = None) -> None:
+    """``ros2 run ground_station ground_station``: image until Ctrl-C or SIGTERM, then write what arrived."""
+    default_localhost_discovery()
     rclpy.init(args=args)
     node = None
     try:
@@ -170,9 +288,9 @@ def main(args: Any = None) -> None:
     finally:
         if node is not None:
             try:
-                node.station.finalize()  # outputs to output_dir even when the graph is already gone
-            except Exception as exc:  # noqa: BLE001 - report, then still shut down cleanly
-                node.get_logger().error(f"finalize failed: {exc}")
+                node.shutdown()  # outputs to output_dir even when the graph is already gone
+            except Exception as exc:  # noqa: BLE001 - say it, then still shut down cleanly
+                node.get_logger().error(f"writing the outputs failed: {type(exc).__name__}: {exc}")
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -94,7 +94,15 @@ class GroundStation:
         self, block: EchoBlock, block_seq: int, raw_bits_per_pulse: float, stamp_s: float
     ) -> list[SubapertureResult]:
         """Account the block on the link, image it if it belongs to the CSAR sweep."""
-        self.monitor.on_block(block_seq, raw_bits_per_pulse * block.num_pulses, stamp_s)
+        self.account_block(block_seq, raw_bits_per_pulse * block.num_pulses, stamp_s)
+        return self.image_block(block, block_seq, raw_bits_per_pulse, stamp_s)
+
+    def account_block(self, block_seq: int, bits: float, stamp_s: float) -> None:
+        self.monitor.on_block(block_seq, bits, stamp_s)
+
+    def image_block(
+        self, block: EchoBlock, block_seq: int, raw_bits_per_pulse: float, stamp_s: float
+    ) -> list[SubapertureResult]:
         if self._result is not None:
             return []
         if self.sweep_window_s is not None:

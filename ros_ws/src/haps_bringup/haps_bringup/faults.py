@@ -407,6 +407,11 @@ class FaultDriver:
             return
         record = self._recorder_watch.abandon()
         record["time_s"] = t
+        # a dead recorder acknowledges nothing more: the simulator lets it go, as an operator would
+        from rclpy.parameter import Parameter
+
+        remaining = [c for c in mission.sim.flow.consumers if c != "recorder"]
+        mission.sim.set_parameters([Parameter("platform_sim.flow_consumers", value=remaining)])
         self.records["recorder_kill_time_s"] = record
         mission.nodes["recorder"].get_logger().error(
             f"recorder killed at t = {t:.1f} s (fault injection): {record['messages_in_complete_chunks']} of "

@@ -14,6 +14,12 @@ Discovery runs on a steady-clock timer (so it also works while sim time is pause
 started) every ``discovery_period_s``; each new topic is subscribed raw (CDR bytes) with a QoS
 compatible with all its publishers: reliable if every publisher is reliable, transient_local
 if every publisher is (so latched topics are received), and a deep keep_last history.
+
+Scope: with no ``topics`` given, a recorder in a namespace (``-r __ns:=/haps1``) records that namespace's
+topics only, so two graphs on one domain keep two recordings apart; in the root namespace, everything.
+The flow-control topic ``flow/ack`` is never recorded (its hellos depend on start-up timing). The recorder
+is a flow consumer (haps_interfaces.flow): it acknowledges each ``clock`` sample once it is written, so a
+simulator told to wait for it never outruns it.
 """
 
 from __future__ import annotations
@@ -26,7 +32,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import rclpy
+from haps_interfaces import topics as graph_topics
+from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock as ClockMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -112,7 +123,8 @@ class Recorder(Node):
         **node_kwargs: Any,
     ) -> None:
         """Create the node, open the output file and start discovery."""
-        super().__init__(node_name, **node_kwargs)
+        cli_args = [*graph_topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
+        super().__init__(node_name, cli_args=cli_args, **node_kwargs)
         p = self._declare_parameters(
             output_path, topics, exclude_topics, discovery_period_s, chunk_size_bytes,
             max_chunk_interval_s,
@@ -121,6 +133,10 @@ class Recorder(Node):
         self._exclude: list[str] = list(p["exclude_topics"])
         self._subscriptions_by_topic: dict[str, Any] = {}
         self._warned: set[str] = set()
+        namespace = self.get_namespace()
+        self._scope = None if namespace == "/" or self._include else namespace.rstrip("/") + "/"
+        self._clock_topic = self.resolve_topic_name(graph_topics.CLOCK)
+        self._never = {self.resolve_topic_name(FLOW_ACK)}
         self.writer = McapBagWriter(
             p["output_path"], chunk_size_bytes=p["chunk_size_bytes"],
             max_chunk_interval_s=p["max_chunk_interval_s"] or None,
@@ -133,6 +149,7 @@ class Recorder(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discovery_timer = self.create_timer(p["discovery_period_s"], self.discover, clock=steady)
         self._flush_timer = self.create_timer(0.5, self.writer.poll, clock=steady)
+        self.flow = FlowAcknowledger(self, ready=lambda: self._clock_topic in self._subscriptions_by_topic)
         self.get_logger().info(f"recording to {self.writer.path}")
         self.discover()
 
@@ -178,7 +195,9 @@ class Recorder(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subscriptions_by_topic:
                 continue
-            if not topic_selected(topic, self._include, self._exclude):
+            if topic in self._never or not topic_selected(topic, self._include, self._exclude):
+                continue
+            if self._scope is not None and not topic.startswith(self._scope):
                 continue
             if len(types) != 1:
                 self._warn_once(topic, f"{topic} has several types {types}: not recorded")
@@ -211,6 +230,9 @@ class Recorder(Node):
         now_ns = self.get_clock().now().nanoseconds
         sent = (info or {}).get("source_timestamp") or now_ns
         self.writer.write(topic, data, now_ns, int(sent))
+        if topic == self._clock_topic:
+            stamp = deserialize_message(data, ClockMsg).clock
+            self.flow.ack(stamp.sec + stamp.nanosec * 1e-9)
 
     def _warn_once(self, topic: str, text: str) -> None:
         if topic not in self._warned:
@@ -226,12 +248,14 @@ class Recorder(Node):
     def destroy_node(self) -> None:
         """Finish the file, then destroy the node."""
         self.close()
+        self.flow.close()
         atexit.unregister(self._atexit)
         super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:
     """Console entry ``recorder``: record until Ctrl-C / SIGTERM, then finish the file."""
+    default_localhost_discovery()
     rclpy.init(args=args)
     node = None
     try:

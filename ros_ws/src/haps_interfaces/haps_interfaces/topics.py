@@ -1,5 +1,9 @@
 """Topic names and the QoS chosen for each (docs/interfaces.md is the table of record).
 
+Names are relative (``-r __ns:=/haps1`` moves the whole graph, ``/clock`` included: every node of the
+project remaps its time source to its namespace's ``clock``, see ``node_arguments``); the service is private
+to the planner. ``absolute`` gives the name a recording holds for a graph in a namespace.
+
 Latched topics (the plan, the final image) are reliable + transient_local with depth 1 so a late
 subscriber gets the last value; streams are reliable with a history deep enough that a burst
 (one slot of echo blocks, a backlog flush) never overwrites an undelivered sample in-process.
@@ -9,22 +13,40 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-CLOCK = "/clock"
-PLAN_PATH = "/plan/path"
-PLAN_SCHEDULE = "/plan/schedule"
-PLAN_SETPOINT = "/plan/setpoint"
-PLAN_STATUS = "/plan/status"
-REPLAN_SERVICE = "/planner/replan"
-ODOM = "/odom"
-BATTERY = "/battery"
-DOWNLINK_STATE = "/downlink/state"
-DOWNLINK_ECHO = "/downlink/echo"
-DIAGNOSTICS = "/diagnostics"
-SUBAPERTURE_IMAGE = "/ground_station/subaperture_image"
-FINAL_IMAGE = "/ground_station/image"
+CLOCK = "clock"
+PLAN_PATH = "plan/path"
+PLAN_SCHEDULE = "plan/schedule"
+PLAN_SETPOINT = "plan/setpoint"
+PLAN_STATUS = "plan/status"
+REPLAN_SERVICE = "~/replan"
+ODOM = "odom"
+BATTERY = "battery"
+DOWNLINK_STATE = "downlink/state"
+DOWNLINK_ECHO = "downlink/echo"
+DIAGNOSTICS = "diagnostics"
+SUBAPERTURE_IMAGE = "ground_station/subaperture_image"
+FINAL_IMAGE = "ground_station/image"
+
+#: The remap every node of the project adds for itself: rclpy's time source subscribes the absolute /clock;
+#: this points it at ``<namespace>/clock``, where the graph's simulator publishes (a no-op in the root
+#: namespace). A user's own ``-r /clock:=...`` on the command line still takes precedence.
+CLOCK_REMAP = ("--ros-args", "-r", "/clock:=clock")
 
 MAP_FRAME = "map"
 BASE_FRAME = "base_link"
+
+
+def absolute(name: str, namespace: str = "/") -> str:
+    """The fully qualified name of a relative topic in ``namespace`` ('downlink/echo', '/m1' -> '/m1/downlink/echo')."""
+    if name.startswith("/"):
+        return name
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def node_arguments() -> dict:
+    """Keyword arguments for ``rclpy.node.Node`` that every node of the project passes: the time source remap
+    (``CLOCK_REMAP``); global arguments (``--params-file``, ``-r __ns:=``) still apply."""
+    return {"cli_args": list(CLOCK_REMAP)}
 
 
 def latched() -> QoSProfile:
@@ -40,7 +62,7 @@ def stream(depth: int) -> QoSProfile:
 
 
 QOS = {
-    CLOCK: stream(1),
+    CLOCK: stream(100),  # a window of flow-controlled steps (haps_interfaces.flow) must fit: depth >= window
     PLAN_PATH: latched(),
     PLAN_SCHEDULE: latched(),
     PLAN_SETPOINT: stream(10),

@@ -86,7 +86,7 @@
       # Imaged scene diameter D (m): sets the range gate and the presum (4 pi D sin(theta) / lambda pulses per
       # circle [S]); 220 m keeps the lattice corners (99.6 m from the centre) inside with a margin.
       scene_diameter_m: 220.0
-platform_sim:
+/**/platform_sim:
   ros__parameters:
     platform_sim:
       step_s: 1.0                       # fixed sim step (s); slot length, start time and transition duration must be whole multiples
@@ -100,9 +100,15 @@ platform_sim:
       transition_climb_power: false     # add W dz/dt / (eta_p eta_e) to eq. (29) during ring transitions (eq. 29 is level flight)
       battery_nominal_voltage_v: 0.0    # fixed pack voltage (V) for current and Ah in /battery; 0 = not modelled (NaN)
       max_echo_per_step: 1              # echo messages published per step at most; the rest wait (sim time holds) for later turns
-      min_echo_subscribers: 0           # hold the sim until /downlink/echo has this many subscribers (separate processes)
-      max_echo_rate_hz: 0.0             # echo messages per wall second at most (separate processes: subscribers' keep_last 200 must not overflow); 0 = no bound
-planner:
+      max_echo_rate_hz: 0.0             # echo messages per wall second at most (a bound for viewers); 0 = no bound
+      flow_consumers: [ground_station, recorder]  # node names the sim never outruns (flow/ack, docs/integration.md); [] = none
+      flow_window_steps: 10             # steps the sim may run ahead of the slowest consumer's acknowledgement (<= 50)
+      flow_settle_s: 1.0                # wall s with every consumer present before the first step (discovery settles)
+/**/recorder:
+  ros__parameters:
+    exclude_topics: [/rosout, /parameter_events]  # logs and parameter events are not mission data
+    discovery_period_s: 0.2             # wall s between graph scans; well under platform_sim.flow_settle_s
+/**/planner:
   ros__parameters:
     planner:
       method: algorithm1                # algorithm1: the paper's SCA (P5) over N; exact: the certified reference solver
@@ -116,7 +122,7 @@ planner:
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
       exact_tol_radius_rel: 2.0e-4      # exact solver stops at certified relative radius gap <= this (coverage gap <= 4e-4)
       setpoint_check_period_s: 1.0      # sim-time period (s) at which the node checks for a new slot to publish
-ground_station:
+/**/ground_station:
   ros__parameters:
     ground_station:
       subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]
@@ -132,7 +138,7 @@ ground_station:
       output_dir: ""                    # write final_image.png, subaperture.png, quality.json here ("" = do not write)
       csar_sweep: 1                     # sweep (1-based) imaged as the CSAR circle; its end triggers the final image
       diagnostics_period_s: 1.0         # sim-time period (s) of /diagnostics publication
-mission:
+/**/mission:
   ros__parameters:
     # Fault scenarios of haps-mission (haps_bringup.faults, docs/faults.md); every default injects nothing.
     # Times are sim seconds; a fault acts at the first simulator step boundary at or after its time.

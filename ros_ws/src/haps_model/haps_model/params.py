@@ -266,9 +266,34 @@ def read_yaml(path: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
-def ros_parameters(document: Mapping[str, Any], node: str = "/**") -> dict[str, Any]:
+ALL_NODES = "/**"
+
+
+def node_key(node: str) -> str:
+    """The params-file key of a node section, matching that node name in any namespace: 'planner',
+    '/planner' and '/**/planner' all give '/**/planner' (rcl's wildcard, so ``-r __ns:=/haps1`` still finds
+    it); '/**' stays itself, and a key naming an explicit namespace ('/m1/planner') is kept as written."""
+    if node == ALL_NODES or node.startswith(ALL_NODES + "/"):
+        return node
+    name = node.removeprefix("/")
+    return f"{ALL_NODES}/{name}" if "/" not in name else node
+
+
+def normalise_node_keys(document: Mapping[str, Any]) -> dict[str, Any]:
+    """The document with every node section under its ``node_key`` (sections of one node are merged)."""
+    out: dict[str, Any] = {}
+    for key, value in document.items():
+        canonical = node_key(str(key))
+        if isinstance(value, dict) and isinstance(out.get(canonical), dict):
+            out[canonical] = deep_merge(out[canonical], value)
+        else:
+            out[canonical] = value
+    return out
+
+
+def ros_parameters(document: Mapping[str, Any], node: str = ALL_NODES) -> dict[str, Any]:
     """The ``ros__parameters`` mapping of one node section of a ROS 2 parameter file."""
-    section = document.get(node, {}) or {}
+    section = document.get(node_key(node), document.get(node, {})) or {}
     if not isinstance(section, dict):
         raise ParameterError(f"{node}: expected a mapping with 'ros__parameters'")
     params = section.get("ros__parameters", {}) or {}
@@ -290,9 +315,9 @@ def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str
 
 def load_document(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """The default parameter document with the user's file (if any) merged over it."""
-    document = read_yaml(default_params_path())
+    document = normalise_node_keys(read_yaml(default_params_path()))
     if path is not None:
-        document = deep_merge(document, read_yaml(path))
+        document = deep_merge(document, normalise_node_keys(read_yaml(path)))
     return document
 
 

@@ -5,10 +5,12 @@
   (a bad value is rejected with the reason) and then triggers a re-plan.
 * Solving runs in a worker thread so the node keeps answering its service and timers; a request
   that arrives while a solve is running is queued (one re-plan after the current one).
-* Publishes the plan latched on /plan/path and /plan/schedule, the status latched on /plan/status
-  (OK with N* and coverage, ERROR naming the binding constraint), and the current slot's setpoint on
-  /plan/setpoint when a new slot starts on the node's (sim) clock.
-* /planner/replan (std_srvs/Trigger) starts a re-plan.
+* Publishes the plan latched on plan/path and plan/schedule, the status latched on plan/status
+  (OK with N* and coverage, ERROR naming the binding constraint), and one setpoint per slot on
+  plan/setpoint as the slot starts on the node's (sim) clock; a check that comes late (sim time jumped
+  while the node was busy) publishes every slot started since, so each slot gets exactly one.
+* ~/replan (std_srvs/Trigger, /planner/replan in the root namespace) starts a re-plan.
+* Ctrl-C or SIGTERM during a solve ends the node at once (the solve is abandoned, nothing is published).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
+from haps_interfaces.environment import default_localhost_discovery
 from haps_model.params import ParameterError, from_flat, load_params, to_flat
 from haps_model.schedule import evaluate
 from haps_model.transitions import slot_start_times_s
@@ -39,7 +42,8 @@ PLANNER_PREFIX = "planner."
 
 class PlannerNode(Node):
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
+        cli_args = [*topics.node_arguments()["cli_args"], *(kwargs.pop("cli_args", None) or [])]
+        super().__init__(NODE_NAME, cli_args=cli_args, **kwargs)
         for name, value in to_flat(load_params()).items():
             self.declare_parameter(name, value)
         for key, value in planner_defaults().items():
@@ -161,7 +165,9 @@ class PlannerNode(Node):
             self._schedule = result.schedule
             self.last_result, self.last_params, self.last_settings = result, params, settings
             self._slot_starts = slot_start_times_s(params, result.schedule)
-            self._last_slot = -1
+            now_s = self.get_clock().now().nanoseconds * 1e-9
+            # the new plan's setpoint for the slot in progress is published again; earlier slots are history
+            self._last_slot = max(-1, int(np.searchsorted(self._slot_starts, now_s, side="right")) - 2)
             stamp = self.get_clock().now().to_msg()
             self._pub_schedule.publish(plan_codec.schedule_to_msg(result.schedule, stamp))
             self._pub_path.publish(plan_codec.schedule_to_path(result.schedule, stamp))
@@ -191,25 +197,26 @@ class PlannerNode(Node):
             schedule, starts = self._schedule, self._slot_starts
             if schedule is None or self._closing:
                 return
-            now = self.get_clock().now().nanoseconds * 1e-9
-            slot = int(np.searchsorted(starts, now, side="right")) - 1
-            if slot < 0 or slot >= len(starts) or now >= starts[slot] + schedule.slot_duration_s:
-                return  # before the mission, in a ring transition, or after the last slot
-            if slot == self._last_slot:
-                return
-            self._last_slot = slot
-            self._pub_setpoint.publish(plan_codec.setpoint_to_msg(schedule, slot, self.get_clock().now().to_msg()))
+            now = self.get_clock().now()
+            started = int(np.searchsorted(starts, now.nanoseconds * 1e-9, side="right"))  # slots begun by now
+            for slot in range(self._last_slot + 1, started):
+                self._pub_setpoint.publish(plan_codec.setpoint_to_msg(schedule, slot, now.to_msg()))
+            self._last_slot = max(self._last_slot, started - 1)
 
     def destroy_node(self):
         with self._lock:
             self._closing = True
             worker = self._worker
         if worker is not None:
-            worker.join(timeout=60.0)
+            # A solve cannot be interrupted; the daemon thread publishes nothing once closing is set and ends
+            # with the process, so Ctrl-C does not wait for it.
+            worker.join(timeout=0.5)
         return super().destroy_node()
 
 
 def main(args=None) -> None:
+    """``ros2 run haps_planner planner``: plan, publish, answer ~/replan until Ctrl-C or SIGTERM."""
+    default_localhost_discovery()
     rclpy.init(args=args)
     node = None
     try:

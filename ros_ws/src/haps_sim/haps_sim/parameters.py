@@ -17,6 +17,8 @@ from haps_model.params import ParameterError, from_tree, load_document, ros_para
 from .simulator import SimConfig
 
 NODE_NAME = "platform_sim"
+#: The least keep_last depth of the sim's stream writers (haps_interfaces.topics.QOS): a flow window must fit.
+FLOW_DEPTH_LIMIT = 50
 PREFIX = "platform_sim."
 
 
@@ -29,8 +31,10 @@ class NodeConfig:
     telemetry_period_s: float = 5.0
     battery_nominal_voltage_v: float = 0.0
     max_echo_per_step: int = 1
-    min_echo_subscribers: int = 0
     max_echo_rate_hz: float = 0.0
+    flow_consumers: tuple[str, ...] = ("ground_station", "recorder")
+    flow_window_steps: int = 10
+    flow_settle_s: float = 1.0
 
     def validate(self, step_s: float) -> None:
         if not (self.real_time_factor >= 0 and math.isfinite(self.real_time_factor)):
@@ -47,10 +51,20 @@ class NodeConfig:
         if not (self.battery_nominal_voltage_v >= 0 and math.isfinite(self.battery_nominal_voltage_v)):
             raise ParameterError(f"platform_sim.battery_nominal_voltage_v: must be >= 0 (0 = not modelled), "
                                  f"got {self.battery_nominal_voltage_v!r}")
-        for name, least in (("max_echo_per_step", 1), ("min_echo_subscribers", 0)):
+        for name, least in (("max_echo_per_step", 1), ("flow_window_steps", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < least:
                 raise ParameterError(f"platform_sim.{name}: invalid value {value!r}")
+        # Within a window every stream of the sim publishes at most one sample per step (echo: max_echo_per_step),
+        # and the shallowest stream writer (/clock, /odom, /battery: haps_interfaces.topics) keeps 50.
+        if self.flow_window_steps * self.max_echo_per_step > FLOW_DEPTH_LIMIT:
+            raise ParameterError(f"platform_sim.flow_window_steps: {self.flow_window_steps} steps x max_echo_per_step "
+                                 f"{self.max_echo_per_step} exceeds the streams' queue depth {FLOW_DEPTH_LIMIT}")
+        if not (isinstance(self.flow_settle_s, (int, float)) and 0 <= self.flow_settle_s < 60):
+            raise ParameterError(f"platform_sim.flow_settle_s: must be in [0, 60) s, got {self.flow_settle_s!r}")
+        bad = [c for c in self.flow_consumers if not (isinstance(c, str) and c and "/" not in c)]
+        if bad:
+            raise ParameterError(f"platform_sim.flow_consumers: {bad[0]!r} is not a node name")
 
 
 def default_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:
@@ -80,6 +94,9 @@ def split_parameters(values: Mapping[str, Any]) -> tuple[dict[str, Any], dict[st
     scene = {k.removeprefix("scene."): v for k, v in values.items() if k.startswith("scene.")}
     own = {k.removeprefix(PREFIX): v for k, v in values.items() if k.startswith(PREFIX)}
     sim = SimConfig.from_parameters(own)
-    node = NodeConfig(**{f.name: own[f.name] for f in fields(NodeConfig) if f.name in own})
+    node_values = {f.name: own[f.name] for f in fields(NodeConfig) if f.name in own}
+    if "flow_consumers" in node_values:  # ROS has no empty array in a params file: unset (None) means []
+        node_values["flow_consumers"] = tuple(node_values["flow_consumers"] or ())
+    node = NodeConfig(**node_values)
     node.validate(sim.step_s)
     return model, scene, sim, node

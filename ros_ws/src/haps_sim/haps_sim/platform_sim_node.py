@@ -4,8 +4,10 @@ Translation only: ``MissionSimulator`` (ROS-free) does the work; this node turns
 into a ``Schedule``, each ``StepReport`` into /clock, /odom, /battery, /downlink/state,
 /downlink/echo and /diagnostics messages. Stepping: one step per call of ``step()``; with
 ``platform_sim.autostep`` a steady-clock timer calls it once per executor turn (period
-step_s / real_time_factor, or 0 for as fast as possible), so a subscriber in the same executor,
-which takes one message per topic per turn, never falls behind (see docs/simulator.md).
+step_s / real_time_factor, or 0 for as fast as possible). Across processes nothing paces the sim but
+its consumers: it never runs more than ``flow_window_steps`` ahead of the slowest of
+``platform_sim.flow_consumers`` (haps_interfaces.flow, docs/integration.md), and it finishes only once
+every consumer has acknowledged the last step.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
+from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.flow import FlowGate
 from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ParameterError, from_flat
@@ -41,6 +45,7 @@ POWER_STATUS = "platform_sim: power"
 PLAN_STATUS = "platform_sim: plan"
 TRANSITION_STATUS = "platform_sim: transition"
 BASE_STATION_PARAM = "model.link.base_station_m"
+FLOW_CONSUMERS_PARAM = "platform_sim.flow_consumers"
 
 
 def time_msg(t_s: float) -> Time:
@@ -61,7 +66,8 @@ class PlatformSimNode(Node):
 
     def __init__(self, node_name: str = NODE_NAME, *,
                  synthesizer_factory: Callable[[Any, dict[str, Any], int], Any] | None = None, **node_kwargs: Any):
-        super().__init__(node_name, **node_kwargs)
+        cli_args = [*topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
+        super().__init__(node_name, cli_args=cli_args, **node_kwargs)
         values = self._declare_all(default_parameters())
         model_flat, self._scene, self.sim_config, self.node_config = split_parameters(values)
         self.params = from_flat(model_flat, source=f"{node_name} parameters")
@@ -73,6 +79,7 @@ class PlatformSimNode(Node):
         self.published = {"clock": 0, "odom": 0, "battery": 0, "link": 0, "echo": 0}
         self._done = False
         self._last_echo_wall_s = -math.inf  # steady clock of the last echo publication
+        self._waiting_since_s: float | None = None  # steady clock since the flow gate holds the sim
         self.paused = False  # the mission runner holds sim time (e.g. while the planner re-plans)
         self.plans_received = 0
         self._link_outage: tuple[int, int] | None = None
@@ -84,6 +91,9 @@ class PlatformSimNode(Node):
         self._pub_echo = self.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
         self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, qos[topics.PLAN_SCHEDULE])
+        self.flow = FlowGate(self, self.node_config.flow_consumers,
+                             self.node_config.flow_window_steps * self.sim_config.step_s,
+                             self.node_config.flow_settle_s, on_change=self._wake)
         if self.node_config.autostep:
             rtf = self.node_config.real_time_factor
             period = self.sim_config.step_s / rtf if rtf > 0 else 0.0
@@ -95,8 +105,10 @@ class PlatformSimNode(Node):
             self._idle_timer = self.create_timer(0.05, self._wake, clock=steady)
         self.add_on_set_parameters_callback(self._check_base_station)
         self.add_post_set_parameters_callback(self._move_base_station)
-        self.get_logger().info(f"waiting for the plan on {topics.PLAN_SCHEDULE} (step {self.sim_config.step_s} s, "
-                               f"echo sweeps {self.sim_config.echo_sweeps!r})")
+        consumers = ", ".join(self.node_config.flow_consumers) or "none"
+        self.get_logger().info(f"waiting for the plan on {self.resolve_topic_name(topics.PLAN_SCHEDULE)} (step "
+                               f"{self.sim_config.step_s} s, echo sweeps {self.sim_config.echo_sweeps!r}, "
+                               f"never ahead of: {consumers})")
 
     # ------------------------------------------------------------------ parameters
 
@@ -105,6 +117,7 @@ class PlatformSimNode(Node):
         dynamic = ParameterDescriptor(dynamic_typing=True)  # 1000 and 1000.0 are both accepted
         values = {}
         for name, default in defaults.items():
+            default = list(default) if isinstance(default, tuple) else default
             values[name] = self.declare_parameter(name, default, dynamic).value
         return values
 
@@ -112,8 +125,9 @@ class PlatformSimNode(Node):
 
     @property
     def finished(self) -> bool:
-        """True once the mission is over (end of plan or brown-out) and every echo is published."""
-        return self._done and not self._pending
+        """True once the mission is over (end of plan or brown-out), every echo is published and every flow
+        consumer has acknowledged the last step."""
+        return self._done and not self._pending and self.flow.caught_up(self.flow.produced_s)
 
     def set_link_outage(self, first_slot: int, num_slots: int) -> None:
         """Fault injection: link capacity 0 on those plan slots (1-based); applied once the plan is in."""
@@ -123,6 +137,10 @@ class PlatformSimNode(Node):
 
     def _check_base_station(self, parameters) -> SetParametersResult:
         for p in parameters:
+            if p.name == FLOW_CONSUMERS_PARAM:
+                names = list(p.value or [])
+                if not all(isinstance(n, str) and n and "/" not in n for n in names):
+                    return SetParametersResult(successful=False, reason=f"{p.name}: {names!r} are not node names")
             if p.name == BASE_STATION_PARAM:
                 try:
                     self.params.replace(link={"base_station_m": tuple(p.value)})
@@ -133,6 +151,10 @@ class PlatformSimNode(Node):
     def _move_base_station(self, parameters) -> None:
         """model.link.base_station_m changed: the link distance uses the new position from the next step."""
         for p in parameters:
+            if p.name == FLOW_CONSUMERS_PARAM:  # e.g. a consumer that died for good is let go
+                self.flow.set_consumers(p.value or [])
+                self.get_logger().info(f"flow consumers now: {', '.join(self.flow.consumers) or 'none'}")
+                self._wake()
             if p.name == BASE_STATION_PARAM:
                 position = tuple(float(v) for v in p.value)
                 self.params = self.params.replace(link={"base_station_m": position})
@@ -194,12 +216,25 @@ class PlatformSimNode(Node):
     # ------------------------------------------------------------------ stepping
 
     def has_work(self) -> bool:
-        """True when ``step()`` would publish or fly (not waiting for a plan, subscribers or a re-plan)."""
+        """True when ``step()`` would publish or fly (not waiting for a plan, a consumer or a re-plan)."""
         if self._pending:
             return True
         if self._done or self.paused or self.sim is None:
             return False
-        return self._pub_echo.get_subscription_count() >= self.node_config.min_echo_subscribers
+        return self._flow_open()
+
+    def _flow_open(self) -> bool:
+        """May the next step be flown? Logs (throttled) what the sim waits for while it may not."""
+        if self.flow.may_produce(self.sim.time_s + self.sim_config.step_s):
+            self._waiting_since_s = None
+            return True
+        now = time.monotonic()
+        if self._waiting_since_s is None:
+            self._waiting_since_s = now
+        elif now - self._waiting_since_s > 2.0:
+            self.get_logger().info(f"holding sim time at t = {self.sim.time_s:.1f} s: {self.flow.describe_wait()}",
+                                   throttle_duration_sec=5.0)
+        return False
 
     def _autostep(self) -> None:
         if self.has_work():
@@ -220,7 +255,7 @@ class PlatformSimNode(Node):
             return False
         if self.paused:
             return True
-        if self.sim is None or self._pub_echo.get_subscription_count() < self.node_config.min_echo_subscribers:
+        if self.sim is None or not self._flow_open():
             return True
         report = self.sim.step()
         if report is None:
@@ -231,6 +266,15 @@ class PlatformSimNode(Node):
             self._finish(report)
         return True
 
+    def wait_for_delivery(self, timeout_s: float) -> None:
+        """Until every subscriber (viewers too, not only the flow consumers) has the last messages."""
+        for publisher in (self._pub_echo, self._pub_clock, self._pub_odom, self._pub_battery, self._pub_link,
+                          self._pub_diag):
+            try:
+                publisher.wait_for_all_acked(Duration(seconds=timeout_s))
+            except Exception:  # noqa: BLE001 - a shutdown in between: nothing left to wait for
+                return
+
     def summary(self) -> dict[str, Any]:
         """The simulator's summary (energies, battery, link, brown-out) and message counts."""
         out = self.sim.summary() if self.sim else {"finished": False, "plan": None}
@@ -239,6 +283,7 @@ class PlatformSimNode(Node):
 
     def _publish_step(self, report: StepReport) -> None:
         stamp = time_msg(report.t_end_s)
+        self.flow.produced(report.t_end_s)
         self._pub_clock.publish(ClockMsg(clock=stamp))
         self.published["clock"] += 1
         self._pending.extend(report.deliveries)
@@ -246,15 +291,15 @@ class PlatformSimNode(Node):
         if self.sim.step_index % self._telemetry_steps == 0 or self.sim.finished:
             self._publish_telemetry(report, stamp)
         if report.drops:
-            self.get_logger().warning(f"on-board buffer full: echo blocks {[seq for seq, _ in report.drops]} dropped")
+            self.get_logger().warning(f"on-board buffer full: echo blocks {[seq for seq, _ in report.drops]} dropped",
+                                      throttle_duration_sec=5.0)
 
     def _publish_pending(self) -> None:
         from haps_interfaces.echo_codec import block_to_msg
 
         rate = self.node_config.max_echo_rate_hz
         for _ in range(min(self.node_config.max_echo_per_step, len(self._pending))):
-            # Across processes nothing paces the sim to its subscribers: a wall-clock bound on the echo rate
-            # keeps the keep_last queues from overflowing (the block waits, sim time holds: step()).
+            # An optional wall-clock bound on the echo rate (for a viewer); the block waits, sim time holds.
             if rate > 0 and time.monotonic() - self._last_echo_wall_s < 1.0 / rate:
                 return
             self._last_echo_wall_s = time.monotonic()
@@ -341,7 +386,9 @@ class PlatformSimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """``ros2 run haps_sim platform_sim``: fly the plan, then exit once every echo is acknowledged."""
+    """``ros2 run haps_sim platform_sim``: fly the plan, then exit once every flow consumer has acknowledged
+    it; Ctrl-C or SIGTERM at any moment ends it cleanly (exit 0)."""
+    default_localhost_discovery()
     rclpy.init(args=args)
     node = None
     try:
@@ -352,9 +399,8 @@ def main(args: list[str] | None = None) -> None:
             executor.spin_once(timeout_sec=0.1)
             if not node.node_config.autostep:
                 node.step()
-        for publisher in (node._pub_echo, node._pub_clock, node._pub_odom, node._pub_battery, node._pub_link,
-                          node._pub_diag):  # the last step's telemetry and final status must not die with us
-            publisher.wait_for_all_acked(Duration(seconds=5.0))
+        if rclpy.ok():
+            node.wait_for_delivery(5.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
