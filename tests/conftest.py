@@ -10,11 +10,25 @@ import pytest
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
+_LEASES: list = []
+_SESSION: dict = {}
+
+
 def domain_id() -> int:
-    """ROS_DOMAIN_ID for this test process (distinct per pytest-xdist worker when parallel)."""
-    base = int(os.environ.get("ROS_DOMAIN_ID", "42"))
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    return base + int(worker.removeprefix("gw") or 0)
+    """ROS_DOMAIN_ID for this test process: the environment's if set, else one leased for the session
+    (haps_bringup.domains), so two test runs on one host never share a domain."""
+    if "lease" not in _SESSION:
+        _SESSION["lease"] = private_domain(respect_environment=True)
+    return _SESSION["lease"].domain_id
+
+
+def private_domain(respect_environment: bool = False):
+    """A further domain id of its own (a lease held until the session ends), e.g. for a second graph."""
+    from haps_bringup.domains import lease_domain
+
+    lease = lease_domain(respect_environment=respect_environment)
+    _LEASES.append(lease)
+    return lease
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ test runner exports a private one), always on loopback.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -25,9 +24,10 @@ needs_ros = pytest.mark.skipif(not ROS_AVAILABLE, reason="rclpy not installed")
 
 
 def domain_id() -> int:
-    """The DDS domain of this test process (ROS_DOMAIN_ID, default 11)."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return int(os.environ.get("ROS_DOMAIN_ID", "11"))
+    """The DDS domain of this test process (conftest: the environment's, else a leased private one)."""
+    from conftest import domain_id as session_domain_id
+
+    return session_domain_id()
 
 
 @contextmanager

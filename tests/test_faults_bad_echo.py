@@ -16,7 +16,8 @@ def test_bad_blocks_rejected_logged_counted_and_mission_completes(tmp_path, capf
     assert rejected["count"] == 3 and run.summary["faults"]["bad_echo"]["rejected_by_station"] == 3
     assert sum("fields ['x', 'y', 'z'] are not" in r for r in rejected["reasons"]) == 2
     assert sum("message of 1048577 bytes exceeds the limit of 1048576 bytes" in r for r in rejected["reasons"]) == 1
-    assert "/downlink/echo block rejected (3 so far): message of 1048577 bytes exceeds the limit" in err
+    # through the ROS logger (node prefix), throttled: the first of a burst is logged, the count is in quality
+    assert "[ground_station]: downlink/echo block rejected (1 so far): fields ['x', 'y', 'z'] are not" in err
     # the injected blocks were published, recorded, and nothing else was lost
     assert run.summary["messages"]["recorded"]["/downlink/echo"] == 3
     assert_nothing_lost(run.summary)

@@ -1,25 +1,67 @@
-"""The reduced mission with every node in its own OS process (haps_bringup.multiprocess): the processes
-find each other over DDS on loopback, nothing is lost between them, and every one exits cleanly."""
+"""The reduced mission with every node in its own OS process (haps_bringup.multiprocess), three graphs at
+once: /m1 and /m2 on one domain, and /m1 again on a second domain. Every node runs through a stand-in
+``ros2`` wrapper on PATH (tests/data/bin/ros2) that, like ros2cli, does not pass SIGINT on, so the runner
+must signal each node's process group. Nothing is lost between processes, no graph hears another, every
+process exits cleanly."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import domain_id
+from conftest import private_domain
 from mission_runs import REDUCED_PARAMS
+
+STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
+GRAPHS = {"a": ("/m1", 0), "b": ("/m2", 0), "c": ("/m1", 1)}  # name: (namespace, which domain)
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def runs(tmp_path_factory):
+    """name -> (run folder, summary) of the three missions, flown concurrently."""
     from haps_bringup.multiprocess import ProcessOptions, run_processes
 
-    out_dir = tmp_path_factory.mktemp("multiprocess")
-    summary = run_processes(ProcessOptions(params_path=REDUCED_PARAMS, out_dir=out_dir, domain_id=domain_id(),
-                                           timeout_s=150.0))
-    return out_dir, summary
+    domains = [private_domain().domain_id, private_domain().domain_id]
+    path = os.environ["PATH"]
+    os.environ["PATH"] = f"{STAND_IN_BIN}{os.pathsep}{path}"
+    results: dict[str, object] = {}
+
+    def fly(name: str, namespace: str, domain: int) -> None:
+        out_dir = tmp_path_factory.mktemp(f"multiprocess_{name}")
+        try:
+            results[name] = (out_dir, run_processes(ProcessOptions(
+                params_path=REDUCED_PARAMS, out_dir=out_dir, domain_id=domain, namespace=namespace,
+                timeout_s=300.0)))
+        except BaseException as exc:  # noqa: BLE001 - reported by the test that reads it
+            results[name] = exc
+
+    try:
+        threads = [threading.Thread(target=fly, args=(name, ns, domains[d])) for name, (ns, d) in GRAPHS.items()]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        os.environ["PATH"] = path
+    for name, result in results.items():
+        if isinstance(result, BaseException):
+            raise AssertionError(f"graph {name}: {result!r}") from result
+    return results
+
+
+@pytest.fixture(scope="module")
+def run(runs):
+    """Graph a (namespace /m1), checked in detail below."""
+    return runs["a"]
+
+
+def topic(name: str) -> str:
+    return f"/m1/{name}"
 
 
 @pytest.fixture(scope="module")
@@ -43,11 +85,27 @@ def plan(run, recording):
     from haps_model.params import load_params
 
     params = load_params(run[0] / "params.yaml")
-    (msg,) = recording["/plan/schedule"]
+    (msg,) = recording[topic("plan/schedule")]
     schedule = msg_to_schedule(msg, params.mission.num_sweeps, params.mission.slot_duration_s,
                                params.energy.battery_initial_j)
-    sim = yaml.safe_load((run[0] / "params.yaml").read_text())["platform_sim"]["ros__parameters"]["platform_sim"]
+    sim = yaml.safe_load((run[0] / "params.yaml").read_text())["/**/platform_sim"]["ros__parameters"]["platform_sim"]
     return params, schedule, float(sim["step_s"]), float(sim["telemetry_period_s"])
+
+
+def test_three_graphs_at_once_each_complete_with_exact_counts(runs):
+    """Two namespaces on one domain and the same namespace on two domains: each graph recorded exactly what
+    its nodes published, only its own topics, and the same counts as the others (same scenario)."""
+    counts = {}
+    for name, (out_dir, summary) in runs.items():
+        namespace, _ = GRAPHS[name]
+        assert summary["completed"] is True, (name, summary["completion"], summary["messages"]["mismatches"])
+        assert summary["messages"]["mismatches"] == {}
+        recorded = summary["messages"]["recorded"]
+        assert all(t.startswith(namespace + "/") for t in recorded), (name, sorted(recorded))
+        counts[name] = {t.removeprefix(namespace): n for t, n in recorded.items()}
+        assert summary["image"]["subapertures_formed"] == 36
+    assert counts["a"] == counts["b"] == counts["c"]
+    assert runs["a"][1]["domain_id"] == runs["b"][1]["domain_id"] != runs["c"][1]["domain_id"]
 
 
 def test_every_process_ran_its_console_entry_and_exited_cleanly(run):
@@ -57,8 +115,10 @@ def test_every_process_ran_its_console_entry_and_exited_cleanly(run):
     assert set(processes) == {"recorder", "ground_station", "planner", "platform_sim"}
     for name, proc in processes.items():
         assert proc["returncode"] == 0, (name, proc["log"])
-        assert proc["command"][1:3] == ["--ros-args", "--params-file"] or proc["command"][:2] == ["ros2", "run"]
+        assert proc["command"][:2] == ["ros2", "run"] and proc["orphans_killed"] == 0, name
+        assert "Traceback" not in Path(proc["log"]).read_text(), name
     assert processes["platform_sim"]["signals"] == []
+    # one SIGINT to the group reached the node behind the wrapper, which does not forward it
     assert all(processes[n]["signals"] == ["SIGINT"] for n in ("recorder", "ground_station", "planner"))
 
 
@@ -67,7 +127,7 @@ def test_the_processes_found_each_other(run, recording):
     _, summary = run
     assert summary["completed"] is True
     sources = set()
-    for msg in recording["/diagnostics"]:
+    for msg in recording[topic("diagnostics")]:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if status.name.startswith("ground_station") and int(values.get("slot", 0)) >= 1:
@@ -82,10 +142,10 @@ def test_no_echo_block_lost_between_processes(run, recording):
     generated = summary["messages"]["echo_generated"]
     assert generated > 0 and summary["link"]["dropped_blocks"] == 0
     assert summary["messages"]["echo_received_by_ground_station"] == generated
-    assert summary["messages"]["recorded"]["/downlink/echo"] == generated
+    assert summary["messages"]["recorded"][topic("downlink/echo")] == generated
     from haps_interfaces.echo_codec import msg_to_block
 
-    sequences = sorted(msg_to_block(m)[1] for m in recording["/downlink/echo"])
+    sequences = sorted(msg_to_block(m)[1] for m in recording[topic("downlink/echo")])
     assert sequences == list(range(generated))
 
 
@@ -101,11 +161,11 @@ def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
     every = round(telemetry_s / step_s)
     telemetry = steps // every + (1 if steps % every else 0)
     recorded = summary["messages"]["recorded"]
-    assert recorded["/clock"] == steps
-    assert recorded["/odom"] == recorded["/battery"] == recorded["/downlink/state"] == telemetry
-    assert recorded["/plan/setpoint"] == schedule.num_slots
-    assert recorded["/diagnostics"] == telemetry + 1
-    assert recorded["/plan/schedule"] == recorded["/ground_station/image"] == 1
+    assert recorded[topic("clock")] == steps
+    assert recorded[topic("odom")] == recorded[topic("battery")] == recorded[topic("downlink/state")] == telemetry
+    assert recorded[topic("plan/setpoint")] == schedule.num_slots
+    assert recorded[topic("diagnostics")] == telemetry + 1
+    assert recorded[topic("plan/schedule")] == recorded[topic("ground_station/image")] == 1
     assert summary["link"]["c8"]["telemetry_samples"] == telemetry
 
 
@@ -121,4 +181,3 @@ def test_outputs_and_image_quality(run):
     assert len(errors) == 9 and max(errors) <= 0.1 * cell_m
     assert summary["link"]["c8_violations"] == 0
     assert 0.0 <= summary["battery_final_ratio"] <= 1.0 and np.isfinite(summary["coverage_km2"])
-    assert summary["wall_s"] < 120.0

@@ -82,7 +82,7 @@ def test_node_survives_infeasible_change_and_answers_trigger(ros):
     client_node = rclpy.create_node("replan_client", context=ctx)
     nodes.append(client_node)
     executor.add_node(client_node)
-    client = client_node.create_client(Trigger, topics.REPLAN_SERVICE)
+    client = client_node.create_client(Trigger, "/planner/replan")
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
     assert spin_until(executor, future.done, 10.0)

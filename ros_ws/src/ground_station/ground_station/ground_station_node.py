@@ -18,6 +18,7 @@ the map origin, row 0 = north edge (rows run north to south), column 0 = west ed
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 from collections import deque
@@ -30,9 +31,11 @@ from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
 from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
+from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import from_flat, load_params, to_flat
+from haps_model.transitions import slot_start_times_s
 from haps_sim.echo import scene_from_parameters
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -70,13 +73,16 @@ class GroundStationNode(Node):
         self._jobs: queue.Queue = queue.Queue()
         self._outstanding: deque[float] = deque()  # stamps of the queued blocks, oldest first
         self._clock_s = 0.0  # the latest /clock taken
-        self.diagnostics_pub = self.create_publisher(
+        self._state_s = 0.0  # the latest downlink/state taken
+        self._mission_end_s = math.inf  # the plan's last slot end: its telemetry closes the stream
+        self.ledger = PublicationLedger(self)
+        self.diagnostics_pub = self.ledger.publisher(
             DiagnosticArray, topics.DIAGNOSTICS, topics.QOS[topics.DIAGNOSTICS]
         )
-        self.subaperture_pub = self.create_publisher(
+        self.subaperture_pub = self.ledger.publisher(
             Image, topics.SUBAPERTURE_IMAGE, topics.QOS[topics.SUBAPERTURE_IMAGE]
         )
-        self.final_pub = self.create_publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
+        self.final_pub = self.ledger.publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
         self._subs = [
             self.create_subscription(PointCloud2, topics.DOWNLINK_ECHO, self._on_echo,
                                      topics.QOS[topics.DOWNLINK_ECHO]),
@@ -102,9 +108,13 @@ class GroundStationNode(Node):
         return self.station.sweep_window_s is not None and all(s.get_publisher_count() > 0 for s in self._subs)
 
     def _handled_s(self) -> float:
-        """Sim time up to which every message taken is handled (the worker's queue included)."""
+        """Sim time up to which every message taken is handled (the worker's queue included). The mission's
+        end is acknowledged only with its last telemetry taken, so the sim cannot exit before it is handled."""
         with self._lock:
-            return min(self._clock_s, self._outstanding[0] - 1e-6) if self._outstanding else self._clock_s
+            handled = min(self._clock_s, self._outstanding[0] - 1e-6) if self._outstanding else self._clock_s
+        if handled >= self._mission_end_s - 1e-6 > self._state_s:
+            handled = min(handled, self._state_s)
+        return handled
 
     def _on_clock(self, msg: ClockMsg) -> None:
         self._clock_s = max(self._clock_s, time_to_seconds(msg.clock))
@@ -117,6 +127,8 @@ class GroundStationNode(Node):
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
             with self._lock:
                 self.station.set_plan(schedule)
+            starts = slot_start_times_s(p, schedule)
+            self._mission_end_s = float(starts[-1] + schedule.slot_duration_s)
         except ValueError as exc:
             self.get_logger().error(f"plan/schedule rejected: {exc}")
             return
@@ -126,17 +138,19 @@ class GroundStationNode(Node):
 
     def _on_state(self, msg: JointState) -> None:
         stamp = _seconds(msg.header.stamp)
+        self._state_s = max(self._state_s, stamp)
         try:
             with self._lock:
                 status = self.station.on_link_state(msg_to_link_state(msg), stamp)
         except ValueError as exc:
             self.get_logger().error(f"downlink/state rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
-            return
-        period = self.config.diagnostics_period_s
-        if self._last_diag_s is None or stamp - self._last_diag_s >= period or status.level != self._last_level:
-            self._publish_diagnostics(status, msg.header.stamp)
-            self._last_diag_s, self._last_level = stamp, status.level
-        self._finalize_if_over()
+        else:
+            period = self.config.diagnostics_period_s
+            if self._last_diag_s is None or stamp - self._last_diag_s >= period or status.level != self._last_level:
+                self._publish_diagnostics(status, msg.header.stamp)
+                self._last_diag_s, self._last_level = stamp, status.level
+            self._finalize_if_over()
+        self.flow.ack(self._handled_s())
 
     def _on_echo(self, msg: PointCloud2) -> None:
         self.blocks_received += 1  # accepted or rejected: the sweep is over once all generated ones arrived
@@ -291,6 +305,7 @@ def main(args: Any = None) -> None:
                 node.shutdown()  # outputs to output_dir even when the graph is already gone
             except Exception as exc:  # noqa: BLE001 - say it, then still shut down cleanly
                 node.get_logger().error(f"writing the outputs failed: {type(exc).__name__}: {exc}")
+            node.get_logger().info(node.ledger.log_line())
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -31,38 +31,46 @@ from .station import GroundStation, StationResult
 _TYPES = {topics.DOWNLINK_ECHO: PointCloud2, topics.DOWNLINK_STATE: JointState, topics.PLAN_SCHEDULE: JointTrajectory}
 
 
+def _relative(recorded_topic: str, namespace: str) -> str:
+    """'/m1/downlink/echo' in namespace '/m1' -> 'downlink/echo' (the key of _TYPES)."""
+    return recorded_topic.removeprefix(namespace.rstrip("/") + "/")
+
+
 def form_image_from_mcap(
     path: str | Path,
     params: ModelParams | None = None,
     scene: Scene | None = None,
     config: GroundStationConfig | None = None,
     params_file: str | None = None,
+    namespace: str = "/",
 ) -> StationResult:
-    """Replay the recorded echoes, link states and plan through GroundStation; returns its result."""
+    """Replay the recorded echoes, link states and plan of the graph in ``namespace`` through GroundStation;
+    returns its result."""
     params = params or load_params(params_file)
     scene = scene or scene_from_parameters(default_scene(params_file))
     config = config or config_from_parameters(default_node_parameters(params_file))
     station = GroundStation(params, scene, config)
     # The project's reader: a foreign file is refused naming it, a truncated one (crashed recorder)
     # is read up to its last complete chunk with a warning naming the byte offset.
-    for message in McapBagReader(path).messages(topics=list(_TYPES), log_time_order=True):
-        _feed(station, message, params, config)
+    wanted = [topics.absolute(name, namespace) for name in _TYPES]
+    for message in McapBagReader(path).messages(topics=wanted, log_time_order=True):
+        _feed(station, message, _relative(message.topic, namespace), params, config)
     return station.finalize()
 
 
-def _feed(station: GroundStation, message, params: ModelParams, config: GroundStationConfig) -> None:
-    """One recorded message into the station, as the node's callbacks would hand it over."""
+def _feed(station: GroundStation, message, topic: str, params: ModelParams, config: GroundStationConfig) -> None:
+    """One recorded message (``topic`` relative) into the station, as the node's callbacks would hand it over."""
     try:
-        msg = deserialize_message(message.data, _TYPES[message.topic])
+        msg = deserialize_message(message.data, _TYPES[topic])
     except Exception as exc:  # noqa: BLE001 - rclpy raises RMWError for a corrupt CDR payload
         reason = f"{message.topic} at log time {message.log_time_ns} ns: undecodable CDR payload ({exc})"
-        if message.topic == topics.DOWNLINK_ECHO:
+        if topic == topics.DOWNLINK_ECHO:
             station.reject(reason)
         else:
             print(reason, file=sys.stderr)
         return
     stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-    if message.topic == topics.PLAN_SCHEDULE:
+    if topic == topics.PLAN_SCHEDULE:
         try:
             station.set_plan(
                 msg_to_schedule(
@@ -74,7 +82,7 @@ def _feed(station: GroundStation, message, params: ModelParams, config: GroundSt
             )
         except ValueError as exc:
             print(f"plan rejected: {exc}", file=sys.stderr)
-    elif message.topic == topics.DOWNLINK_STATE:
+    elif topic == topics.DOWNLINK_STATE:
         try:
             station.on_link_state(msg_to_link_state(msg), stamp)
         except ValueError as exc:
@@ -93,11 +101,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("mcap", help="recorded mission (.mcap)")
     parser.add_argument("--params", default=None, help="user parameter file merged over the defaults")
     parser.add_argument("--output-dir", default=None, help="write final_image.png, subaperture.png, quality.json here")
+    parser.add_argument("--namespace", default="/", help="namespace of the recorded graph (default /)")
     args = parser.parse_args(argv)
     config = config_from_parameters(
         {**default_node_parameters(args.params), **({"output_dir": args.output_dir} if args.output_dir else {})}
     )
-    result = form_image_from_mcap(args.mcap, config=config, params_file=args.params)
+    result = form_image_from_mcap(args.mcap, config=config, params_file=args.params, namespace=args.namespace)
     print(
         json.dumps(
             {

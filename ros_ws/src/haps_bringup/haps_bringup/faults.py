@@ -164,6 +164,15 @@ def parse_faults(tree: Mapping[str, Any] | None) -> FaultPlan:
     return plan
 
 
+def set_flow_consumers(sim, names: list[str]) -> None:
+    """Change whom the simulator waits for, through its runtime parameter (applied or refused, never lost)."""
+    from rclpy.parameter import Parameter
+
+    result = sim.set_parameters([Parameter("platform_sim.flow_consumers", value=list(names))])[0]
+    if not result.successful:
+        raise RuntimeError(f"platform_sim.flow_consumers refused: {result.reason}")
+
+
 def faults_from_document(document: Mapping[str, Any]) -> FaultPlan:
     """The fault plan of a params document (``mission: ros__parameters: faults``)."""
     return parse_faults(ros_parameters(document, SECTION).get("faults"))
@@ -384,6 +393,8 @@ class FaultDriver:
                                            "echo_published_by_sim": mission.sim.published.get("echo", 0)})
         mission.executor.remove_node(station)
         station.destroy_node()
+        # the platform flies on while the station is down: it is no flow consumer until it is back
+        set_flow_consumers(mission.sim, [c for c in mission.sim.flow.consumers if c != "ground_station"])
 
     def start_ground_station(self, mission, t: float) -> None:
         """A new ground station node; sim time holds until it is subscribed and has the latched plan."""
@@ -397,6 +408,8 @@ class FaultDriver:
             tally.attach(station)
         mission.nodes["ground_station"] = station
         mission.executor.add_node(station)
+        # back as a consumer: its hello (a restart) lets the sim go on from the present
+        set_flow_consumers(mission.sim, [*mission.sim.flow.consumers, "ground_station"])
         self._gs_state["created"] = t
         self.records["ground_station_restart"]["restart_time_s"] = t
         self._hold("ground_station_restart", True)
@@ -408,10 +421,7 @@ class FaultDriver:
         record = self._recorder_watch.abandon()
         record["time_s"] = t
         # a dead recorder acknowledges nothing more: the simulator lets it go, as an operator would
-        from rclpy.parameter import Parameter
-
-        remaining = [c for c in mission.sim.flow.consumers if c != "recorder"]
-        mission.sim.set_parameters([Parameter("platform_sim.flow_consumers", value=remaining)])
+        set_flow_consumers(mission.sim, [c for c in mission.sim.flow.consumers if c != "recorder"])
         self.records["recorder_kill_time_s"] = record
         mission.nodes["recorder"].get_logger().error(
             f"recorder killed at t = {t:.1f} s (fault injection): {record['messages_in_complete_chunks']} of "

@@ -60,8 +60,12 @@ class PublicationTally:
         self.counts: dict[str, int] = {}
 
     def attach(self, node) -> None:
+        from haps_interfaces.flow import FLOW_ACK
+
         for publisher in node.publishers:
             topic, send = publisher.topic_name, publisher.publish
+            if topic == node.resolve_topic_name(FLOW_ACK):
+                continue  # flow control, never recorded (recorder_node)
 
             def counted(msg, _topic=topic, _send=send):
                 _send(msg)
@@ -72,11 +76,11 @@ class PublicationTally:
 
 def effective_parameters(options: MissionOptions, out_dir: Path) -> Path:
     """Defaults + user file (+ programmatic overrides) written as one ROS 2 params file."""
-    from haps_model.params import deep_merge
+    from haps_model.params import deep_merge, normalise_node_keys
 
     document = load_document(options.params_path)
     if options.extra:
-        document = deep_merge(document, options.extra)
+        document = deep_merge(document, normalise_node_keys(options.extra))
     path = out_dir / "params.yaml"
     path.write_text(yaml.safe_dump(document, sort_keys=False))
     validate_parameters(path)

@@ -14,15 +14,16 @@ import numpy as np  # noqa: E402
 from haps_interfaces.mcap_reader import McapBagReader  # noqa: E402
 from haps_model.schedule import Schedule  # noqa: E402
 
-BATTERY, LINK = "/battery", "/downlink/state"
+from haps_interfaces import topics
 
 
 def _stamp_s(header) -> float:
     return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
-def read_series(mcap_path: Path) -> dict[str, np.ndarray]:
-    """Battery ratio and link telemetry over sim time from the recording."""
+def read_series(mcap_path: Path, namespace: str = "/") -> dict[str, np.ndarray]:
+    """Battery ratio and link telemetry over sim time from the recording of a graph in ``namespace``."""
+    BATTERY, LINK = topics.absolute(topics.BATTERY, namespace), topics.absolute(topics.DOWNLINK_STATE, namespace)
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import BatteryState, JointState
 
@@ -50,8 +51,9 @@ def recorded_counts(mcap_path: Path) -> dict[str, int]:
     return dict(Counter(m.topic for m in McapBagReader(mcap_path).messages(log_time_order=False)))
 
 
-def mission_figures(mcap_path: Path, schedule: Schedule, out_dir: Path, slot_starts_s: np.ndarray) -> list[Path]:
-    series = read_series(mcap_path)
+def mission_figures(mcap_path: Path, schedule: Schedule, out_dir: Path, slot_starts_s: np.ndarray,
+                    namespace: str = "/") -> list[Path]:
+    series = read_series(mcap_path, namespace)
     paths = []
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(series["battery_t_s"] / 3600, series["battery_ratio"], label="flown (/battery)")

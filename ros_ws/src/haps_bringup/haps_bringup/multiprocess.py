@@ -1,24 +1,21 @@
 """The mission with every node in its own OS process, finding the others over DDS (loopback only).
 
-    python -m haps_bringup.multiprocess [--params my.yaml] [--out outputs/<run>] [--echo-rate-hz 25]
+    python -m haps_bringup.multiprocess [--params my.yaml] [--out outputs/<run>] [--namespace /haps1]
 
 Each node runs from its console entry (``ros2 run <pkg> <exe>`` where the ROS 2 CLI exists, else the
-colcon-installed ``<prefix>/lib/<pkg>/<exe>``) with ``--ros-args --params-file <run>/params.yaml``, the
-same effective parameter file as the single-process runner. Across processes there is no executor
-lockstep, so the effective file also sets, for the simulator:
+colcon-installed ``<prefix>/lib/<pkg>/<exe>``) with ``--ros-args --params-file <run>/params.yaml`` and
+nothing else a user would not type: the simulator paces itself to the ground station and the recorder
+(flow control, haps_interfaces.flow), so the processes may start in any order.
 
-* ``min_echo_subscribers: 2``: hold the sim until the ground station and the recorder subscribe;
-* ``max_echo_rate_hz``: at most this many /downlink/echo messages per wall second. The subscribers'
-  reliable keep_last 200 queues overflow only if the sim runs 200 blocks ahead; at 25 Hz that takes an
-  8 s stall of the ground station, whose longest callback (one PFA sub-aperture) takes under a second,
-  and 25 blocks/s is below its average throughput, so its queue does not build up;
-* ``real_time_factor``: one step per ``tick_s`` (1 ms) instead of as fast as possible, so the sim's
-  executor sleeps instead of spinning while an echo waits for its turn (the cores are shared).
+Process hygiene: each node gets its own process group (``ros2 run`` is a wrapper that does not pass
+SIGINT on), and every signal goes to the whole group: SIGINT, then SIGTERM, then SIGKILL after a grace
+period. Members of a group still alive after its leader exited are reported and killed.
 
-The runner waits for the simulator to finish (its process exits once its echoes are acknowledged) and
-for the ground station's outputs (written when the CSAR sweep is over), then stops the others (SIGINT,
-wait, SIGTERM, SIGKILL) and writes summary.json (and plan.json, mission figures) from the recording and
-the ground station's quality.json.
+Isolation: the run uses the user's ROS_DOMAIN_ID if set, else a private one leased for the run
+(haps_bringup.domains); ``--namespace`` moves the whole graph.
+
+``summary.json`` says ``"completed": true`` only when the simulator flew the whole plan, every process
+exited 0 with no orphan, and the recording holds exactly what each node says it published, per topic.
 """
 
 from __future__ import annotations
@@ -37,27 +34,28 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
+from haps_interfaces.environment import default_localhost_discovery
 
+from .domains import DomainLease, lease_domain
 from .mission import MissionOptions, default_run_dir, effective_parameters
 
-#: (name, package, executable), in start order: the recorder first, the simulator last.
+#: (name, package, executable), in the default start order (any order works).
 NODE_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ("recorder", "haps_bringup", "recorder"),
     ("ground_station", "ground_station", "ground_station"),
     ("planner", "haps_planner", "planner"),
     ("platform_sim", "haps_sim", "platform_sim"),
 )
-ECHO_SUBSCRIBERS = 2  # ground station + recorder
+NODE_NAMES = tuple(name for name, _, _ in NODE_ENTRIES)
 
 
 @dataclass
 class ProcessOptions:
     params_path: Path | None = None
     out_dir: Path | None = None
-    domain_id: int | None = None
-    echo_rate_hz: float = 25.0
-    tick_s: float = 2.0e-2
+    domain_id: int | None = None  # None: ROS_DOMAIN_ID if set, else a leased private id
+    namespace: str = "/"
+    start_order: tuple[str, ...] = NODE_NAMES
     timeout_s: float = 1800.0
     stop_grace_s: float = 10.0
 
@@ -69,10 +67,29 @@ class NodeProcess:
     log_path: Path
     popen: subprocess.Popen | None = None
     signals_sent: list[str] = field(default_factory=list)
+    orphans_killed: int = 0
 
     @property
     def returncode(self) -> int | None:
         return None if self.popen is None else self.popen.poll()
+
+    def signal_group(self, sig: signal.Signals) -> bool:
+        """Send ``sig`` to the node's whole process group; False if the group is gone."""
+        try:
+            os.killpg(self.popen.pid, sig)
+        except ProcessLookupError:
+            return False
+        self.signals_sent.append(sig.name)
+        return True
+
+    def group_alive(self) -> bool:
+        try:
+            os.killpg(self.popen.pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
 
 
 def node_command(package: str, executable: str, ros_args: list[str]) -> list[str]:
@@ -87,31 +104,25 @@ def node_command(package: str, executable: str, ros_args: list[str]) -> list[str
     return [str(entry), "--ros-args", *ros_args]
 
 
-def process_environment(domain_id: int | None) -> dict[str, str]:
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1", MPLBACKEND="Agg")
-    if domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(domain_id)
+def process_environment(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1", MPLBACKEND="Agg", ROS_DOMAIN_ID=str(domain_id))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return env
 
 
-def simulator_pacing(params_file: Path, options: ProcessOptions) -> dict[str, Any]:
-    """The sim's cross-process settings (module docstring), from its step in the user's parameters."""
-    doc = yaml.safe_load(params_file.read_text())
-    step_s = float(((doc.get("platform_sim") or {}).get("ros__parameters", {}).get("platform_sim", {}) or {})
-                   .get("step_s", 1.0))
-    if not (options.echo_rate_hz > 0 and math.isfinite(options.echo_rate_hz)):
-        raise ValueError(f"echo_rate_hz: must be a positive number, got {options.echo_rate_hz!r}")
-    if not options.tick_s > 0:
-        raise ValueError(f"tick_s: must be positive, got {options.tick_s!r}")
-    return {"min_echo_subscribers": ECHO_SUBSCRIBERS, "max_echo_rate_hz": float(options.echo_rate_hz),
-            "real_time_factor": step_s / options.tick_s}
+def check_namespace(namespace: str) -> str:
+    parts = namespace.strip("/").split("/") if namespace.strip("/") else []
+    if not namespace.startswith("/") or not all(p and (p[0].isalpha() or p[0] == "_") and
+                                                 all(c.isalnum() or c == "_" for c in p) for p in parts):
+        raise ValueError(f"namespace: {namespace!r} is not an absolute ROS namespace (e.g. /haps1)")
+    return "/" + "/".join(parts)
 
 
 class PlanWatch:
-    """A node in the runner's own process that reads the planner's latched /plan/status, so that a
+    """A node in the runner's own process that reads the planner's latched plan/status, so that a
     planner ERROR (no feasible plan) ends the run at once instead of at the time-out."""
 
-    def __init__(self, domain_id: int | None):
+    def __init__(self, domain_id: int, namespace: str):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from haps_interfaces import topics
@@ -119,9 +130,8 @@ class PlanWatch:
         from rclpy.executors import SingleThreadedExecutor
 
         self.context = Context()
-        rclpy.init(context=self.context, args=["haps-multiprocess"],
-                   **({} if domain_id is None else {"domain_id": domain_id}))
-        self.node = rclpy.create_node("mission_watch", context=self.context)
+        rclpy.init(context=self.context, args=["haps-multiprocess"], domain_id=domain_id)
+        self.node = rclpy.create_node("mission_watch", namespace=namespace, context=self.context)
         self.node.create_subscription(DiagnosticArray, topics.PLAN_STATUS, self._on_status,
                                       topics.QOS[topics.PLAN_STATUS])
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -152,25 +162,34 @@ class ProcessMission:
 
     def __init__(self, options: ProcessOptions):
         self.options = options
+        self.namespace = check_namespace(options.namespace)
+        unknown = sorted(set(options.start_order) ^ set(NODE_NAMES))
+        if unknown or len(options.start_order) != len(NODE_NAMES):
+            raise ValueError(f"start_order: {list(options.start_order)} must name each of {list(NODE_NAMES)} once")
         self.out_dir = Path(options.out_dir or default_run_dir())
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / "logs").mkdir(exist_ok=True)
-        user = effective_parameters(MissionOptions(params_path=options.params_path), self.out_dir)
-        extra = {
-            "platform_sim": {"ros__parameters": {"platform_sim": simulator_pacing(user, options)}},
-            "ground_station": {"ros__parameters": {"ground_station": {"output_dir": str(self.out_dir)}}},
-        }
-        self.params_file = effective_parameters(MissionOptions(params_path=user, extra=extra), self.out_dir)
+        extra = {"/**/ground_station": {"ros__parameters": {"ground_station": {"output_dir": str(self.out_dir)}}}}
+        self.params_file = effective_parameters(MissionOptions(params_path=options.params_path, extra=extra),
+                                                self.out_dir)
         self.mcap_path = self.out_dir / "mission.mcap"
-        self.env = process_environment(options.domain_id)
-        self.processes = [NodeProcess(name, node_command(pkg, exe, self._ros_args(name)),
-                                      self.out_dir / "logs" / f"{name}.log") for name, pkg, exe in NODE_ENTRIES]
+        self._lease: DomainLease | None = None
+        if options.domain_id is None:
+            self._lease = lease_domain()
+            self.domain_id = self._lease.domain_id
+        else:
+            self.domain_id = int(options.domain_id)
+        self.env = process_environment(self.domain_id)
+        entries = {name: (pkg, exe) for name, pkg, exe in NODE_ENTRIES}
+        self.processes = [NodeProcess(name, node_command(*entries[name], self._ros_args(name)),
+                                      self.out_dir / "logs" / f"{name}.log") for name in options.start_order]
 
     def _ros_args(self, name: str) -> list[str]:
         args = ["--params-file", str(self.params_file)]
+        if self.namespace != "/":
+            args += ["-r", f"__ns:={self.namespace}"]
         if name == "recorder":
-            args += ["-p", f"output_path:={self.mcap_path}", "-p", "exclude_topics:=[/parameter_events, /rosout]",
-                     "-p", "discovery_period_s:=0.2"]
+            args += ["-p", f"output_path:={self.mcap_path}"]
         return args
 
     def by_name(self, name: str) -> NodeProcess:
@@ -178,17 +197,16 @@ class ProcessMission:
 
     def start(self) -> None:
         for proc in self.processes:
-            log = open(proc.log_path, "wb")  # noqa: SIM115 - the child keeps it open
-            proc.popen = subprocess.Popen(proc.command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                          stdin=subprocess.DEVNULL, start_new_session=True)
-            log.close()
+            with open(proc.log_path, "wb") as log:  # the child keeps its own descriptor
+                proc.popen = subprocess.Popen(proc.command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                              stdin=subprocess.DEVNULL, start_new_session=True)
 
     def wait_for_mission(self) -> None:
         """Until the sim exits and the ground station has written its outputs; errors name the process."""
         deadline = time.monotonic() + self.options.timeout_s
         sim = self.by_name("platform_sim")
         quality = self.out_dir / "quality.json"
-        watch = PlanWatch(self.options.domain_id)
+        watch = PlanWatch(self.domain_id, self.namespace)
         try:
             while sim.returncode is None or not quality.exists():
                 self._check_alive(deadline)
@@ -201,7 +219,6 @@ class ProcessMission:
                 watch.spin(0.1)
         finally:
             watch.close()
-        time.sleep(1.0)  # the latched final image and last diagnostics reach the recorder
 
     def _check_alive(self, deadline: float) -> None:
         for proc in self.processes:
@@ -211,36 +228,58 @@ class ProcessMission:
             raise TimeoutError(f"mission not finished within {self.options.timeout_s:.0f} s of wall time")
 
     def stop(self) -> None:
-        """SIGINT every running process (the recorder last, so it records the others' last words), then
-        SIGTERM and SIGKILL whatever is still running after the grace period."""
-        order = ["platform_sim", "planner", "ground_station", "recorder"]
-        for name in order:
-            proc = self.by_name(name)
-            if proc.popen is None or proc.returncode is not None:
+        """Stop every process group: the simulator and planner first, then the ground station, and the
+        recorder last after a second, so it records the others' last words."""
+        for name in ("platform_sim", "planner", "ground_station"):
+            self._stop_one(self.by_name(name))
+        if self.by_name("recorder").returncode is None:
+            time.sleep(1.0)
+        self._stop_one(self.by_name("recorder"))
+        if self._lease is not None:
+            self._lease.release()
+
+    def _stop_one(self, proc: NodeProcess) -> None:
+        if proc.popen is None:
+            return
+        for sig, grace in ((signal.SIGINT, self.options.stop_grace_s), (signal.SIGTERM, 5.0),
+                           (signal.SIGKILL, 5.0)):
+            if proc.returncode is not None:
+                break
+            proc.signal_group(sig)
+            try:
+                proc.popen.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
                 continue
-            for sig, grace in ((signal.SIGINT, self.options.stop_grace_s), (signal.SIGTERM, 5.0),
-                               (signal.SIGKILL, 5.0)):
-                proc.popen.send_signal(sig)
-                proc.signals_sent.append(signal.Signals(sig).name)
-                try:
-                    proc.popen.wait(timeout=grace)
-                    break
-                except subprocess.TimeoutExpired:
-                    continue
+        self._reap_group(proc)
+
+    def _reap_group(self, proc: NodeProcess) -> None:
+        """Members of the group left behind by an exited leader (a wrapper's child) are orphans: kill them."""
+        end = time.monotonic() + self.options.stop_grace_s
+        while proc.group_alive() and time.monotonic() < end:
+            time.sleep(0.1)
+        if proc.group_alive():
+            proc.orphans_killed += 1
+            proc.signal_group(signal.SIGKILL)
 
     def process_report(self) -> dict[str, Any]:
         return {p.name: {"command": p.command, "returncode": p.returncode, "signals": p.signals_sent,
-                         "log": str(p.log_path)} for p in self.processes}
+                         "orphans_killed": p.orphans_killed, "log": str(p.log_path)} for p in self.processes}
+
+    def published_counts(self) -> dict[str, int]:
+        """Per topic, what the nodes say they published (the line each writes at exit)."""
+        from haps_interfaces.ledger import parse_log_line
+
+        counts: Counter = Counter()
+        for proc in self.processes:
+            if proc.log_path.exists():
+                counts.update(parse_log_line(proc.log_path.read_text(errors="replace")) or {})
+        return dict(counts)
 
 
 # --------------------------------------------------------------------------------------- outputs
 
 
-def _stamp_s(header) -> float:
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
-
-
-def recording_facts(mcap_path: Path) -> dict[str, Any]:
+def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
     """What summary.json needs from the recording: counts, last link state and battery, plan status,
     the simulator's final power status, the link margin over the sweeps."""
     from haps_interfaces import topics
@@ -249,21 +288,22 @@ def recording_facts(mcap_path: Path) -> dict[str, Any]:
 
     from .recorder_node import message_class
 
+    name = {key: topics.absolute(key, namespace) for key in
+            (topics.DOWNLINK_STATE, topics.BATTERY, topics.PLAN_STATUS, topics.DIAGNOSTICS, topics.PLAN_SCHEDULE)}
     facts: dict[str, Any] = {"counts": Counter(), "min_margin_bps": math.inf}
-    wanted = {topics.DOWNLINK_STATE, topics.BATTERY, topics.PLAN_STATUS, topics.DIAGNOSTICS, topics.PLAN_SCHEDULE}
     for m in McapBagReader(mcap_path).messages():
         facts["counts"][m.topic] += 1
-        if m.topic not in wanted:
+        if m.topic not in name.values():
             continue
         msg = deserialize_message(m.data, message_class(m.type_name))
-        if m.topic == topics.DOWNLINK_STATE:
+        if m.topic == name[topics.DOWNLINK_STATE]:
             state = dict(zip(msg.name, msg.position))
             facts["link_state"] = state
             if state.get("slot", 0) >= 1:
                 facts["min_margin_bps"] = min(facts["min_margin_bps"], state["capacity_bps"] - state["required_bps"])
-        elif m.topic == topics.BATTERY:
+        elif m.topic == name[topics.BATTERY]:
             facts["battery_ratio"] = float(msg.percentage)
-        elif m.topic == topics.PLAN_SCHEDULE:
+        elif m.topic == name[topics.PLAN_SCHEDULE]:
             facts["schedule_msg"] = msg
         else:
             for status in msg.status:
@@ -277,6 +317,12 @@ def recording_facts(mcap_path: Path) -> dict[str, Any]:
     return facts
 
 
+def count_mismatches(published: dict[str, int], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
+    """Topics whose recorded count differs from the published one (either side missing counts as 0)."""
+    return {topic: {"published": published.get(topic, 0), "recorded": recorded.get(topic, 0)}
+            for topic in sorted(set(published) | set(recorded)) if published.get(topic, 0) != recorded.get(topic, 0)}
+
+
 def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     """summary.json (+ plan.json and the mission figures when the plan was recorded); returns the summary."""
     from haps_interfaces.plan_codec import msg_to_schedule
@@ -288,7 +334,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
 
     out_dir = mission.out_dir
     quality = json.loads((out_dir / "quality.json").read_text()) if (out_dir / "quality.json").exists() else {}
-    facts = recording_facts(mission.mcap_path) if mission.mcap_path.exists() else {"counts": {}}
+    facts = recording_facts(mission.mcap_path, mission.namespace) if mission.mcap_path.exists() else {"counts": {}}
     status, state = facts.get("plan_status", {}), facts.get("link_state", {})
     c8 = quality.get("c8", {})
     figures = []
@@ -297,17 +343,26 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         p = params
         schedule = msg_to_schedule(facts["schedule_msg"], p.mission.num_sweeps, p.mission.slot_duration_s,
                                    p.energy.battery_initial_j)
-        plan_doc = {"source": "recorded /plan/schedule and /plan/status", "status": status,
+        plan_doc = {"source": "recorded plan/schedule and plan/status", "status": status,
                     "N_star": schedule.slots_per_sweep, "altitudes_m": schedule.sweep_altitudes_m.tolist(),
                     "energy_final_j": float(schedule.energy_j[-1])}
         (out_dir / "plan.json").write_text(json.dumps(_jsonable(plan_doc), indent=1))
         starts = slot_start_times_s(params, schedule)
-        figures = [path.name for path in mission_figures(mission.mcap_path, schedule, out_dir, starts)]
+        figures = [path.name for path in mission_figures(mission.mcap_path, schedule, out_dir, starts,
+                                                         mission.namespace)]
     power = facts.get("power_status", {})
+    published = mission.published_counts()
+    mismatches = count_mismatches(published, facts["counts"])
+    processes = mission.process_report()
+    flown = power.get("level") == 0 and "complete" in power.get("message", "")
+    clean = all(p["returncode"] == 0 and not p["orphans_killed"] for p in processes.values())
     summary = {
         "run_dir": str(out_dir),
         "mode": "processes",
-        "completed": power.get("level") == 0 and "complete" in power.get("message", ""),
+        "namespace": mission.namespace,
+        "domain_id": mission.domain_id,
+        "completed": bool(flown and clean and not mismatches and published),
+        "completion": {"plan_flown": flown, "processes_clean": clean, "recorded_equals_published": not mismatches},
         "N_star": int(status["N_star"]) if "N_star" in status else None,
         "coverage_km2": float(status["coverage_km2"]) if "coverage_km2" in status else None,
         "energy_Wh": {"planned": float(status["energy_used_wh"]) if "energy_used_wh" in status else None},
@@ -318,10 +373,11 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         "image": image_summary(quality),
         "outputs": {name: str(out_dir / name) for name in ("quality.json", "final_image.png", "subaperture.png")
                     if (out_dir / name).exists()},
-        "messages": {"recorded": facts["counts"], "echo_generated": int(state.get("generated_blocks", 0)),
+        "messages": {"recorded": facts["counts"], "published": published, "mismatches": mismatches,
+                     "echo_generated": int(state.get("generated_blocks", 0)),
                      "echo_received_by_ground_station": c8.get("blocks_received")},
         "figures": figures,
-        "processes": mission.process_report(),
+        "processes": processes,
         "wall_s": wall_s,
     }
     (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
@@ -345,16 +401,19 @@ def parse_args(argv: list[str] | None) -> ProcessOptions:
     parser = argparse.ArgumentParser(prog="haps_bringup.multiprocess", description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=None, help="mission YAML merged over the defaults")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default outputs/run_<date>_<time>)")
-    parser.add_argument("--echo-rate-hz", type=float, default=25.0, help="bound on /downlink/echo messages per s")
+    parser.add_argument("--namespace", default="/", help="namespace of the whole graph (default /)")
+    parser.add_argument("--domain-id", type=int, default=None,
+                        help="ROS domain id (default: ROS_DOMAIN_ID if set, else a free private one)")
     parser.add_argument("--timeout", type=float, default=1800.0, help="wall-time limit in seconds")
     args = parser.parse_args(argv)
-    return ProcessOptions(params_path=args.params, out_dir=args.out, echo_rate_hz=args.echo_rate_hz,
-                          timeout_s=args.timeout)
+    return ProcessOptions(params_path=args.params, out_dir=args.out, namespace=args.namespace,
+                          domain_id=args.domain_id, timeout_s=args.timeout)
 
 
 def main(argv: list[str] | None = None) -> int:
     from haps_model.params import ParameterError
 
+    default_localhost_discovery()
     try:
         summary = run_processes(parse_args(argv))
     except (ParameterError, FileNotFoundError, ValueError) as exc:
@@ -366,9 +425,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("haps multiprocess: interrupted; every node process was stopped", file=sys.stderr)
         return 130
-    clean = all(p["returncode"] == 0 for p in summary["processes"].values())
     print(json.dumps({k: summary[k] for k in ("run_dir", "completed", "coverage_km2", "wall_s")}, indent=2))
-    return 0 if clean and summary["completed"] else 1
+    return 0 if summary["completed"] else 1
 
 
 if __name__ == "__main__":

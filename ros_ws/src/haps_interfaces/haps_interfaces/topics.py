@@ -71,7 +71,7 @@ QOS = {
     BATTERY: stream(50),
     DOWNLINK_STATE: stream(100),
     DOWNLINK_ECHO: stream(200),
-    DIAGNOSTICS: stream(100),
+    DIAGNOSTICS: stream(1000),  # several writers (sim, station) the flow control does not gate: a deep history
     SUBAPERTURE_IMAGE: stream(10),
     FINAL_IMAGE: latched(),
 }

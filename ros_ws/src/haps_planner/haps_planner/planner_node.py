@@ -23,6 +23,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
 from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.ledger import PublicationLedger
 from haps_model.params import ParameterError, from_flat, load_params, to_flat
 from haps_model.schedule import evaluate
 from haps_model.transitions import slot_start_times_s
@@ -60,12 +61,13 @@ class PlannerNode(Node):
         self.last_params = None
         self.last_settings = None
         self.last_status: tuple[str, str] | None = None
-        self._pub_path = self.create_publisher(Path, topics.PLAN_PATH, topics.QOS[topics.PLAN_PATH])
-        self._pub_schedule = self.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE,
+        self.ledger = PublicationLedger(self)
+        self._pub_path = self.ledger.publisher(Path, topics.PLAN_PATH, topics.QOS[topics.PLAN_PATH])
+        self._pub_schedule = self.ledger.publisher(JointTrajectory, topics.PLAN_SCHEDULE,
                                                    topics.QOS[topics.PLAN_SCHEDULE])
-        self._pub_setpoint = self.create_publisher(JointTrajectory, topics.PLAN_SETPOINT,
+        self._pub_setpoint = self.ledger.publisher(JointTrajectory, topics.PLAN_SETPOINT,
                                                    topics.QOS[topics.PLAN_SETPOINT])
-        self._pub_status = self.create_publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
+        self._pub_status = self.ledger.publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
         self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._after_parameters)
@@ -226,6 +228,7 @@ def main(args=None) -> None:
         pass
     finally:
         if node is not None:
+            node.get_logger().info(node.ledger.log_line())
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -24,6 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.flow import FlowGate
+from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ParameterError, from_flat
@@ -84,12 +85,13 @@ class PlatformSimNode(Node):
         self.plans_received = 0
         self._link_outage: tuple[int, int] | None = None
         qos = topics.QOS
-        self._pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos[topics.CLOCK])
-        self._pub_odom = self.create_publisher(Odometry, topics.ODOM, qos[topics.ODOM])
-        self._pub_battery = self.create_publisher(BatteryState, topics.BATTERY, qos[topics.BATTERY])
-        self._pub_link = self.create_publisher(JointState, topics.DOWNLINK_STATE, qos[topics.DOWNLINK_STATE])
-        self._pub_echo = self.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
-        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
+        self.ledger = PublicationLedger(self)
+        self._pub_clock = self.ledger.publisher(ClockMsg, topics.CLOCK, qos[topics.CLOCK])
+        self._pub_odom = self.ledger.publisher(Odometry, topics.ODOM, qos[topics.ODOM])
+        self._pub_battery = self.ledger.publisher(BatteryState, topics.BATTERY, qos[topics.BATTERY])
+        self._pub_link = self.ledger.publisher(JointState, topics.DOWNLINK_STATE, qos[topics.DOWNLINK_STATE])
+        self._pub_echo = self.ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
+        self._pub_diag = self.ledger.publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
         self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, qos[topics.PLAN_SCHEDULE])
         self.flow = FlowGate(self, self.node_config.flow_consumers,
                              self.node_config.flow_window_steps * self.sim_config.step_s,
@@ -405,6 +407,7 @@ def main(args: list[str] | None = None) -> None:
         pass
     finally:
         if node is not None:
+            node.get_logger().info(node.ledger.log_line())
             node.destroy_node()
         rclpy.try_shutdown()
 
