@@ -87,7 +87,9 @@ def graph(echo_sweeps: str, synthesizer_factory=None):
     planner = Node("bench_planner", context=context)
     pub = planner.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE, topics.QOS[topics.PLAN_SCHEDULE])
     pub.publish(schedule_to_msg(plan(params), Time(sec=1)))
-    overrides = [Parameter("platform_sim.echo_sweeps", value=echo_sweeps)]
+    # the sink is a plain subscriber, not a flow consumer: the simulator runs as fast as it can
+    overrides = [Parameter("platform_sim.echo_sweeps", value=echo_sweeps),
+                 Parameter("platform_sim.flow_consumers", value=[])]
     sim = PlatformSimNode(context=context, parameter_overrides=overrides, synthesizer_factory=synthesizer_factory)
     sink = Sink(context)
     executor = SingleThreadedExecutor(context=context)

@@ -97,7 +97,7 @@ def test_malformed_plan_rejected_by_the_ground_station_naming_the_columns(ros_co
         _spin([executor], 3.0, until=lambda: station.station.sweep_window_s is not None)
         assert station.station.sweep_window_s is None  # the plan was not taken
         err = capfd.readouterr().err
-        assert "/plan/schedule rejected: plan columns ['x_m', 'y_m', 'altitude'," in err
+        assert "plan/schedule rejected: plan columns ['x_m', 'y_m', 'altitude'," in err
     finally:
         peer.destroy_node()
         station.destroy_node()

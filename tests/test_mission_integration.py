@@ -57,8 +57,10 @@ def schedule(messages, model):
 def sim_step_s(run) -> float:
     import yaml
 
+    from haps_model.params import ros_parameters
+
     doc = yaml.safe_load(run.params_file.read_text())
-    return float(doc["platform_sim"]["ros__parameters"]["platform_sim"]["step_s"])
+    return float(ros_parameters(doc, "platform_sim")["platform_sim"]["step_s"])
 
 
 def interface_table() -> dict[str, tuple[str, str]]:
@@ -254,7 +256,10 @@ def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
 
     channels = read_channels(run.mcap)
     table = interface_table()
-    assert len(table) == 12
+    assert len(table) == 13
+    # flow control is the one topic of the table that is never recorded (recorder_node)
+    assert "/flow/ack" not in channels
+    del table["/flow/ack"]
     for topic, (type_name, qos_text) in table.items():
         assert topic in channels, topic
         channel = channels[topic]

@@ -1,5 +1,7 @@
 """The reduced mission with every node in its own OS process (haps_bringup.multiprocess), three graphs at
-once: /m1 and /m2 on one domain, and /m1 again on a second domain. Every node runs through a stand-in
+once: /m1 and /m2 on one domain, and /m1 again on a second domain, that one flying a scenario unlike the
+defaults (tests/data/offdefault_mission.yaml: base station off-centre, more battery and sun, five
+irregular targets of unequal RCS). Every node runs through a stand-in
 ``ros2`` wrapper on PATH (tests/data/bin/ros2) that, like ros2cli, does not pass SIGINT on, so the runner
 must signal each node's process group. Nothing is lost between processes, no graph hears another, every
 process exits cleanly."""
@@ -19,6 +21,18 @@ from mission_runs import REDUCED_PARAMS
 
 STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
 GRAPHS = {"a": ("/m1", 0), "b": ("/m2", 0), "c": ("/m1", 1)}  # name: (namespace, which domain)
+OFF_DEFAULT = Path(__file__).resolve().parent / "data" / "offdefault_mission.yaml"
+
+
+def off_default_params(folder: Path) -> Path:
+    """The reduced mission's resolution with the off-default scenario over it, as one file."""
+    import yaml
+    from haps_model.params import deep_merge, normalise_node_keys, read_yaml
+
+    merged = deep_merge(normalise_node_keys(read_yaml(REDUCED_PARAMS)), normalise_node_keys(read_yaml(OFF_DEFAULT)))
+    path = folder / "offdefault_reduced.yaml"
+    path.write_text(yaml.safe_dump(merged, sort_keys=False))
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +47,10 @@ def runs(tmp_path_factory):
 
     def fly(name: str, namespace: str, domain: int) -> None:
         out_dir = tmp_path_factory.mktemp(f"multiprocess_{name}")
+        params = off_default_params(out_dir.parent) if name == "c" else REDUCED_PARAMS
         try:
             results[name] = (out_dir, run_processes(ProcessOptions(
-                params_path=REDUCED_PARAMS, out_dir=out_dir, domain_id=domain, namespace=namespace,
-                timeout_s=300.0)))
+                params_path=params, out_dir=out_dir, domain_id=domain, namespace=namespace, timeout_s=300.0)))
         except BaseException as exc:  # noqa: BLE001 - reported by the test that reads it
             results[name] = exc
 
@@ -88,13 +102,15 @@ def plan(run, recording):
     (msg,) = recording[topic("plan/schedule")]
     schedule = msg_to_schedule(msg, params.mission.num_sweeps, params.mission.slot_duration_s,
                                params.energy.battery_initial_j)
-    sim = yaml.safe_load((run[0] / "params.yaml").read_text())["/**/platform_sim"]["ros__parameters"]["platform_sim"]
+    from haps_model.params import ros_parameters
+
+    sim = ros_parameters(yaml.safe_load((run[0] / "params.yaml").read_text()), "platform_sim")["platform_sim"]
     return params, schedule, float(sim["step_s"]), float(sim["telemetry_period_s"])
 
 
 def test_three_graphs_at_once_each_complete_with_exact_counts(runs):
     """Two namespaces on one domain and the same namespace on two domains: each graph recorded exactly what
-    its nodes published, only its own topics, and the same counts as the others (same scenario)."""
+    its nodes published and only its own topics; a and b (same scenario) have the same counts."""
     counts = {}
     for name, (out_dir, summary) in runs.items():
         namespace, _ = GRAPHS[name]
@@ -104,7 +120,9 @@ def test_three_graphs_at_once_each_complete_with_exact_counts(runs):
         assert all(t.startswith(namespace + "/") for t in recorded), (name, sorted(recorded))
         counts[name] = {t.removeprefix(namespace): n for t, n in recorded.items()}
         assert summary["image"]["subapertures_formed"] == 36
-    assert counts["a"] == counts["b"] == counts["c"]
+        assert summary["messages"]["echo_received_by_ground_station"] == summary["messages"]["echo_generated"] > 0
+    assert counts["a"] == counts["b"]
+    assert len(runs["c"][1]["image"]["targets"]) == 5  # its own scene, not the other domain's
     assert runs["a"][1]["domain_id"] == runs["b"][1]["domain_id"] != runs["c"][1]["domain_id"]
 
 

@@ -39,7 +39,7 @@ def start(name: str, out_dir: Path, params: Path) -> subprocess.Popen:
     if name == "ground_station":
         args += ["-p", f"ground_station.output_dir:={out_dir}"]
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()), PYTHONUNBUFFERED="1", MPLBACKEND="Agg")
-    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")  # the entry points default it to LOCALHOST themselves
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)  # the entry points default it to LOCALHOST themselves
     log = open(out_dir / f"{name}.log", "wb")  # noqa: SIM115 - the child owns it
     return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 

@@ -45,7 +45,7 @@ def _overrides(**extra):
     from rclpy.parameter import Parameter
 
     values = {"platform_sim.step_s": 10.0, "platform_sim.telemetry_period_s": 100.0,
-              "model.energy.transition_time_quantum_s": 10.0, **extra}
+              "model.energy.transition_time_quantum_s": 10.0, "platform_sim.flow_consumers": [], **extra}
     return [Parameter(name, value=value) for name, value in values.items()]
 
 

@@ -99,6 +99,7 @@ class GroundStationNode(Node):
         self.result: StationResult | None = None
         self.blocks_received = 0
         self._finalize_queued = False
+        self._closing = False  # the graph is gone (Ctrl-C): image what is queued, write files, publish nothing
         self._worker = threading.Thread(target=self._work, name="ground-station-imaging", daemon=True)
         self._worker.start()
 
@@ -200,7 +201,8 @@ class GroundStationNode(Node):
 
     def _publish_subapertures(self, results, stamp) -> None:
         for result in results:
-            self.subaperture_pub.publish(self._image_msg(np.abs(result.image), stamp))
+            if not self._closing:
+                self.subaperture_pub.publish(self._image_msg(np.abs(result.image), stamp))
             self.subapertures_published += 1
             passes = all(all(t.checks.values()) for t in result.targets)
             self.get_logger().info(
@@ -224,12 +226,13 @@ class GroundStationNode(Node):
         if threading.current_thread() is not self._worker:
             self.wait_idle()
         if self.result is None:  # the last sub-aperture is published like every other
-            self._publish_subapertures(self.station.former.flush(), self.get_clock().now().to_msg())
+            stamp = self.get_clock().now().to_msg() if self.context.ok() else _stamp(self._clock_s)
+            self._publish_subapertures(self.station.former.flush(), stamp)
         with self._lock:
             first = self.result is None
             self.result = self.station.finalize()  # later calls bring the C8 summary up to date
         if first:
-            if self.station.former.results:
+            if self.station.former.results and not self._closing:
                 self.final_pub.publish(self._image_msg(self.result.combined_image, self.get_clock().now().to_msg()))
             self.get_logger().info(
                 f"final image from {len(self.station.former.results)} sub-apertures; "
@@ -240,6 +243,7 @@ class GroundStationNode(Node):
 
     def shutdown(self) -> None:
         """Stop the worker after the queued blocks and write what has arrived (Ctrl-C, SIGTERM, end)."""
+        self._closing = not self.context.ok()
         if self._worker.is_alive():
             self._jobs.put(_STOP)
             self._worker.join(timeout=60.0)

@@ -169,7 +169,7 @@ class ProcessMission:
         self.out_dir = Path(options.out_dir or default_run_dir())
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / "logs").mkdir(exist_ok=True)
-        extra = {"/**/ground_station": {"ros__parameters": {"ground_station": {"output_dir": str(self.out_dir)}}}}
+        extra = {"/**": {"ros__parameters": {"ground_station": {"output_dir": str(self.out_dir)}}}}
         self.params_file = effective_parameters(MissionOptions(params_path=options.params_path, extra=extra),
                                                 self.out_dir)
         self.mcap_path = self.out_dir / "mission.mcap"

@@ -86,8 +86,7 @@
       # Imaged scene diameter D (m): sets the range gate and the presum (4 pi D sin(theta) / lambda pulses per
       # circle [S]); 220 m keeps the lattice corners (99.6 m from the centre) inside with a margin.
       scene_diameter_m: 220.0
-/**/platform_sim:
-  ros__parameters:
+    # ---- platform_sim node (parameters prefixed 'platform_sim.', so a plain -p overrides them)
     platform_sim:
       step_s: 1.0                       # fixed sim step (s); slot length, start time and transition duration must be whole multiples
       real_time_factor: 0.0             # sim seconds per wall second; 0 = as fast as possible (still one step per executor turn)
@@ -104,12 +103,7 @@
       flow_consumers: [ground_station, recorder]  # node names the sim never outruns (flow/ack, docs/integration.md); [] = none
       flow_window_steps: 10             # steps the sim may run ahead of the slowest consumer's acknowledgement (<= 50)
       flow_settle_s: 1.0                # wall s with every consumer present before the first step (discovery settles)
-/**/recorder:
-  ros__parameters:
-    exclude_topics: [/rosout, /parameter_events]  # logs and parameter events are not mission data
-    discovery_period_s: 0.2             # wall s between graph scans; well under platform_sim.flow_settle_s
-/**/planner:
-  ros__parameters:
+    # ---- planner node (parameters prefixed 'planner.', so a plain -p overrides them)
     planner:
       method: algorithm1                # algorithm1: the paper's SCA (P5) over N; exact: the certified reference solver
       coverage_rtol: 1.0e-4             # N* = least N whose coverage is within this relative tolerance of the best
@@ -122,8 +116,7 @@
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
       exact_tol_radius_rel: 2.0e-4      # exact solver stops at certified relative radius gap <= this (coverage gap <= 4e-4)
       setpoint_check_period_s: 1.0      # sim-time period (s) at which the node checks for a new slot to publish
-/**/ground_station:
-  ros__parameters:
+    # ---- ground_station node (parameters prefixed 'ground_station.', so a plain -p overrides them)
     ground_station:
       subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]
       image_size_px: 1024               # map-grid image is image_size_px x image_size_px pixels
@@ -138,8 +131,7 @@
       output_dir: ""                    # write final_image.png, subaperture.png, quality.json here ("" = do not write)
       csar_sweep: 1                     # sweep (1-based) imaged as the CSAR circle; its end triggers the final image
       diagnostics_period_s: 1.0         # sim-time period (s) of /diagnostics publication
-/**/mission:
-  ros__parameters:
+    # ---- mission node (parameters prefixed 'mission.', so a plain -p overrides them)
     # Fault scenarios of haps-mission (haps_bringup.faults, docs/faults.md); every default injects nothing.
     # Times are sim seconds; a fault acts at the first simulator step boundary at or after its time.
     faults:
@@ -158,3 +150,9 @@
         time_s: 0.0                     # sim time (s) bad blocks are published on /downlink/echo; 0 = never
         malformed: 0                    # blocks with a wrong field layout
         oversized: 0                    # blocks one byte above ground_station.max_echo_bytes
+# The recorder's parameters are not prefixed: its own section (a -p for them must name the node:
+# -p recorder:discovery_period_s:=0.5; output_path is not set here, so -p output_path:=... works).
+/**/recorder:
+  ros__parameters:
+    exclude_topics: [/rosout, /parameter_events]  # logs and parameter events are not mission data
+    discovery_period_s: 0.2             # wall s between graph scans; well under platform_sim.flow_settle_s

@@ -280,10 +280,17 @@ def node_key(node: str) -> str:
 
 
 def normalise_node_keys(document: Mapping[str, Any]) -> dict[str, Any]:
-    """The document with every node section under its ``node_key`` (sections of one node are merged)."""
+    """The document with node sections canonical: a section whose parameters are all prefixed by its node's
+    name (``planner: ros__parameters: planner: {...}``, the project's convention) is folded into ``/**``,
+    where a plain ``-p planner.x:=...`` given after the file overrides it (a node-specific section would win
+    over any ``-p`` in rcl); any other section stays under its ``node_key``."""
     out: dict[str, Any] = {}
     for key, value in document.items():
         canonical = node_key(str(key))
+        name = canonical.rsplit("/", 1)[-1]
+        params = value.get("ros__parameters") if isinstance(value, dict) else None
+        if canonical != ALL_NODES and isinstance(params, dict) and params and set(params) == {name}:
+            canonical = ALL_NODES
         if isinstance(value, dict) and isinstance(out.get(canonical), dict):
             out[canonical] = deep_merge(out[canonical], value)
         else:
@@ -292,8 +299,17 @@ def normalise_node_keys(document: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def ros_parameters(document: Mapping[str, Any], node: str = ALL_NODES) -> dict[str, Any]:
-    """The ``ros__parameters`` mapping of one node section of a ROS 2 parameter file."""
-    section = document.get(node_key(node), document.get(node, {})) or {}
+    """The ``ros__parameters`` a node gets from a parameter file: ``/**`` with the node's own section merged
+    over it (``ros_parameters(doc, "planner")["planner"]`` is the planner's subtree wherever it was written)."""
+    merged = _section_parameters(document, ALL_NODES)
+    if node != ALL_NODES:
+        own = _section_parameters(document, node_key(node)) or _section_parameters(document, node)
+        merged = deep_merge(merged, own)
+    return merged
+
+
+def _section_parameters(document: Mapping[str, Any], node: str) -> dict[str, Any]:
+    section = document.get(node, {}) or {}
     if not isinstance(section, dict):
         raise ParameterError(f"{node}: expected a mapping with 'ros__parameters'")
     params = section.get("ros__parameters", {}) or {}
