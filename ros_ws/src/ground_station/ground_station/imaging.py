@@ -1,16 +1,43 @@
 """Streaming image formation over the CSAR circle: ingest echo blocks, form sub-apertures, combine (ROS-free).
 
-Pulses are range-compressed on arrival (rangecomp.phase_history) and buffered by azimuth. Sub-aperture j
-covers the azimuth arc [j, j + 1) x ``subaperture_arc_deg`` (anticlockwise from east, unwrapped over the
-stream) plus a few guard pulses either side for the interpolation taps; it is formed by PFA as soon as a
-pulse beyond its guard arrives, then its pulses are dropped, so memory stays at about one sub-aperture.
-Missing pulses (dropped blocks) are zero-filled on the regular pulse grid and counted; a sub-aperture with
-less than ``min_coverage`` of its pulses is skipped and reported. The final image is the non-coherent
-combination sqrt(mean |I_j|^2) of the sub-aperture images on the common map grid.
+Sub-aperture j covers the azimuth arc [j, j + 1) x ``subaperture_arc_deg`` (anticlockwise from east,
+unwrapped over the stream) plus ``guard_pulses`` either side for the interpolation taps. The former makes
+no assumption on the order, contiguity or uniqueness of the blocks it is given:
+
+* Pulse grid. Presummed pulses lie on a regular grid of interval presum / PRF; a pulse's slot on it
+  (round((t - t0) / interval)) is its identity. The slots received so far are kept as sorted runs (as many
+  as there are gaps), so a pulse seen before is a duplicate and is dropped before range compression,
+  whenever it comes back.
+* Azimuth unwrapping. arctan2 is ambiguous by 2 pi; each pulse takes the 2 pi multiple nearest the azimuth
+  predicted from the earliest or the latest pulse seen (whichever is nearer in time) and the angular rate
+  (measured once, from the first two pulse times). Unwrapping from the previous arrival would be wrong
+  after a gap of more than half a turn or for a block that arrives out of order; the prediction only has
+  to be right within pi, i.e. the rate within 50 % over a full revolution. The first pulse seen is put in
+  [0, 2 pi), so sub-aperture indices of a sweep starting at azimuth 0 are 0..35 whatever arrives first.
+* Binning. A pulse goes to the bin j = floor(azimuth / arc) and, when it lies within the guard of a
+  boundary, also to the neighbouring bin. Bins are independent buffers, so reordered blocks inside a
+  sub-aperture change nothing: a bin is sorted by slot when it is formed.
+* Forming. Bin j is formed when the stream has gone beyond its far edge plus the guard (the far edge in
+  the direction of flight; clockwise flight works the same way), or at ``flush``. Only the bins that the
+  newest pulses can still reach are open, so memory stays at one or two sub-apertures of pulses however
+  long a gap is. A pulse whose bin has already been formed (or passed) is counted as late, not imaged:
+  forming is not delayed for it, and a sub-aperture is never formed twice.
+* Missing pulses inside a bin are zero-filled on the pulse grid (antenna positions interpolated in radius,
+  azimuth and height, i.e. along the circle). A bin is skipped, with its reason, when its data do not
+  reach both edges of its arc (a hole at an edge shortens the synthetic aperture, so its cross-range
+  width would fail the quality check anyway), when less than ``min_coverage`` of its pulses arrived, or
+  when PFA cannot form it. Bins with no pulse in their arc between the first and the last bin seen are
+  reported as missing.
+
+The final image is the non-coherent combination sqrt(mean |I_j|^2) of the sub-aperture images formed, on
+the common map grid. Nothing the stream contains makes ``ingest`` or ``flush`` raise, except a block that
+is itself invalid (layout change, non-finite times or positions): it raises ValueError before any state
+changes, so the caller can reject it and go on.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,6 +51,9 @@ from . import quality
 from .grid import ImageGrid, KSupport
 from .pfa import form_pfa
 from .rangecomp import PhaseHistory, phase_history
+
+TWO_PI = 2.0 * math.pi
+MAX_REPORTED_GAPS = 50  # sweep_coverage lists at most this many gaps (the count is always complete)
 
 
 @dataclass(frozen=True)
@@ -65,7 +95,7 @@ class ImagingConfig:
 class SubapertureResult:
     index: int
     centre_azimuth_rad: float
-    image: NDArray | None  # complex, map grid (None once a later sub-aperture is formed)
+    image: NDArray | None  # complex, map grid (None once a later call formed more sub-apertures)
     support: KSupport
     theory: quality.SubapertureTheory
     targets: list[quality.TargetQuality]
@@ -73,6 +103,7 @@ class SubapertureResult:
     missing_pulses: int
     t_start_s: float
     t_end_s: float
+    coverage: float = 1.0  # pulses received in the arc / nominal pulses of the arc
 
     def summary(self) -> dict[str, Any]:
         out = quality.summary(self.targets, self.theory)
@@ -81,33 +112,144 @@ class SubapertureResult:
             centre_azimuth_deg=math.degrees(self.centre_azimuth_rad),
             num_pulses=self.num_pulses,
             missing_pulses=self.missing_pulses,
+            coverage=self.coverage,
             t_start_s=self.t_start_s,
             t_end_s=self.t_end_s,
         )
         return out
 
 
+# --------------------------------------------------------------------------- helpers
 @dataclass
-class _Buffer:
-    t: list[NDArray] = field(default_factory=list)
-    apc: list[NDArray] = field(default_factory=list)
-    data: list[NDArray] = field(default_factory=list)
-    azimuth: list[NDArray] = field(default_factory=list)
+class _Pulses:
+    """Pulses with their grid slot and unwrapped azimuth; ``data`` is the phase history (None before compression)."""
 
-    def arrays(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        return (
-            np.concatenate(self.t),
-            np.concatenate(self.apc),
-            np.concatenate(self.data),
-            np.concatenate(self.azimuth),
+    slot: NDArray  # (P,) int64
+    t_s: NDArray
+    apc_m: NDArray
+    azimuth_rad: NDArray
+    data: NDArray | None = None
+
+    @property
+    def count(self) -> int:
+        return int(self.slot.size)
+
+    def take(self, rows: NDArray) -> _Pulses:
+        data = None if self.data is None else self.data[rows]
+        return _Pulses(self.slot[rows], self.t_s[rows], self.apc_m[rows], self.azimuth_rad[rows], data)
+
+    @staticmethod
+    def join(parts: list[_Pulses]) -> _Pulses:
+        """Concatenated and sorted by slot (arrival order does not matter)."""
+        slot = np.concatenate([p.slot for p in parts])
+        order = np.argsort(slot, kind="stable")
+        return _Pulses(
+            slot[order],
+            np.concatenate([p.t_s for p in parts])[order],
+            np.concatenate([p.apc_m for p in parts])[order],
+            np.concatenate([p.azimuth_rad for p in parts])[order],
+            np.concatenate([p.data for p in parts])[order],
         )
 
-    def replace(self, keep: NDArray, t, apc, data, azimuth) -> None:
-        self.t, self.apc, self.data, self.azimuth = [t[keep]], [apc[keep]], [data[keep]], [azimuth[keep]]
+
+@dataclass
+class _Bin:
+    """Buffered pulses of one sub-aperture (its arc and its guards), in arrival order."""
+
+    parts: list[_Pulses] = field(default_factory=list)
+    inside: int = 0  # pulses within the arc itself (not guards)
 
 
+class _SlotRuns:
+    """The grid slots received so far as sorted, disjoint [start, stop) runs: one run per contiguous stretch."""
+
+    def __init__(self) -> None:
+        self.starts: list[int] = []
+        self.stops: list[int] = []
+
+    def contains(self, slots: NDArray) -> NDArray:
+        if not self.starts:
+            return np.zeros(slots.shape, dtype=bool)
+        starts, stops = np.asarray(self.starts), np.asarray(self.stops)
+        k = np.searchsorted(starts, slots, side="right") - 1
+        return (k >= 0) & (slots < stops[np.maximum(k, 0)])
+
+    def add(self, slots: NDArray) -> None:
+        """Add sorted, unique slots none of which is contained yet."""
+        if slots.size == 0:
+            return
+        breaks = np.flatnonzero(np.diff(slots) != 1) + 1
+        for run in np.split(slots, breaks):
+            self._insert(int(run[0]), int(run[-1]) + 1)
+
+    def _insert(self, start: int, stop: int) -> None:
+        i = bisect.bisect_left(self.starts, start)
+        if i > 0 and self.stops[i - 1] == start:  # extends the previous run
+            i -= 1
+            self.stops[i] = stop
+        else:
+            self.starts.insert(i, start)
+            self.stops.insert(i, stop)
+        if i + 1 < len(self.starts) and self.starts[i + 1] == self.stops[i]:  # now touches the next run
+            self.stops[i] = self.stops.pop(i + 1)
+            self.starts.pop(i + 1)
+
+    @property
+    def count(self) -> int:
+        return sum(b - a for a, b in zip(self.starts, self.stops))
+
+    def gaps(self) -> list[tuple[int, int]]:
+        """Missing [start, stop) stretches between the first and the last slot received."""
+        return list(zip(self.stops[:-1], self.starts[1:]))
+
+
+class _AzimuthTrack:
+    """Unwrapped azimuth from arctan2: the 2 pi multiple nearest the prediction from the nearest anchor."""
+
+    def __init__(self, rate_rad_s: float):
+        self.rate_rad_s = rate_rad_s
+        self.earliest: tuple[float, float] | None = None  # (t, unwrapped azimuth) of the earliest pulse seen
+        self.latest: tuple[float, float] | None = None
+
+    def unwrap(self, t_s: NDArray, wrapped_rad: NDArray) -> NDArray:
+        if self.earliest is None:
+            k = int(np.argmin(t_s))
+            self.earliest = self.latest = (float(t_s[k]), float(wrapped_rad[k] % TWO_PI))
+        (t0, a0), (t1, a1) = self.earliest, self.latest
+        near_first = np.abs(t_s - t0) <= np.abs(t_s - t1)
+        predicted = np.where(near_first, a0 + self.rate_rad_s * (t_s - t0), a1 + self.rate_rad_s * (t_s - t1))
+        azimuth = wrapped_rad + TWO_PI * np.round((predicted - wrapped_rad) / TWO_PI)
+        first, last = int(np.argmin(t_s)), int(np.argmax(t_s))
+        if t_s[first] < t0:
+            self.earliest = (float(t_s[first]), float(azimuth[first]))
+        if t_s[last] > t1:
+            self.latest = (float(t_s[last]), float(azimuth[last]))
+        return azimuth
+
+    def predict(self, t_s: float) -> float:
+        t0, a0 = self.earliest
+        return a0 + self.rate_rad_s * (t_s - t0)
+
+
+def _wrapped_azimuth(apc_m: NDArray) -> NDArray:
+    return np.arctan2(apc_m[:, 1], apc_m[:, 0])
+
+
+def _rate_from(blocks: list[EchoBlock]) -> float | None:
+    """Angular rate (rad/s) from the pulses of ``blocks``, or None while they hold a single pulse time.
+    Assumes successive pulse times less than half a turn apart (true within any block of a sweep)."""
+    t = np.concatenate([b.t_s for b in blocks])
+    azimuth = np.concatenate([_wrapped_azimuth(b.apc_m) for b in blocks])
+    t, first = np.unique(t, return_index=True)
+    if t.size < 2:
+        return None
+    azimuth = np.unwrap(azimuth[first])
+    return float((azimuth[-1] - azimuth[0]) / (t[-1] - t[0]))
+
+
+# --------------------------------------------------------------------------- former
 class ImageFormer:
-    """Ingest echo blocks in arrival order; returns sub-aperture results as they complete."""
+    """Ingest echo blocks in any order; returns sub-aperture results as they complete (module docstring)."""
 
     def __init__(self, radar: RadarParams, scene: Scene, config: ImagingConfig | None = None):
         self.radar = radar
@@ -119,113 +261,255 @@ class ImageFormer:
             radar.carrier_frequency_hz - radar.pulse_bandwidth_hz / 2.0,
             radar.carrier_frequency_hz + radar.pulse_bandwidth_hz / 2.0,
         )
-        self._buffer = _Buffer()
         self._freq_hz: NDArray | None = None
         self._layout: tuple[int, float, int] | None = None  # (Ns, sample rate, presum)
-        self._last_azimuth: float | None = None
-        self._next_index: int | None = None
+        self._pending: list[EchoBlock] = []  # blocks held until the angular rate is known
+        self._track: _AzimuthTrack | None = None
+        self._t0_s: float | None = None  # time of slot 0 of the pulse grid
+        self._received = _SlotRuns()
+        self._bins: dict[int, _Bin] = {}
+        self._closed: set[int] = set()  # bins evaluated (formed, skipped or found empty)
+        self._frontier: float | None = None  # furthest progress (azimuth along the flight direction) seen
+        self._index_range: tuple[int, int] | None = None  # first and last bin that received a pulse
+        self._late: dict[int, int] = {}  # bin -> pulses that arrived after it was formed
+        self._holding: list[SubapertureResult] = []  # results whose complex image is still kept
         self._intensity = np.zeros((self.grid.size_px, self.grid.size_px))
         self.results: list[SubapertureResult] = []  # summaries kept; images dropped after combination
         self.supports: list[KSupport] = []
         self.skipped: list[dict[str, Any]] = []
         self.pulses_ingested = 0
+        self.duplicate_pulses = 0
+        self.late_pulses = 0
         self.last_image: SubapertureResult | None = None
+
+    @property
+    def buffered_pulses(self) -> int:
+        """Pulses held in open sub-apertures (a guard pulse held by two counts twice): the memory in use."""
+        held = sum(p.count for b in self._bins.values() for p in b.parts)
+        return held + sum(b.num_pulses for b in self._pending)
+
+    # ---------------------------------------------------------------- geometry
+    @property
+    def pulse_interval_s(self) -> float:
+        return self._layout[2] / self.radar.prf_hz
+
+    @property
+    def _direction(self) -> float:
+        return 1.0 if self._track.rate_rad_s >= 0.0 else -1.0
+
+    @property
+    def _step_rad(self) -> float:
+        """Azimuth between two presummed pulses."""
+        return abs(self._track.rate_rad_s) * self.pulse_interval_s
+
+    @property
+    def _guard_rad(self) -> float:
+        return self.config.guard_pulses * self._step_rad
+
+    def _exit(self, j: int) -> float:
+        """Progress (azimuth along the flight direction) at which the platform leaves bin j."""
+        return max(self._direction * j * self.arc, self._direction * (j + 1) * self.arc)
+
+    def _open_to(self, j: int) -> bool:
+        """Bin j can still take pulses: not evaluated, and the stream has not gone beyond it."""
+        passed = self._frontier is not None and self._exit(j) + self._guard_rad < self._frontier
+        return j not in self._closed and not passed
 
     # ---------------------------------------------------------------- ingest
     def ingest(self, block: EchoBlock) -> list[SubapertureResult]:
+        """One echo block; returns the sub-apertures it completed. Their images stay valid until the next
+        call (``last_image`` keeps the newest). ValueError only for an invalid block (nothing is changed)."""
+        self._check(block)
+        self._release_images()
+        self.pulses_ingested += block.num_pulses
+        if block.num_pulses == 0:
+            return []
+        if self._track is None:
+            self._pending.append(block)
+            rate = _rate_from(self._pending)
+            if rate is None:
+                return []
+            self._start(rate)
+        else:
+            self._accept(block)
+        return self._keep(self._form_ready())
+
+    def _check(self, block: EchoBlock) -> None:
         layout = (block.num_samples, float(block.sample_rate_hz), int(block.presum))
-        if self._layout is None:
-            self._layout = layout
-        elif layout != self._layout:
+        if self._layout is not None and layout != self._layout:
             raise ValueError(
                 f"echo block layout (Ns, sample_rate_hz, presum) = {layout} differs from the stream's {self._layout}"
             )
+        if not (np.all(np.isfinite(block.t_s)) and np.all(np.isfinite(block.apc_m))):
+            raise ValueError("echo block: non-finite pulse time or antenna position")
+        if block.num_pulses and np.any(np.hypot(block.apc_m[:, 0], block.apc_m[:, 1]) <= 0.0):
+            raise ValueError("echo block: antenna above the scene centre, azimuth undefined")
+        self._layout = layout
+
+    def _start(self, rate_rad_s: float) -> None:
+        """The rate is known: process the blocks held so far."""
+        self._track = _AzimuthTrack(rate_rad_s)
+        pending, self._pending = self._pending, []
+        for block in pending:
+            self._accept(block)
+
+    def _accept(self, block: EchoBlock) -> None:
+        pulses, rows = self._new_pulses(block)
+        if pulses.count == 0:
+            return
+        destinations = self._destinations(pulses)
+        needed = np.any(list(destinations.values()), axis=0) if destinations else np.zeros(pulses.count, bool)
+        if needed.any():
+            pulses.data = self._compress(block, rows, needed)
+            for j, mask in destinations.items():
+                part = pulses.take(mask)
+                target = self._bins.setdefault(j, _Bin())
+                target.parts.append(part)
+                target.inside += int(np.count_nonzero(np.floor(part.azimuth_rad / self.arc) == j))
+        progress = float(np.max(self._direction * pulses.azimuth_rad))
+        self._frontier = progress if self._frontier is None else max(self._frontier, progress)
+
+    def _new_pulses(self, block: EchoBlock) -> tuple[_Pulses, NDArray]:
+        """The block's pulses not received before (sorted by slot, unwrapped azimuth) and their rows in the
+        block; counts the duplicates."""
+        if self._t0_s is None:
+            self._t0_s = float(np.min(block.t_s))
+        slot = np.round((block.t_s - self._t0_s) / self.pulse_interval_s).astype(np.int64)
+        slot, rows = np.unique(slot, return_index=True)
+        fresh = ~self._received.contains(slot)
+        rows, slot = rows[fresh], slot[fresh]
+        self.duplicate_pulses += block.num_pulses - int(slot.size)
+        self._received.add(slot)
+        t, apc = block.t_s[rows], block.apc_m[rows]
+        if slot.size == 0:
+            return _Pulses(slot, t, apc, np.zeros(0)), rows
+        azimuth = self._track.unwrap(t, _wrapped_azimuth(apc))
+        bins = np.floor(azimuth / self.arc).astype(np.int64)
+        lo, hi = int(bins.min()), int(bins.max())
+        self._index_range = (
+            (lo, hi) if self._index_range is None else (min(lo, self._index_range[0]), max(hi, self._index_range[1]))
+        )
+        return _Pulses(slot, t, apc, azimuth), rows
+
+    def _destinations(self, pulses: _Pulses) -> dict[int, NDArray]:
+        """Rows of ``pulses`` going to each open bin (own bin, and the neighbour within the guard)."""
+        own = np.floor(pulses.azimuth_rad / self.arc).astype(np.int64)
+        guard = self._guard_rad
+        below = pulses.azimuth_rad - own * self.arc <= guard  # also in bin j - 1
+        above = (own + 1) * self.arc - pulses.azimuth_rad <= guard  # also in bin j + 1
+        out: dict[int, NDArray] = {}
+        for j in np.unique(own).tolist():
+            mine = own == j
+            if self._open_to(j):
+                out[j] = out.get(j, np.zeros(pulses.count, bool)) | mine
+            else:
+                self._count_late(j, int(np.count_nonzero(mine)))
+            for neighbour, near in ((j - 1, below), (j + 1, above)):
+                if (mine & near).any() and self._open_to(neighbour):
+                    out[neighbour] = out.get(neighbour, np.zeros(pulses.count, bool)) | (mine & near)
+        return out
+
+    def _count_late(self, j: int, count: int) -> None:
+        self.late_pulses += count
+        self._late[j] = self._late.get(j, 0) + count
+
+    def _compress(self, block: EchoBlock, rows: NDArray, needed: NDArray) -> NDArray:
+        """Phase history of the pulses some bin takes (rows of the block), zero for the others: duplicates
+        and late pulses are not range-compressed."""
+        rows = rows[needed]
         ph = phase_history(
             self.radar,
-            block.iq.astype(np.complex128),
-            block.range_start_m,
-            block.apc_m,
-            block.t_s,
+            block.iq[rows].astype(np.complex128),
+            block.range_start_m[rows],
+            block.apc_m[rows],
+            block.t_s[rows],
             block.sample_rate_hz,
         )
         self._freq_hz = ph.freq_hz
-        azimuth = self._unwrap(np.arctan2(block.apc_m[:, 1], block.apc_m[:, 0]))
-        self._buffer.t.append(ph.t_s)
-        self._buffer.apc.append(ph.apc_m)
-        self._buffer.data.append(ph.data)
-        self._buffer.azimuth.append(azimuth)
-        self.pulses_ingested += block.num_pulses
-        if self._next_index is None:
-            self._next_index = int(math.floor(azimuth[0] / self.arc))
-        return self._form_ready(final=False)
-
-    def _unwrap(self, azimuth: NDArray) -> NDArray:
-        if self._last_azimuth is not None:
-            azimuth = azimuth + 2.0 * math.pi * np.round((self._last_azimuth - azimuth[0]) / (2.0 * math.pi))
-        azimuth = np.unwrap(azimuth)
-        self._last_azimuth = float(azimuth[-1])
-        return azimuth
-
-    def _pulse_step_rad(self, azimuth: NDArray) -> float:
-        steps = np.abs(np.diff(azimuth))
-        return float(np.median(steps)) if steps.size else 0.0
-
-    def _form_ready(self, final: bool) -> list[SubapertureResult]:
-        done = []
-        while self._buffer.t and self._next_index is not None:
-            t, apc, data, azimuth = self._buffer.arrays()
-            guard = self.config.guard_pulses * self._pulse_step_rad(azimuth)
-            j = self._next_index
-            lo, hi = j * self.arc, (j + 1) * self.arc
-            if not final and azimuth.max() < hi + guard:
-                break
-            if final and azimuth.max() < lo:
-                break
-            use = (azimuth >= lo - guard) & (azimuth <= hi + guard)
-            result = self._form(j, t[use], apc[use], data[use], azimuth[use], guard)
-            if result is not None:
-                done.append(result)
-            self._buffer.replace(azimuth >= hi - guard, t, apc, data, azimuth)
-            self._next_index = j + 1
-            if final and azimuth.max() < hi:
-                break
-        return done
+        data = np.zeros((needed.size, ph.data.shape[1]), dtype=complex)
+        data[needed] = ph.data
+        return data
 
     # ----------------------------------------------------------------- form
-    def _regularise(self, t, apc, data) -> tuple[PhaseHistory, int]:
-        """Pulses on the regular presummed grid; missing pulses zero-filled, APC interpolated."""
-        interval = self._layout[2] / self.radar.prf_hz
-        slot = np.round((t - t[0]) / interval).astype(int)
-        count = int(slot[-1]) + 1
-        times = t[0] + np.arange(count) * interval
-        full = np.zeros((count, data.shape[1]), dtype=complex)
-        full[slot] = data
-        positions = np.stack([np.interp(times, t, apc[:, k]) for k in range(3)], axis=-1)
-        positions[slot] = apc
-        return PhaseHistory(freq_hz=self._freq_hz, data=full, apc_m=positions, t_s=times), count - t.size
+    def _form_ready(self) -> list[SubapertureResult]:
+        """Evaluate, in flight order, the bins the stream has gone beyond."""
+        ready = [j for j in self._bins if not self._open_to(j)]
+        return self._evaluate_all(ready)
 
-    def _form(self, j, t, apc, data, azimuth, guard) -> SubapertureResult | None:
-        centre = (j + 0.5) * self.arc
-        nominal = max(1, int(round(self.arc / max(self._pulse_step_rad(azimuth), 1e-12))))
-        inside = (azimuth >= j * self.arc) & (azimuth < (j + 1) * self.arc)
-        # the nominal arc must be covered; guard pulses are used when present (not at the ends of the sweep)
-        step = self._pulse_step_rad(azimuth)
-        covered_lo = azimuth.min() <= j * self.arc + 2.0 * step
-        covered_hi = azimuth.max() >= (j + 1) * self.arc - 2.0 * step
-        ph, missing = self._regularise(t, apc, data) if t.size >= 2 else (None, 0)
-        present = int(np.count_nonzero(inside))
-        coverage = (present - min(missing, present)) / nominal
-        if ph is None or coverage < self.config.min_coverage or not (covered_lo and covered_hi):
-            self.skipped.append(
-                {
-                    "index": j,
-                    "pulses": int(t.size),
-                    "missing_pulses": int(missing),
-                    "coverage": float(coverage),
-                    "reason": "partial arc or too many missing pulses",
-                }
-            )
+    def _evaluate_all(self, indices: list[int]) -> list[SubapertureResult]:
+        done = []
+        for j in sorted(indices, key=self._exit):
+            result = self._evaluate(j, self._bins.pop(j))
+            if result is not None:
+                done.append(result)
+        return done
+
+    def _evaluate(self, j: int, bin_: _Bin) -> SubapertureResult | None:
+        self._closed.add(j)
+        if bin_.inside == 0:  # guard pulses only: the arc itself has no data (reported as missing)
             return None
+        pulses = _Pulses.join(bin_.parts)
+        reason, coverage = self._unformable(j, pulses, bin_.inside)
+        if reason is None:
+            try:
+                return self._form(j, pulses, coverage)
+            except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a support too small for PFA
+                reason = f"formation failed: {exc}"
+        self.skipped.append(
+            {
+                "index": j,
+                "pulses": pulses.count,
+                "missing_pulses": int(pulses.slot[-1] - pulses.slot[0] + 1 - pulses.count),
+                "coverage": float(coverage),
+                "reason": reason,
+            }
+        )
+        return None
+
+    def _nominal_pulses(self) -> int:
+        return max(1, int(round(self.arc / max(self._step_rad, 1e-300))))
+
+    def _unformable(self, j: int, pulses: _Pulses, inside: int) -> tuple[str | None, float]:
+        """Why bin j cannot be formed (None if it can), and its coverage."""
+        nominal = self._nominal_pulses()
+        coverage = inside / nominal
+        lo, hi = j * self.arc, (j + 1) * self.arc
+        own = np.floor(pulses.azimuth_rad / self.arc) == j  # as counted in ``inside``
+        span = pulses.slot[-1] - pulses.slot[0] + 1
+        if inside < 2:
+            return "fewer than two pulses in the arc", coverage
+        if span > nominal + 2 * self.config.guard_pulses + 4:  # times and azimuths disagree: bounded memory
+            return f"pulse times span {span} pulses, the arc and guards {nominal} + 2 x guard", coverage
+        first, last = float(pulses.azimuth_rad[own].min()), float(pulses.azimuth_rad[own].max())
+        if first > lo + 2.0 * self._step_rad or last < hi - 2.0 * self._step_rad:
+            return (
+                f"partial arc: data cover {math.degrees(first):.2f}-{math.degrees(last):.2f} deg of "
+                f"[{math.degrees(lo):.2f}, {math.degrees(hi):.2f}) deg",
+                coverage,
+            )
+        if coverage < self.config.min_coverage:
+            return f"coverage {coverage:.3f} below min_coverage {self.config.min_coverage}", coverage
+        return None, coverage
+
+    def _regularise(self, pulses: _Pulses) -> tuple[PhaseHistory, int]:
+        """Pulses on the regular grid; missing ones zero-filled, their antenna positions along the circle."""
+        rel = pulses.slot - pulses.slot[0]
+        count = int(rel[-1]) + 1
+        full = np.zeros((count, pulses.data.shape[1]), dtype=complex)
+        full[rel] = pulses.data
+        grid = np.arange(count)
+        radius = np.interp(grid, rel, np.hypot(pulses.apc_m[:, 0], pulses.apc_m[:, 1]))
+        azimuth = np.interp(grid, rel, pulses.azimuth_rad)
+        height = np.interp(grid, rel, pulses.apc_m[:, 2])
+        apc = np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth), height], axis=-1)
+        apc[rel] = pulses.apc_m
+        times = pulses.t_s[0] + grid * self.pulse_interval_s
+        times[rel] = pulses.t_s
+        return PhaseHistory(freq_hz=self._freq_hz, data=full, apc_m=apc, t_s=times), count - pulses.count
+
+    def _form(self, j: int, pulses: _Pulses, coverage: float) -> SubapertureResult:
+        centre = (j + 0.5) * self.arc
+        ph, missing = self._regularise(pulses)
         pfa = form_pfa(
             ph,
             self.grid,
@@ -250,15 +534,34 @@ class ImageFormer:
             expected_level_db=self.expected_levels_db(ph.apc_m[ph.num_pulses // 2]),
         )
         result = SubapertureResult(
-            j, centre, pfa.image, pfa.support, theory, targets, ph.num_pulses, int(missing), float(t[0]), float(t[-1])
+            j,
+            centre,
+            pfa.image,
+            pfa.support,
+            theory,
+            targets,
+            ph.num_pulses,
+            int(missing),
+            float(pulses.t_s[0]),
+            float(pulses.t_s[-1]),
+            float(coverage),
         )
         self._intensity += np.abs(pfa.image) ** 2
         self.supports.append(pfa.support)
-        if self.last_image is not None:  # keep one complex image only: memory stays bounded
-            self.last_image.image = None
         self.last_image = result
         self.results.append(result)
         return result
+
+    def _release_images(self) -> None:
+        """Keep one complex image (the newest) once the caller had the results of its last call."""
+        for result in self._holding:
+            if result is not self.last_image:
+                result.image = None
+        self._holding = [] if self.last_image is None else [self.last_image]
+
+    def _keep(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
+        self._holding.extend(results)
+        return results
 
     def expected_levels_db(self, apc_m: NDArray) -> NDArray:
         """Relative peak level of each target from range loss (R^-2 amplitude) and RCS (sqrt sigma)."""
@@ -267,15 +570,62 @@ class ImageFormer:
 
     # ------------------------------------------------------------- finalize
     def flush(self) -> list[SubapertureResult]:
-        """Form what is left (the last partial sub-aperture, if it has enough pulses)."""
-        return self._form_ready(final=True)
+        """Form every bin still open (the last, possibly partial, sub-apertures); the stream may go on after."""
+        self._release_images()
+        if self._track is None and self._pending:  # a single pulse time: no rate, nothing to form but the count
+            self._start(0.0)
+        return self._keep(self._evaluate_all(list(self._bins)))
 
     def combined_magnitude(self) -> NDArray:
         count = max(len(self.results), 1)
         return np.sqrt(self._intensity / count)
 
+    def missing_subapertures(self) -> list[int]:
+        """Bins between the first and the last one seen that got no pulse in their arc in time."""
+        if self._index_range is None:
+            return []
+        evaluated = {r.index for r in self.results} | {s["index"] for s in self.skipped} | set(self._bins)
+        lo, hi = self._index_range
+        return [j for j in range(lo, hi + 1) if j not in evaluated]
+
+    def sweep_coverage(self) -> dict[str, Any]:
+        """Pulses received against the pulse grid between the earliest and the latest, and the gaps."""
+        runs = self._received
+        received = runs.count
+        out: dict[str, Any] = {
+            "pulses_received": received,
+            "pulses_spanned": 0,
+            "fraction": 0.0,
+            "revolution_fraction": 0.0,
+            "first_azimuth_deg": None,
+            "last_azimuth_deg": None,
+            "gap_count": 0,
+            "gaps": [],
+        }
+        if received == 0 or self._track is None:
+            return out
+        spanned = runs.stops[-1] - runs.starts[0]
+        gaps = runs.gaps()
+        out.update(
+            pulses_spanned=spanned,
+            fraction=received / spanned,
+            revolution_fraction=received * self._step_rad / TWO_PI,
+            first_azimuth_deg=math.degrees(self._track.earliest[1]),
+            last_azimuth_deg=math.degrees(self._track.latest[1]),
+            gap_count=len(gaps),
+            gaps=[self._gap_summary(a, b) for a, b in gaps[:MAX_REPORTED_GAPS]],
+        )
+        return out
+
+    def _gap_summary(self, start: int, stop: int) -> dict[str, Any]:
+        """A run of missing slots, with the azimuths predicted at its first and last slot."""
+        first, last = (
+            math.degrees(self._track.predict(self._t0_s + s * self.pulse_interval_s)) for s in (start, stop - 1)
+        )
+        return {"pulses": stop - start, "from_azimuth_deg": first, "to_azimuth_deg": last}
+
     def report(self) -> dict[str, Any]:
-        """Quality of every sub-aperture and of the combined image, JSON-ready."""
+        """Quality of every sub-aperture and of the combined image, what is missing, JSON-ready."""
         subs = [r.summary() for r in self.results]
         combined = (
             quality.measure_combined(self.combined_magnitude(), self.grid, self.scene.positions_m, self.supports)
@@ -290,9 +640,14 @@ class ImageFormer:
             },
             "config": self.config.__dict__.copy(),
             "pulses_ingested": self.pulses_ingested,
+            "duplicate_pulses": self.duplicate_pulses,
+            "late_pulses": self.late_pulses,
+            "late_pulses_by_subaperture": [{"index": j, "pulses": n} for j, n in sorted(self._late.items())],
             "subapertures_formed": len(self.results),
             "subapertures_passing": sum(1 for s in subs if s["pass"]),
             "subapertures_skipped": self.skipped,
+            "subapertures_missing": self.missing_subapertures(),
+            "sweep_coverage": self.sweep_coverage(),
             "subapertures": subs,
             "combined": combined,
         }
