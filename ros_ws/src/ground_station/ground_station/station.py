@@ -1,13 +1,19 @@
 """The ground station without ROS: C8 monitor + image former + outputs, fed message by message.
 
 The node (ground_station_node) and the offline MCAP reprocessing (offline) both drive this class, so the
-same code forms the image live and from a recording.
+same code forms the image live and from a recording. An echo block is handled in two parts:
+``account_block`` (link accounting for C8: cheap, for the thread that receives the messages) and
+``image_block`` (range compression and PFA: seconds per sub-aperture, for a worker thread); ``on_block``
+does both in sequence. Imaging and ``finalize`` are serialised by one lock, the C8 monitor and the
+rejection counts each by their own, so the two threads may share one station (and either may finalize).
+The station does not log: it counts rejections and keeps their reasons (``rejected``, ``rejections``);
+the caller logs them its own way.
 """
 
 from __future__ import annotations
 
-import logging
 import math
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,8 +29,6 @@ from . import quality
 from .c8_monitor import C8Monitor, C8Status
 from .config import GroundStationConfig
 from .imaging import ImageFormer, SubapertureResult
-
-_log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -57,11 +61,15 @@ class GroundStation:
         # echo blocks generated minus dropped on board by the first telemetry at or after the sweep's end
         self.blocks_expected_by_sweep_end: int | None = None
         self._result: StationResult | None = None
+        self._imaging_lock = threading.Lock()  # image_block vs finalize (worker vs executor thread)
+        self._reject_lock = threading.Lock()  # reject is called from both threads
+        self._monitor_lock = threading.Lock()  # account_block / on_link_state vs the summary in finalize
 
     # ------------------------------------------------------------------ plan
     def set_plan(self, schedule: Schedule) -> None:
         """Slot altitudes for C8 and the time window of the CSAR sweep to image."""
-        self.monitor.set_plan_altitudes(schedule.z_m)
+        with self._monitor_lock:
+            self.monitor.set_plan_altitudes(schedule.z_m)
         sweep = self.config.csar_sweep
         if sweep > schedule.num_sweeps:
             raise ValueError(f"ground_station.csar_sweep: {sweep} exceeds the plan's {schedule.num_sweeps} sweeps")
@@ -71,14 +79,20 @@ class GroundStation:
 
     # -------------------------------------------------------------- messages
     def reject(self, reason: str) -> None:
-        self.rejected += 1
-        self.rejections.append(reason)
-        _log.error("rejected /downlink/echo block: %s", reason)
+        """Count a /downlink/echo block that cannot be used and keep the reason (no logging here)."""
+        with self._reject_lock:
+            self.rejected += 1
+            self.rejections.append(reason)
 
     def on_link_state(self, values: dict[str, float], stamp_s: float) -> C8Status:
-        status = self.monitor.on_link_state(values, stamp_s)
-        if (self.sweep_window_s is not None and self.blocks_expected_by_sweep_end is None
-                and stamp_s >= self.sweep_window_s[1] and "generated_blocks" in values):
+        with self._monitor_lock:
+            status = self.monitor.on_link_state(values, stamp_s)
+        if (
+            self.sweep_window_s is not None
+            and self.blocks_expected_by_sweep_end is None
+            and stamp_s >= self.sweep_window_s[1]
+            and "generated_blocks" in values
+        ):
             generated, dropped = values["generated_blocks"], values.get("dropped_blocks", 0.0)
             self.blocks_expected_by_sweep_end = int(round(generated - dropped))
         return status
@@ -93,39 +107,72 @@ class GroundStation:
     def on_block(
         self, block: EchoBlock, block_seq: int, raw_bits_per_pulse: float, stamp_s: float
     ) -> list[SubapertureResult]:
-        """Account the block on the link, image it if it belongs to the CSAR sweep."""
-        self.monitor.on_block(block_seq, raw_bits_per_pulse * block.num_pulses, stamp_s)
-        if self._result is not None:
-            return []
-        if self.sweep_window_s is not None:
-            lo, hi = self.sweep_window_s
-            inside = (block.t_s >= lo) & (block.t_s < hi)
-            self.outside_sweep_pulses += int(np.count_nonzero(~inside))
-            if block.t_s[0] >= hi:
-                self.sweep_complete = True
-            if not inside.any():
+        """Account the block on the link, then image it if it belongs to the CSAR sweep."""
+        self.account_block(block_seq, raw_bits_per_pulse * block.num_pulses, stamp_s)
+        return self.image_block(block, block_seq, raw_bits_per_pulse, stamp_s)
+
+    def account_block(self, block_seq: int, bits: float, stamp_s: float) -> None:
+        """C8 link accounting of a received block (``bits``: its raw bits); cheap, no imaging."""
+        with self._monitor_lock:
+            self.monitor.on_block(block_seq, bits, stamp_s)
+
+    def _c8_summary(self) -> dict[str, Any]:
+        with self._monitor_lock:
+            return self.monitor.summary()
+
+    def image_block(
+        self, block: EchoBlock, block_seq: int, raw_bits_per_pulse: float, stamp_s: float
+    ) -> list[SubapertureResult]:
+        """Image the block's pulses inside the CSAR sweep; returns the sub-apertures it completed (their
+        images stay valid until the next call). A block the former refuses is rejected, never raised.
+        ``raw_bits_per_pulse`` and ``stamp_s`` belong to the link accounting and are not used here."""
+        with self._imaging_lock:
+            if self._result is not None:
                 return []
-            if not inside.all():
-                block = EchoBlock(
-                    block.t_s[inside],
-                    block.apc_m[inside],
-                    block.range_start_m[inside],
-                    block.sample_rate_hz,
-                    block.presum,
-                    block.iq[inside],
-                )
-        try:
-            return self.former.ingest(block)
-        except ValueError as exc:
-            self.reject(str(exc))
-            return []
+            block = self._inside_sweep(block)
+            if block is None:
+                return []
+            try:
+                return self.former.ingest(block)
+            except ValueError as exc:
+                self.reject(f"echo block {block_seq}: {exc}")
+                return []
+
+    def _inside_sweep(self, block: EchoBlock) -> EchoBlock | None:
+        """The block's pulses within the CSAR sweep's time window (all without a plan), None if none;
+        counts the others and notes when the sweep is over."""
+        if self.sweep_window_s is None:
+            return block if block.num_pulses else None
+        lo, hi = self.sweep_window_s
+        inside = (block.t_s >= lo) & (block.t_s < hi)
+        self.outside_sweep_pulses += int(np.count_nonzero(~inside))
+        if block.num_pulses and float(np.min(block.t_s)) >= hi:
+            self.sweep_complete = True
+        if not inside.any():
+            return None
+        if inside.all():
+            return block
+        return EchoBlock(
+            block.t_s[inside],
+            block.apc_m[inside],
+            block.range_start_m[inside],
+            block.sample_rate_hz,
+            block.presum,
+            block.iq[inside],
+        )
 
     # -------------------------------------------------------------- finalize
     def finalize(self) -> StationResult:
         """Form what is left, combine, measure, write outputs (once; later calls return the same images and
-        quality, with the C8 summary brought up to date, since the monitor keeps running after the sweep)."""
+        quality, with the C8 summary brought up to date, since the monitor keeps running after the sweep).
+        Whatever arrived (nothing at all included) gives a result: with no sub-aperture formed the combined
+        image is all zero and the report says so (``subapertures_formed`` 0, ``combined`` None)."""
+        with self._imaging_lock:
+            return self._finalize()
+
+    def _finalize(self) -> StationResult:
         if self._result is not None:
-            c8 = self.monitor.summary()
+            c8 = self._c8_summary()
             if c8 != self._result.c8:
                 self._result.c8 = c8
                 if self.config.output_dir:
@@ -133,16 +180,18 @@ class GroundStation:
             return self._result
         self.former.flush()
         report = self.former.report()
-        report["rejected_blocks"] = self.rejected
         report["pulses_outside_csar_sweep"] = self.outside_sweep_pulses
         last = self.former.last_image
+        with self._reject_lock:
+            rejected, rejections = self.rejected, list(self.rejections)
+        report["rejected_blocks"] = rejected
         self._result = StationResult(
             combined_image=self.former.combined_magnitude(),
             last_subaperture_image=None if last is None else last.image,
             quality=report,
-            c8=self.monitor.summary(),
-            rejected_blocks=self.rejected,
-            rejections=list(self.rejections),
+            c8=self._c8_summary(),
+            rejected_blocks=rejected,
+            rejections=rejections,
         )
         if self.config.output_dir:
             self._result.outputs = self.write_outputs(Path(self.config.output_dir))
@@ -151,8 +200,12 @@ class GroundStation:
     def _write_quality(self, directory: Path) -> str:
         path = directory / "quality.json"
         result = self._result
-        report = {"imaging": result.quality, "c8": result.c8, "rejected_blocks": result.rejected_blocks,
-                  "rejections": result.rejections}
+        report = {
+            "imaging": result.quality,
+            "c8": result.c8,
+            "rejected_blocks": result.rejected_blocks,
+            "rejections": result.rejections,
+        }
         quality.write_json(str(path), report)
         return str(path)
 
