@@ -365,7 +365,7 @@ def test_single_pulse_blocks_at_the_start(model_params, scene, reference, circle
 
 
 # --------------------------------------------------------------------------------------- degenerate
-def test_empty_and_single_pulse_streams(model_params, scene, first_arc):
+def test_empty_and_single_pulse_streams(model_params, scene, reference, circle, first_arc):
     former = ImageFormer(model_params.radar, scene, CONFIG)
     assert former.flush() == []
     report = former.report()
@@ -381,6 +381,16 @@ def test_empty_and_single_pulse_streams(model_params, scene, first_arc):
     report = one.report()
     assert report["duplicate_pulses"] == 1 and report["subapertures_formed"] == 0
     assert [s["index"] for s in report["subapertures_skipped"]] == [0]
+    # not wedged: the stream goes on after that flush; 0 is closed (its pulses are late), 1 forms as ever
+    blocks = [b for b in first_arc if first_deg(circle, b) < 23.0]
+    for block in blocks:
+        one.ingest(block)
+    one.flush()
+    assert [r.index for r in one.results] == [1]
+    assert np.array_equal(one.results[0].image, reference.images[1])
+    in_zero = sum(int(np.count_nonzero(true_azimuth_deg(circle, b) < 10.0)) for b in blocks)
+    report = one.report()
+    assert report["late_pulses"] == in_zero - 1 and report["duplicate_pulses"] == 2  # the pulse came back
 
 
 @pytest.mark.parametrize("seed", [1, 2])

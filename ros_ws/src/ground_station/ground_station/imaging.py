@@ -572,9 +572,13 @@ class ImageFormer:
     def flush(self) -> list[SubapertureResult]:
         """Form every bin still open (the last, possibly partial, sub-apertures); the stream may go on after."""
         self._release_images()
-        if self._track is None and self._pending:  # a single pulse time: no rate, nothing to form but the count
-            self._start(0.0)
-        return self._keep(self._evaluate_all(list(self._bins)))
+        if self._track is not None or not self._pending:
+            return self._keep(self._evaluate_all(list(self._bins)))
+        # a single pulse time so far: no rate; account and skip it, and let later blocks measure the rate
+        self._start(0.0)
+        done = self._evaluate_all(list(self._bins))
+        self._track, self._frontier = None, None
+        return self._keep(done)
 
     def combined_magnitude(self) -> NDArray:
         count = max(len(self.results), 1)
