@@ -69,7 +69,7 @@ class GroundStationNode(Node):
         node_values = {k: self.get_parameter(f"{NODE_SECTION}.{k}").value for k in default_node_parameters()}
         self.config = config_from_parameters(node_values)
         self.station = GroundStation(params, scene, self.config)
-        self._lock = threading.Lock()  # the station's link monitor is shared by the executor and the worker
+        self._lock = threading.Lock()  # the queue's stamps; the station has locks of its own
         self._jobs: queue.Queue = queue.Queue()
         self._outstanding: deque[float] = deque()  # stamps of the queued blocks, oldest first
         self._clock_s = 0.0  # the latest /clock taken
@@ -126,8 +126,7 @@ class GroundStationNode(Node):
         p = self.station.params
         try:
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
-            with self._lock:
-                self.station.set_plan(schedule)
+            self.station.set_plan(schedule)
             starts = slot_start_times_s(p, schedule)
             self._mission_end_s = float(starts[-1] + schedule.slot_duration_s)
         except ValueError as exc:
@@ -141,8 +140,7 @@ class GroundStationNode(Node):
         stamp = _seconds(msg.header.stamp)
         self._state_s = max(self._state_s, stamp)
         try:
-            with self._lock:
-                status = self.station.on_link_state(msg_to_link_state(msg), stamp)
+            status = self.station.on_link_state(msg_to_link_state(msg), stamp)
         except ValueError as exc:
             self.get_logger().error(f"downlink/state rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
         else:
@@ -158,16 +156,15 @@ class GroundStationNode(Node):
         try:
             block, seq, raw_bits = msg_to_block(msg, max_bytes=self.config.max_echo_bytes)
         except EchoMessageError as exc:
-            with self._lock:
-                self.station.reject(str(exc))
-                count = self.station.rejected
+            self.station.reject(str(exc))
+            count = self.station.rejected
             self.get_logger().error(f"downlink/echo block rejected ({count} so far): {exc}",
                                     throttle_duration_sec=LOG_THROTTLE_S)
             self._finalize_if_over()
             return
         stamp_s = _seconds(msg.header.stamp)
+        self.station.account_block(seq, raw_bits * block.num_pulses, stamp_s)
         with self._lock:
-            self.station.account_block(seq, raw_bits * block.num_pulses, stamp_s)
             self._outstanding.append(stamp_s)
         self._jobs.put((block, seq, raw_bits, stamp_s))
         self._finalize_if_over()
@@ -228,9 +225,8 @@ class GroundStationNode(Node):
         if self.result is None:  # the last sub-aperture is published like every other
             stamp = self.get_clock().now().to_msg() if self.context.ok() else _stamp(self._clock_s)
             self._publish_subapertures(self.station.former.flush(), stamp)
-        with self._lock:
-            first = self.result is None
-            self.result = self.station.finalize()  # later calls bring the C8 summary up to date
+        first = self.result is None
+        self.result = self.station.finalize()  # later calls bring the C8 summary up to date
         if first:
             if self.station.former.results and not self._closing:
                 self.final_pub.publish(self._image_msg(self.result.combined_image, self.get_clock().now().to_msg()))
@@ -247,8 +243,7 @@ class GroundStationNode(Node):
         if self._worker.is_alive():
             self._jobs.put(_STOP)
             self._worker.join(timeout=60.0)
-        with self._lock:
-            self.result = self.station.finalize()
+        self.result = self.station.finalize()
 
     def destroy_node(self) -> None:
         if self._worker.is_alive():
