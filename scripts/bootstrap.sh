@@ -1,7 +1,12 @@
 # Source this file (". scripts/bootstrap.sh"): it makes the checkout ready to run and sets the
 # environment. Idempotent: the venv is reinstalled only when requirements.txt changes and the
 # workspace is rebuilt only when a package's layout (setup files, file list) changes; with
-# nothing changed it returns in about a second.
+# nothing changed it returns in about a second. Bash only: other shells have no BASH_SOURCE, so the root
+# would resolve to the wrong place (dash: '/', and a venv at /.venv).
+if [ -z "${BASH_VERSION:-}" ]; then
+  echo "scripts/bootstrap.sh: needs bash, this shell is not bash (run: bash -c '. scripts/bootstrap.sh && ...')" >&2
+  return 1 2>/dev/null || exit 1
+fi
 _haps_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 _haps_venv="$_haps_root/.venv"
 _haps_ws="$_haps_root/ros_ws"
@@ -25,8 +30,10 @@ if [ "$(cat "$_haps_venv/.requirements.stamp" 2>/dev/null)" != "$_haps_req_stamp
 fi
 
 export VIRTUAL_ENV="$_haps_venv"
-export PATH="$_haps_venv/bin:$_haps_ws/install/bin:$PATH"
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+case ":$PATH:" in *":$_haps_venv/bin:$_haps_ws/install/bin:"*) ;; *)
+  export PATH="$_haps_venv/bin:$_haps_ws/install/bin:$PATH" ;; esac
+# Loopback unless the user chose otherwise (SUBNET for a multi-host graph), as every entry point does.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 
 # The workspace layout: every file name under src plus the content of the packaging files.
@@ -42,6 +49,18 @@ if [ "$(cat "$_haps_ws/install/.layout.stamp" 2>/dev/null)" != "$_haps_ws_stamp"
     || { echo "[bootstrap] colcon build failed, see $_haps_ws/colcon_build.log" >&2; tail -30 "$_haps_ws/colcon_build.log" >&2; return 1 2>/dev/null || exit 1; }
   echo "$_haps_ws_stamp" > "$_haps_ws/install/.layout.stamp"
 fi
+
+# The user-facing commands on PATH: colcon puts console scripts in install/lib/<pkg>/; link only these
+# three into install/bin (the node executables have generic names such as `planner`).
+mkdir -p "$_haps_ws/install/bin"
+for _haps_entry in haps_planner/haps-plan haps_bringup/haps-mission haps_bringup/haps-replay; do
+  _haps_link="$_haps_ws/install/bin/${_haps_entry#*/}"
+  [ "$(readlink "$_haps_link")" = "../lib/$_haps_entry" ] \
+    || ln -sfn "../lib/$_haps_entry" "$_haps_link" 2>/dev/null \
+    || [ "$(readlink "$_haps_link")" = "../lib/$_haps_entry" ] \
+    || echo "[bootstrap] could not link $_haps_link" >&2
+done
+unset _haps_entry _haps_link
 
 # What the colcon setup scripts would export, without their start-up cost.
 export AMENT_PREFIX_PATH="$_haps_ws/install:$_haps_venv"

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
@@ -89,6 +90,7 @@ def _feed(station: GroundStation, message, params: ModelParams, config: GroundSt
 
 
 def main(argv: list[str] | None = None) -> int:
+    default_localhost_discovery()  # reads an MCAP only; whatever touches DDS later stays on loopback
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("mcap", help="recorded mission (.mcap)")
     parser.add_argument("--params", default=None, help="user parameter file merged over the defaults")

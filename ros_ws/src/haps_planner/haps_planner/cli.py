@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from haps_interfaces.environment import default_localhost_discovery
 from haps_model.params import ParameterError, load_document, load_params, ros_parameters
 
 from . import figures
@@ -101,6 +102,7 @@ def write_plan_outputs(out_dir: Path, params, settings, result, figures_too: boo
 
 
 def main(argv: list[str] | None = None) -> int:
+    default_localhost_discovery()  # nothing here uses DDS today; whatever does later stays on loopback
     parser = argparse.ArgumentParser(prog="haps-plan", description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=None, help="parameter YAML merged over the defaults")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
