@@ -2,8 +2,12 @@
 # The nodes share the network namespace of `graph`, which sits on a private, internal network:
 # DDS discovery stays on that namespace's loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST),
 # nothing leaves it. Outputs land in ../outputs/compose/. No executor lockstep between containers: the
-# simulator waits for the ground station and the recorder, sends at most 25 echo blocks per second and
-# steps every 20 ms (1 s steps at real_time_factor 50), as haps_bringup/multiprocess.py explains.
+# simulator's flow control (haps_interfaces.flow, platform_sim.flow_consumers in the params file) holds sim
+# time until the ground station and the recorder are up and never runs more than its flow window ahead of
+# their acknowledgements on flow/ack, so no pacing flags are needed.
+# Overrides name their node (-p node:name:=value) after --params-file: rcl applies parameter entries in the
+# order they were created, so a plain -p, merged into the file's earlier `/**` entry, loses against the
+# file's `/**/ground_station` entry; a node-named -p after the file is a later entry and wins.
 #   docker compose -f docker/compose.yaml up --build
 name: haps-sar
 
@@ -29,7 +33,7 @@ services:
 
   recorder:
     <<: *node
-    command: ["bash", "-c", ". scripts/bootstrap.sh && exec ros_ws/install/lib/haps_bringup/recorder --ros-args --params-file ros_ws/src/haps_model/config/haps_mission.yaml -p output_path:=outputs/compose/mission.mcap"]
+    command: ["bash", "-c", ". scripts/bootstrap.sh && exec ros_ws/install/lib/haps_bringup/recorder --ros-args --params-file ros_ws/src/haps_model/config/haps_mission.yaml -p recorder:output_path:=outputs/compose/mission.mcap"]
 
   planner:
     <<: *node
@@ -37,11 +41,11 @@ services:
 
   ground_station:
     <<: *node
-    command: ["bash", "-c", ". scripts/bootstrap.sh && exec ros_ws/install/lib/ground_station/ground_station --ros-args --params-file ros_ws/src/haps_model/config/haps_mission.yaml -p ground_station.output_dir:=outputs/compose"]
+    command: ["bash", "-c", ". scripts/bootstrap.sh && exec ros_ws/install/lib/ground_station/ground_station --ros-args --params-file ros_ws/src/haps_model/config/haps_mission.yaml -p ground_station:ground_station.output_dir:=outputs/compose"]
 
   platform_sim:
     <<: *node
-    command: ["bash", "-c", ". scripts/bootstrap.sh && exec ros_ws/install/lib/haps_sim/platform_sim --ros-args --params-file ros_ws/src/haps_model/config/haps_mission.yaml -p platform_sim.min_echo_subscribers:=2 -p platform_sim.max_echo_rate_hz:=25.0 -p platform_sim.real_time_factor:=50.0"]
+    command: ["bash", "-c", ". scripts/bootstrap.sh && exec ros_ws/install/lib/haps_sim/platform_sim --ros-args --params-file ros_ws/src/haps_model/config/haps_mission.yaml"]
 
 networks:
   private:

@@ -18,8 +18,12 @@ DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 MARKER = "<!-- commands -->"
 CONTRACT_COMMANDS = ["scripts/mission.sh", "scripts/test.sh"]  # what the README's block will hold
-NODE_ENTRIES = {"planner": ("haps_planner", "planner"), "platform_sim": ("haps_sim", "platform_sim"),
-                "ground_station": ("ground_station", "ground_station"), "recorder": ("haps_bringup", "recorder")}
+NODE_ENTRIES = {
+    "planner": ("haps_planner", "planner"),
+    "platform_sim": ("haps_sim", "platform_sim"),
+    "ground_station": ("ground_station", "ground_station"),
+    "recorder": ("haps_bringup", "recorder"),
+}
 
 
 def commands_after_marker(text: str) -> list[str] | None:
@@ -32,7 +36,7 @@ def commands_after_marker(text: str) -> list[str] | None:
     fence = next(i for i in range(start + 1, len(lines)) if lines[i].strip().startswith("```"))
     assert all(not lines[i].strip() for i in range(start + 1, fence)), "the block must follow the marker"
     end = next(i for i in range(fence + 1, len(lines)) if lines[i].strip().startswith("```"))
-    commands = [" ".join(shlex.split(line, comments=True)) for line in lines[fence + 1:end]]
+    commands = [" ".join(shlex.split(line, comments=True)) for line in lines[fence + 1 : end]]
     return [c for c in commands if c]
 
 
@@ -56,14 +60,37 @@ def entry_of(command: list[str]) -> tuple[str, str, list[str]] | None:
     for i, word in enumerate(words):
         match = re.search(r"install/lib/([\w]+)/([\w.-]+)$", word)
         if match:
-            return match.group(1), match.group(2), words[i + 1:]
-        if word == "ros2" and words[i + 1:i + 2] == ["run"]:
-            return words[i + 2], words[i + 3], words[i + 4:]
+            return match.group(1), match.group(2), words[i + 1 :]
+        if word == "ros2" and words[i + 1 : i + 2] == ["run"]:
+            return words[i + 2], words[i + 3], words[i + 4 :]
     return None
 
 
 def overrides(ros_args: list[str]) -> dict[str, str]:
-    return dict(ros_args[i + 1].split(":=", 1) for i, word in enumerate(ros_args) if word == "-p")
+    """{parameter: value} of the -p overrides (a ``node:`` prefix dropped)."""
+    pairs = [ros_args[i + 1].split(":=", 1) for i, word in enumerate(ros_args) if word == "-p"]
+    return {key.rpartition(":")[2]: value for key, value in pairs}
+
+
+def effective_parameters(node_name: str, ros_args: list[str]) -> dict[str, object]:
+    """What rclpy hands a node named ``node_name`` started with ``ros_args`` (the params file resolved from the
+    image's working directory, the checkout root): its parameter overrides, as the real node would see them."""
+    import rclpy
+    from conftest import domain_id
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    args = [str(ROOT / a) if i and ros_args[i - 1] == "--params-file" else a for i, a in enumerate(ros_args)]
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id(), args=["compose", "--ros-args", *args])
+    try:
+        node = Node(node_name, context=context, automatically_declare_parameters_from_overrides=True)
+        try:
+            return {name: p.value for name, p in node._parameters.items()}
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 def test_marker_parser_reads_the_block_right_after_the_marker():
@@ -100,14 +127,20 @@ def test_compose_has_one_service_per_node_entry_point():
         assert executable in console_scripts(package), (name, package, executable)
 
 
-def test_compose_parameters_exist_and_pace_the_simulator_for_separate_containers():
-    """Every -p names a parameter the node declares (a misspelt one is silently ignored by rclpy);
-    the sim waits for the station and the recorder and bounds its echo rate (haps_bringup/multiprocess.py)."""
+def test_compose_parameters_exist_and_the_simulator_is_flow_controlled():
+    """Every -p names a parameter the node declares (a misspelt one is silently ignored by rclpy); no pacing
+    flags (the flow control replaced min_echo_subscribers, max_echo_rate_hz and real_time_factor)."""
     from haps_model.params import load_document, ros_parameters
 
     document = load_document()
-    recorder_names = {"output_path", "topics", "exclude_topics", "discovery_period_s", "chunk_size_bytes",
-                      "max_chunk_interval_s"}
+    recorder_names = {
+        "output_path",
+        "topics",
+        "exclude_topics",
+        "discovery_period_s",
+        "chunk_size_bytes",
+        "max_chunk_interval_s",
+    }
     for name, service in compose_services().items():
         entry = entry_of(list(service.get("command", [])))
         if entry is None:
@@ -121,11 +154,35 @@ def test_compose_parameters_exist_and_pace_the_simulator_for_separate_containers
                 section, _, leaf = key.partition(".")
                 assert section == name and leaf in ros_parameters(document, name).get(name, {}), (name, key)
         if name == "platform_sim":
-            assert int(args["platform_sim.min_echo_subscribers"]) == 2
-            assert float(args["platform_sim.max_echo_rate_hz"]) > 0
-            assert float(args["platform_sim.real_time_factor"]) > 0
+            assert not set(args) & {
+                "platform_sim.min_echo_subscribers",
+                "platform_sim.max_echo_rate_hz",
+                "platform_sim.real_time_factor",
+            }, args
         if name == "ground_station":
             assert args.get("ground_station.output_dir")
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("service", sorted(NODE_ENTRIES))
+def test_compose_overrides_take_effect(service):
+    """Each -p reaches its node with that value: rclpy drops a plain -p that the params file's
+    ``/**/<node>`` section also sets, silently (it did so for ground_station.output_dir)."""
+    _package, executable, ros_args = entry_of(list(compose_services()[service]["command"]))
+    effective = effective_parameters(executable, ros_args)
+    for key, value in overrides(ros_args).items():
+        assert str(effective.get(key)) == value, (service, key, effective.get(key))
+
+
+def test_compose_runs_every_flow_consumer_of_the_simulator():
+    """The sim holds sim time until each of its flow consumers says hello: every one must be a compose
+    service running that node (a consumer that never comes would hold the mission for ever), and the ground
+    station and the recorder must be among them (they must see every message)."""
+    _package, executable, ros_args = entry_of(list(compose_services()["platform_sim"]["command"]))
+    consumers = set(effective_parameters(executable, ros_args)["platform_sim.flow_consumers"])
+    assert consumers == {"ground_station", "recorder"}
+    running = {entry_of(list(s["command"]))[1] for s in compose_services().values() if entry_of(list(s["command"]))}
+    assert consumers <= running
 
 
 def test_recorder_declares_the_names_compose_uses(ros_context, tmp_path):
