@@ -89,8 +89,9 @@ def test_offline_image_from_mcap(tmp_path, model_params, scene, blocks):
             name: writer.register_schema(name=name, encoding="ros2msg", data=b"")
             for name in ("sensor_msgs/msg/PointCloud2", "sensor_msgs/msg/JointState")
         }
-        echo = writer.register_channel(topics.absolute(topics.DOWNLINK_ECHO), "cdr", schemas["sensor_msgs/msg/PointCloud2"])
-        state = writer.register_channel(topics.absolute(topics.DOWNLINK_STATE), "cdr", schemas["sensor_msgs/msg/JointState"])
+        echo_topic, state_topic = topics.absolute(topics.DOWNLINK_ECHO), topics.absolute(topics.DOWNLINK_STATE)
+        echo = writer.register_channel(echo_topic, "cdr", schemas["sensor_msgs/msg/PointCloud2"])
+        state = writer.register_channel(state_topic, "cdr", schemas["sensor_msgs/msg/JointState"])
         for seq, block in enumerate(blocks):
             stamp_s = float(block.t_s[-1]) + 0.5
             ns = int(stamp_s * 1e9)

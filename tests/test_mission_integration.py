@@ -56,7 +56,6 @@ def schedule(messages, model):
 @pytest.fixture(scope="module")
 def sim_step_s(run) -> float:
     import yaml
-
     from haps_model.params import ros_parameters
 
     doc = yaml.safe_load(run.params_file.read_text())

@@ -112,7 +112,7 @@ def test_three_graphs_at_once_each_complete_with_exact_counts(runs):
     """Two namespaces on one domain and the same namespace on two domains: each graph recorded exactly what
     its nodes published and only its own topics; a and b (same scenario) have the same counts."""
     counts = {}
-    for name, (out_dir, summary) in runs.items():
+    for name, (_, summary) in runs.items():
         namespace, _ = GRAPHS[name]
         assert summary["completed"] is True, (name, summary["completion"], summary["messages"]["mismatches"])
         assert summary["messages"]["mismatches"] == {}

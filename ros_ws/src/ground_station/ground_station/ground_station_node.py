@@ -224,7 +224,7 @@ class GroundStationNode(Node):
             self.wait_idle()
         if self.result is None:  # the last sub-aperture is published like every other
             stamp = self.get_clock().now().to_msg() if self.context.ok() else _stamp(self._clock_s)
-            self._publish_subapertures(self.station.former.flush(), stamp)
+            self._publish_subapertures(self.station.flush(), stamp)
         first = self.result is None
         self.result = self.station.finalize()  # later calls bring the C8 summary up to date
         if first:

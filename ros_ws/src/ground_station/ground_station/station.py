@@ -162,6 +162,12 @@ class GroundStation:
         )
 
     # -------------------------------------------------------------- finalize
+    def flush(self) -> list[SubapertureResult]:
+        """Form the sub-apertures still buffered (end of the sweep), so the caller can publish them before
+        ``finalize`` combines; a second call forms nothing more."""
+        with self._imaging_lock:
+            return [] if self._result is not None else self.former.flush()
+
     def finalize(self) -> StationResult:
         """Form what is left, combine, measure, write outputs (once; later calls return the same images and
         quality, with the C8 summary brought up to date, since the monitor keeps running after the sweep).

@@ -11,10 +11,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from haps_interfaces import topics
 from haps_interfaces.mcap_reader import McapBagReader  # noqa: E402
 from haps_model.schedule import Schedule  # noqa: E402
-
-from haps_interfaces import topics
 
 
 def _stamp_s(header) -> float:

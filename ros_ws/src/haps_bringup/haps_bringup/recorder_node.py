@@ -36,8 +36,6 @@ from haps_interfaces import topics as graph_topics
 from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
-from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock as ClockMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
@@ -50,7 +48,9 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.serialization import deserialize_message
 from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from haps_bringup.mcap_recorder import DEFAULT_CHUNK_SIZE_BYTES, McapBagWriter
 

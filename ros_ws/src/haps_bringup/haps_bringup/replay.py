@@ -75,7 +75,7 @@ DEFAULT_VOLATILE_DEPTH = 100
 #: Recorded sim time the replay may run ahead of its slowest flow consumer: 10 steps of the reduced
 #: scenario (10 s) as the simulator's own window; 100 steps of the default 1 s step still fit the ground
 #: station's /clock queue (100, haps_interfaces.topics).
-DEFAULT_FLOW_WINDOW_S = 100.0
+DEFAULT_FLOW_WINDOW_S = 50.0  # recorded sim s; with 1 s steps, 50 clocks: half the consumers' clock queue (100)
 DEFAULT_FLOW_SETTLE_S = 1.0  # as the simulator's platform_sim.flow_settle_s
 DEFAULT_WAIT_TIMEOUT_S = 30.0
 IDLE_PERIOD_S = 0.05  # how often a held replay looks again (settle time, discovery: no callback tells it)
