@@ -65,6 +65,7 @@ def replayed(run):
         end = time.monotonic() + 0.5
         while time.monotonic() < end:  # the last messages reach the station
             executor.spin_once(timeout_sec=0.02)
+        station.wait_idle()  # the station's worker forms what the trigger queued; nobody calls finalize first
         fired = station.result is not None
         return station.finalize(), fired, station.blocks_received, len(replayer.published)
     finally:

@@ -172,6 +172,8 @@ class GroundStationNode(Node):
     def _finalize_if_over(self) -> None:
         if not self._finalize_queued and self.station.sweep_over(self.blocks_received):
             self._finalize_queued = True
+            with self._lock:  # held in the acknowledgement until the final image is out
+                self._outstanding.append(self._clock_s)
             self._jobs.put(_FINALIZE)
 
     # -------------------------------------------------------------- worker
@@ -179,16 +181,17 @@ class GroundStationNode(Node):
         while (job := self._jobs.get()) is not _STOP:
             try:
                 if job is _FINALIZE:
-                    self.finalize()
+                    with self._lock:
+                        trigger_s = self._outstanding[0]
+                    self.finalize(stamp=_stamp(trigger_s))
                 else:
                     self._image(*job)
             except Exception as exc:  # noqa: BLE001 - one bad job must not end imaging; say what it was
                 self.get_logger().error(f"imaging failed: {type(exc).__name__}: {exc}",
                                         throttle_duration_sec=LOG_THROTTLE_S)
             finally:
-                if job is not _FINALIZE:
-                    with self._lock:
-                        self._outstanding.popleft()
+                with self._lock:
+                    self._outstanding.popleft()
                 self._jobs.task_done()
                 self.flow.ack(self._handled_s())
         self._jobs.task_done()
@@ -215,21 +218,22 @@ class GroundStationNode(Node):
         return done.wait(timeout_s)
 
     # ------------------------------------------------------------- outputs
-    def finalize(self) -> StationResult:
+    def finalize(self, stamp=None) -> StationResult:
         """Form the last sub-aperture, combine, publish the final image (latched), write outputs.
 
         Called from the worker when the sweep is over; called directly (the runner, shutdown) it first waits
         for the worker to image what is queued."""
         if threading.current_thread() is not self._worker:
             self.wait_idle()
-        if self.result is None:  # the last sub-aperture is published like every other
+        if stamp is None:  # the worker stamps the final products with the sweep's end
             stamp = self.get_clock().now().to_msg() if self.context.ok() else _stamp(self._clock_s)
+        if self.result is None:  # the last sub-aperture is published like every other
             self._publish_subapertures(self.station.flush(), stamp)
         first = self.result is None
         self.result = self.station.finalize()  # later calls bring the C8 summary up to date
         if first:
             if self.station.former.results and not self._closing:
-                self.final_pub.publish(self._image_msg(self.result.combined_image, self.get_clock().now().to_msg()))
+                self.final_pub.publish(self._image_msg(self.result.combined_image, stamp))
             self.get_logger().info(
                 f"final image from {len(self.station.former.results)} sub-apertures; "
                 f"C8 violations {self.result.c8['violations']}, missing blocks "
