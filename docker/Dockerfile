@@ -24,5 +24,8 @@ RUN python3.11 -m venv .venv \
 COPY . .
 RUN bash -c '. scripts/bootstrap.sh'
 
+# Every command runs in the bootstrapped environment (haps-plan, haps-mission, haps-replay on PATH):
+#   docker run --rm haps-sar haps-plan --out outputs/plan
+ENTRYPOINT ["scripts/in-env.sh"]
 # The README's main command; the README's test command is `scripts/test.sh`.
 CMD ["scripts/mission.sh"]

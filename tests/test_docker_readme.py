@@ -117,6 +117,18 @@ def test_dockerfile_runs_the_main_command_and_names_the_test_command():
         assert (ROOT / script).is_file()
 
 
+def test_image_entry_point_runs_commands_in_the_bootstrapped_environment():
+    """The ENTRYPOINT is scripts/in-env.sh; run here, it finds the haps-* commands as the image would."""
+    import subprocess
+
+    text = DOCKERFILE.read_text()
+    entry = [line for line in text.splitlines() if line.startswith("ENTRYPOINT ")]
+    assert len(entry) == 1 and yaml.safe_load(entry[0].removeprefix("ENTRYPOINT ")) == ["scripts/in-env.sh"]
+    done = subprocess.run(["bash", str(ROOT / "scripts" / "in-env.sh"), "haps-plan", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr[-2000:]
+
+
 def test_compose_has_one_service_per_node_entry_point():
     services = compose_services()
     entries = {name: entry_of(list(s.get("command", []))) for name, s in services.items()}

@@ -10,7 +10,8 @@ for is more than a window behind (docs/integration.md gives the argument and the
 * ``time_ref``: the sim time (the ``/clock`` stamp) of everything it has taken and handled. 0 is a hello:
   "I am up, my subscriptions are matched, I have handled nothing yet". A hello from a consumer that had
   acknowledged a later time means it restarted: it takes the stream from the producer's present on;
-* ``header.stamp``: the consumer's clock when it sent the acknowledgement.
+* ``header.stamp``: on a hello, the wall time the consumer started (it tells one instance from the next, so
+  a repeated hello is not a restart); on an acknowledgement, the consumer's clock when it sent it.
 
 The producer starts only once every consumer has said hello and nothing has changed for a settle time
 (a consumer's subscriptions, and the recorder's discovery of every publisher, must be in place first).
@@ -61,6 +62,7 @@ class FlowAcknowledger:
         self._publisher = node.create_publisher(TimeReference, FLOW_ACK, FLOW_ACK_QOS)
         self.acked_s = 0.0
         self.sent = 0
+        self._started = Clock(clock_type=ClockType.SYSTEM_TIME).now().to_msg()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._hello_timer = node.create_timer(HELLO_PERIOD_S, self._hello, clock=steady)
 
@@ -78,7 +80,7 @@ class FlowAcknowledger:
 
     def _send(self, t_s: float) -> None:
         msg = TimeReference(time_ref=seconds_to_time(t_s), source=self._node.get_name())
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.header.stamp = self._node.get_clock().now().to_msg() if t_s > 0.0 else self._started
         try:
             self._publisher.publish(msg)
             self.sent += 1
@@ -110,6 +112,7 @@ class FlowGate:
         self._on_change = on_change
         self.acked_s: dict[str, float] = {}
         self.restarts: dict[str, int] = {}
+        self._instances: dict[str, tuple[int, int]] = {}  # the start stamp of each consumer's last hello
         self.produced_s = 0.0  # the latest sim time the producer published
         self._changed_wall_s = time.monotonic()
         self.started = not self.consumers
@@ -122,11 +125,13 @@ class FlowGate:
         t_s = time_to_seconds(msg.time_ref)
         previous = self.acked_s.get(name)
         if t_s == 0.0:
-            if previous is None:
-                self.acked_s[name] = 0.0
-                self._changed_wall_s = time.monotonic()
-            elif previous > 0.0:  # restarted: it takes the stream from here on
-                self.restarts[name] = self.restarts.get(name, 0) + 1
+            # a hello from a new instance (a consumer joining, or restarted) takes the stream from the
+            # producer's present on (0 before the first step); the same instance's repeated hellos change nothing
+            instance = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+            if self._instances.get(name) != instance:
+                if name in self._instances:
+                    self.restarts[name] = self.restarts.get(name, 0) + 1
+                self._instances[name] = instance
                 self.acked_s[name] = self.produced_s
                 self._changed_wall_s = time.monotonic()
         elif previous is None or t_s > previous:
