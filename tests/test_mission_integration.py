@@ -270,7 +270,7 @@ def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
 
 
 def test_no_message_dropped_between_nodes(run, schedule):
-    """Recorded count = what the nodes published (the runner's per-topic tally), on every topic; the
+    """Recorded count = what the nodes published (the nodes' per-topic publication ledgers), on every topic; the
     ground station took every echo block the simulator sent; the latched plan is there once."""
     published = run.summary["messages"]["published_by_topic"]
     recorded = run.summary["messages"]["recorded"]

@@ -93,6 +93,11 @@ class C8Monitor:
             raise ValueError(f"plan altitudes must be a finite 1-D array, got shape {z.shape}")
         self.required_by_slot = radar_model.raw_data_rate_bps(self.radar, z)
 
+    @property
+    def last_seq(self) -> int | None:
+        """Sequence number of the newest echo block accounted (None before the first)."""
+        return self._last_seq
+
     def on_block(self, block_seq: int, raw_bits: float, stamp_s: float) -> None:
         """A received echo block: delivered volume and sequence gaps (gaps raise ERROR at the next status)."""
         self.blocks_received += 1

@@ -241,7 +241,7 @@ class ChunkWatch:
         self._position = self._tell()
 
     def _tell(self) -> int:
-        return self.writer._fh.tell()  # same package: the writer's own sync position bookkeeping
+        return self.writer.bytes_on_disk
 
     def _check(self) -> None:
         position = self._tell()
@@ -251,12 +251,7 @@ class ChunkWatch:
 
     def abandon(self) -> dict[str, Any]:
         """Stop the writer as SIGKILL would: no summary, no footer, the chunk in progress is lost."""
-        writer = self.writer
-        with writer._lock:
-            buffered = writer._fh.tell() != writer._synced_pos
-            writer._closed = True  # the recorder node drops every later message (writer.closed)
-            if not buffered:  # nothing is in Python's buffer since the last chunk: closing adds no byte
-                writer._fh.close()
+        self.writer.abandon()  # the recorder node drops every later message (writer.closed)
         return {"messages_written": len(self.log), "messages_in_complete_chunks": self.on_disk,
                 "messages_lost_in_open_chunk": len(self.log) - self.on_disk, "file_bytes": self._position}
 
@@ -294,6 +289,7 @@ class FaultDriver:
     def attach(self, mission) -> None:
         """After the nodes exist: the ``mission`` node (fault parameters, echo injection), outage, recorder watch."""
         from haps_interfaces import topics
+        from haps_interfaces.ledger import PublicationLedger
         from rcl_interfaces.msg import ParameterDescriptor
         from rclpy.node import Node
         from sensor_msgs.msg import PointCloud2
@@ -302,10 +298,10 @@ class FaultDriver:
         for name, value in flat_parameters(self.plan).items():
             self.node.declare_parameter(name, value, ParameterDescriptor(read_only=True))
         if self.plan.bad_echo.active:
-            self._publisher = self.node.create_publisher(PointCloud2, topics.DOWNLINK_ECHO,
+            self.node.ledger = PublicationLedger(self.node)  # injected blocks count as published on downlink/echo
+            self._publisher = self.node.ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO,
                                                          topics.QOS[topics.DOWNLINK_ECHO])
-            if getattr(mission, "tally", None) is not None:
-                mission.tally.attach(self.node)  # injected blocks count as published on /downlink/echo
+            mission.ledgers.append(self.node.ledger)
         mission.nodes[SECTION] = self.node  # Mission.close() destroys it with the others
         mission.executor.add_node(self.node)
         outage = self.plan.downlink_outage
@@ -376,7 +372,7 @@ class FaultDriver:
             self.start_ground_station(mission, t)
         elif "created" in state and "resumed" not in state:
             station = mission.nodes["ground_station"]
-            if sim._pub_echo.get_subscription_count() >= state["subscribers"] and station.station.sweep_window_s:
+            if sim.echo_subscribers() >= state["subscribers"] and station.station.sweep_window_s:
                 state["resumed"] = True
                 state["echo_at_resume"] = sim.published.get("echo", 0)
                 self.records["ground_station_restart"]["resumed_time_s"] = t
@@ -386,10 +382,10 @@ class FaultDriver:
         """Destroy the ground station node (its in-memory state is lost, as in a crash)."""
         station = mission.nodes.pop("ground_station")
         monitor = station.station.monitor
-        self._gs_state.update(stopped=t, subscribers=mission.sim._pub_echo.get_subscription_count())
+        self._gs_state.update(stopped=t, subscribers=mission.sim.echo_subscribers())
         self.records["ground_station_restart"].update(
             stop_time_s=t, killed_station={"blocks_received": station.blocks_received,
-                                           "last_block_seq": monitor._last_seq,
+                                           "last_block_seq": monitor.last_seq,
                                            "echo_published_by_sim": mission.sim.published.get("echo", 0)})
         mission.executor.remove_node(station)
         station.destroy_node()
@@ -403,9 +399,7 @@ class FaultDriver:
 
         station = GroundStationNode(context=mission.context, parameter_overrides=[
             Parameter("ground_station.output_dir", value=str(mission.out_dir))])
-        tally = getattr(mission, "tally", None)
-        if tally is not None:
-            tally.attach(station)
+        mission.ledgers.append(station.ledger)  # the dead station's ledger stays: it published too
         mission.nodes["ground_station"] = station
         mission.executor.add_node(station)
         # back as a consumer: its hello (a restart) lets the sim go on from the present

@@ -109,6 +109,25 @@ class McapBagWriter:
         return self._closed
 
     @property
+    def bytes_on_disk(self) -> int:
+        """File position after the last complete chunk (what a reader finds if the process dies now)."""
+        with self._lock:
+            return self._fh.tell() if not self._fh.closed else self._synced_pos
+
+    def abandon(self) -> bool:
+        """Stop as SIGKILL would (fault injection): no summary, no footer, the chunk in progress is lost;
+        later writes are dropped by the recorder (``closed``). True if Python's file buffer was empty, i.e. the
+        file on disk ends at the last complete chunk."""
+        with self._lock:
+            if self._closed:
+                return False
+            self._closed = True
+            unbuffered = self._fh.tell() == self._synced_pos
+            if unbuffered:  # closing adds no byte: nothing was written since the last chunk's sync
+                self._fh.close()
+            return unbuffered
+
+    @property
     def topics(self) -> dict[str, str]:
         """Registered topics: {topic: type name}."""
         with self._lock:

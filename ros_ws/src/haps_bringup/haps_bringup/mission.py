@@ -48,32 +48,6 @@ def default_run_dir(root: Path = Path("outputs")) -> Path:
     return root / dt.datetime.now().strftime("run_%Y%m%d_%H%M%S")
 
 
-class PublicationTally:
-    """Counts every message each node publishes, per topic (summary["messages"]["published_by_topic"]).
-
-    The recorder's counts are then compared with what was sent, topic by topic ("no message dropped between
-    nodes"). It wraps each publisher's ``publish`` right after the node is built, before the executor spins
-    (the nodes publish from callbacks; the planner only once its first solve, seconds later, is done).
-    """
-
-    def __init__(self) -> None:
-        self.counts: dict[str, int] = {}
-
-    def attach(self, node) -> None:
-        from haps_interfaces.flow import FLOW_ACK
-
-        for publisher in node.publishers:
-            topic, send = publisher.topic_name, publisher.publish
-            if topic == node.resolve_topic_name(FLOW_ACK):
-                continue  # flow control, never recorded (recorder_node)
-
-            def counted(msg, _topic=topic, _send=send):
-                _send(msg)
-                self.counts[_topic] = self.counts.get(_topic, 0) + 1
-
-            publisher.publish = counted
-
-
 def effective_parameters(options: MissionOptions, out_dir: Path) -> Path:
     """Defaults + user file (+ programmatic overrides) written as one ROS 2 params file."""
     from haps_model.params import deep_merge, normalise_node_keys
@@ -129,7 +103,7 @@ class Mission:
                    **init_kwargs)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes: dict[str, Any] = {}
-        self.tally = PublicationTally()
+        self.ledgers: list = []  # every node's PublicationLedger (haps_interfaces.ledger), a dead one's too
         try:
             self._create_nodes()
         except BaseException:
@@ -161,13 +135,19 @@ class Mission:
         sim_overrides.append(Parameter("platform_sim.flow_consumers", value=consumers))
         self.nodes["platform_sim"] = PlatformSimNode(**kwargs, parameter_overrides=sim_overrides)
         self.nodes["planner"] = PlannerNode(**kwargs)
-        for name, node in self.nodes.items():
-            if name != "recorder":
-                self.tally.attach(node)
+        self.ledgers += [node.ledger for name, node in self.nodes.items() if name != "recorder"]
         for name, node in self.nodes.items():
             if name != "platform_sim":  # joins once the plan exists: its as-fast-as-possible timer would
                 self.executor.add_node(node)  # otherwise starve the planner's solver thread of the GIL
         self.faults.attach(self)
+
+    def published_by_topic(self) -> dict[str, int]:
+        """What the nodes published, per topic (the counts the recording is compared with)."""
+        counts: dict[str, int] = {}
+        for ledger in self.ledgers:
+            for topic, count in ledger.counts.items():
+                counts[topic] = counts.get(topic, 0) + count
+        return counts
 
     @property
     def sim(self):
@@ -239,7 +219,7 @@ class Mission:
             self.nodes["recorder"].close()
         return write_summary(self.out_dir, planner=planner, sim=self.sim, station=station, wall_s=wall_s,
                              mcap_path=self.out_dir / "mission.mcap" if "recorder" in self.nodes else None,
-                             published_by_topic=dict(self.tally.counts), faults=self.faults.report(self, station),
+                             published_by_topic=self.published_by_topic(), faults=self.faults.report(self, station),
                              plan_extras=self.options.plan_extras)
 
     def close(self) -> None:

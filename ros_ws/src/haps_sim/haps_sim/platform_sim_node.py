@@ -131,6 +131,10 @@ class PlatformSimNode(Node):
         consumer has acknowledged the last step."""
         return self._done and not self._pending and self.flow.caught_up(self.flow.produced_s)
 
+    def echo_subscribers(self) -> int:
+        """How many subscriptions downlink/echo has (the mission runner's faults wait for a restarted station)."""
+        return self._pub_echo.get_subscription_count()
+
     def set_link_outage(self, first_slot: int, num_slots: int) -> None:
         """Fault injection: link capacity 0 on those plan slots (1-based); applied once the plan is in."""
         self._link_outage = (first_slot, num_slots)
