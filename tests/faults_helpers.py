@@ -84,7 +84,7 @@ def c8_statuses(mcap: Path) -> list[dict[str, Any]]:
 
 
 def assert_nothing_lost(summary: dict[str, Any], skip: tuple[str, ...] = ()) -> None:
-    """Every topic: recorded count == published count (the nodes' publication ledgers), except the topics in ``skip``."""
+    """Every topic: recorded count == published count (the nodes' publication ledgers), but those in ``skip``."""
     published = summary["messages"]["published_by_topic"]
     recorded = summary["messages"]["recorded"]
     for topic, count in published.items():
