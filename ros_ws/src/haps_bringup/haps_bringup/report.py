@@ -81,7 +81,8 @@ def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_p
                   published_by_topic: dict[str, int] | None = None,
                   faults: dict[str, Any] | None = None, plan_extras: bool = True) -> dict[str, Any]:
     """plan.json + figures, mission figures, summary.json; returns the summary. ``published_by_topic``:
-    messages every node sent, per topic (the nodes' publication ledgers, haps_interfaces.ledger), stored next to the recorded counts."""
+    messages every node sent, per topic (the nodes' publication ledgers, haps_interfaces.ledger), stored next
+    to the recorded counts."""
     from haps_planner.cli import write_plan_outputs
 
     result = planner.last_result
