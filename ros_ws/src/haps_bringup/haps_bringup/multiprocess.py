@@ -38,6 +38,7 @@ from haps_interfaces.environment import default_localhost_discovery
 
 from .domains import DomainLease, lease_domain
 from .mission import MissionOptions, default_run_dir, effective_parameters
+from .progress import ProgressLine
 
 #: (name, package, executable), in the default start order (any order works).
 NODE_ENTRIES: tuple[tuple[str, str, str], ...] = (
@@ -57,6 +58,7 @@ class ProcessOptions:
     namespace: str = "/"
     start_order: tuple[str, ...] = NODE_NAMES
     timeout_s: float = 1800.0
+    progress: bool = True
     stop_grace_s: float = 10.0
 
 
@@ -128,12 +130,21 @@ class PlanWatch:
         from haps_interfaces import topics
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import BatteryState
 
         self.context = Context()
         rclpy.init(context=self.context, args=["haps-multiprocess"], domain_id=domain_id)
         self.node = rclpy.create_node("mission_watch", namespace=namespace, context=self.context)
         self.node.create_subscription(DiagnosticArray, topics.PLAN_STATUS, self._on_status,
                                       topics.QOS[topics.PLAN_STATUS])
+        # for the progress line only: the newest sample is enough (best effort, depth 1; not a flow consumer)
+        newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, newest)
+        self.node.create_subscription(BatteryState, topics.BATTERY, self._on_battery, newest)
+        self.sim_time_s = 0.0
+        self.battery_ratio: float | None = None
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.planner_error: str | None = None
@@ -144,6 +155,20 @@ class PlanWatch:
         for status in msg.status:
             if status.name == "planner":
                 self.planner_error = status.message if status.level == DiagnosticStatus.ERROR else None
+
+    def _on_clock(self, msg) -> None:
+        self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def _on_battery(self, msg) -> None:
+        self.battery_ratio = float(msg.percentage)
+
+    def progress_fields(self) -> dict[str, str]:
+        fields = {"sim time": f"{self.sim_time_s:7.0f} s"}
+        if self.battery_ratio is not None:
+            fields["battery"] = f"{100 * self.battery_ratio:5.1f} %"
+        if self.planner_error:
+            fields["planner"] = self.planner_error[:60]
+        return fields
 
     def spin(self, seconds: float) -> None:
         self.executor.spin_once(timeout_sec=seconds)
@@ -207,8 +232,10 @@ class ProcessMission:
         sim = self.by_name("platform_sim")
         quality = self.out_dir / "quality.json"
         watch = PlanWatch(self.domain_id, self.namespace)
+        progress = ProgressLine(enabled=self.options.progress)
         try:
             while sim.returncode is None or not quality.exists():
+                progress.update(watch.progress_fields)
                 self._check_alive(deadline)
                 if watch.planner_error and sim.returncode is None:
                     raise RuntimeError(f"planner: {watch.planner_error}")
@@ -217,6 +244,7 @@ class ProcessMission:
                 if sim.returncode == 0 and not quality.exists():
                     deadline = min(deadline, time.monotonic() + 60.0)  # the station ends the sweep itself
                 watch.spin(0.1)
+            progress.close(watch.progress_fields)
         finally:
             watch.close()
 
@@ -405,9 +433,10 @@ def parse_args(argv: list[str] | None) -> ProcessOptions:
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS domain id (default: ROS_DOMAIN_ID if set, else a free private one)")
     parser.add_argument("--timeout", type=float, default=1800.0, help="wall-time limit in seconds")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
     args = parser.parse_args(argv)
     return ProcessOptions(params_path=args.params, out_dir=args.out, namespace=args.namespace,
-                          domain_id=args.domain_id, timeout_s=args.timeout)
+                          domain_id=args.domain_id, timeout_s=args.timeout, progress=not args.quiet)
 
 
 def main(argv: list[str] | None = None) -> int:
