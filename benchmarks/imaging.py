@@ -24,10 +24,11 @@ from ground_station.config import default_scene
 from ground_station.grid import ImageGrid
 from ground_station.pfa import form_pfa
 from ground_station.rangecomp import phase_history
-from ground_station.synthetic import Circle, arc_blocks, merge_blocks
 from haps_model import load_params
+from haps_model.scene import scene_from_parameters
 from haps_model.schedule import least_powers
-from haps_sim.echo import EchoSynthesizer, scene_from_parameters
+from haps_sim.echo import EchoSynthesizer
+from haps_sim.synthetic import Circle, arc_blocks, merge_blocks
 
 ALTITUDE_M, SLOTS, CENTRE_DEG, ARC_DEG = 20000.0, 130, 35.0, 10.0
 

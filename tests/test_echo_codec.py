@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
 from haps_interfaces.echo_codec import EchoMessageError, block_to_msg, msg_to_block, point_dtype
-from haps_sim.echo import EchoBlock
+from haps_model.echo_block import EchoBlock
 from sensor_msgs.msg import PointField
 
 

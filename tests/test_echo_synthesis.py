@@ -1,4 +1,5 @@
-"""Raw echo synthesis (haps_sim.echo): direct point-target sum, presum fast path, noise, determinism, scene."""
+"""Raw echo synthesis (haps_sim.echo): direct point-target sum, presum fast path, noise, determinism, the
+lattice (the scene's own rules: test_model_scene.py)."""
 
 from __future__ import annotations
 
@@ -7,9 +8,10 @@ import math
 import numpy as np
 import pytest
 from ground_station.config import default_scene
-from ground_station.synthetic import Circle
 from haps_model.params import BOLTZMANN_J_PER_K, SPEED_OF_LIGHT_MPS, ParameterError, db_to_linear
-from haps_sim.echo import EchoSynthesizer, scene_from_parameters
+from haps_model.scene import scene_from_parameters
+from haps_sim.echo import EchoSynthesizer
+from haps_sim.synthetic import Circle
 
 C = SPEED_OF_LIGHT_MPS
 
@@ -187,24 +189,6 @@ def test_lattice_meets_sar_notes(model_params, scene, circle):
         distance = np.min(np.linalg.norm(mirrored[:, None] - scene.positions_m[None, :, :2], axis=-1), axis=1)
         assert np.max(distance) > 0.1 * cell_range
     assert np.max(np.hypot(*scene.positions_m[:, :2].T)) < scene.diameter_m / 2
-
-
-@pytest.mark.parametrize(
-    "key, value, match",
-    [
-        ("target_rcs_m2", [1.0] * 8 + [-1.0], "target_rcs_m2"),
-        ("target_east_m", [0.0] * 8, "target_north_m|target_east_m"),
-        ("target_north_m", [0.0] * 8 + [float("nan")], "target_north_m"),
-        ("scene_diameter_m", 0.0, "scene_diameter_m"),
-        ("target_east_m", [0.0] * 8 + [500.0], "outside scene_diameter_m"),
-        ("target_east_m", "abc", "target_east_m"),
-    ],
-)
-def test_scene_rejects_bad_values(key, value, match):
-    section = default_scene()
-    section[key] = value
-    with pytest.raises(ParameterError, match=match):
-        scene_from_parameters(section)
 
 
 def test_synthesize_rejects_bad_input(model_params, scene):

@@ -54,6 +54,10 @@ def test_faults_section_errors_name_key_and_value(tmp_path, text, expected):
      "model.radar.look_angle_deg: angle must be in (0, 90) deg, got 95.0"),
     ("/**:\n  ros__parameters:\n    model:\n      mission: {altitude_max_m: 40000.0}\n", "altitude_max_m"),
     (FAULTS + "      sim_battery_wh: -5.0\n", "mission.faults.sim_battery_wh: expected a finite number >= 0, got -5.0"),
+    ("/**:\n  ros__parameters:\n    scene: {target_rcs_m: [1.0]}\n",
+     "scene.target_rcs_m: unknown parameter (value [1.0])"),
+    ("ground_station:\n  ros__parameters:\n    scene: {scene_diameter_m: -1.0}\n",
+     "scene.scene_diameter_m: must be a positive number, got -1.0"),
 ])
 def test_haps_mission_exit_code_2_and_stderr_names_the_bad_value(tmp_path, capsys, text, expected):
     from haps_bringup.mission import main

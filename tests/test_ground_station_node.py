@@ -10,10 +10,11 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from ground_station.config import default_scene
 from ground_station.ground_station_node import GroundStationNode
-from ground_station.synthetic import Circle, arc_blocks
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import block_to_msg
-from haps_sim.echo import EchoSynthesizer, scene_from_parameters
+from haps_model.scene import scene_from_parameters
+from haps_sim.echo import EchoSynthesizer
+from haps_sim.synthetic import Circle, arc_blocks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField

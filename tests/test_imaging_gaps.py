@@ -22,8 +22,10 @@ from ground_station import quality
 from ground_station.config import config_from_parameters, default_node_parameters
 from ground_station.imaging import ImageFormer, ImagingConfig
 from ground_station.station import GroundStation
-from ground_station.synthetic import Circle, arc_blocks, merge_blocks
-from haps_sim.echo import EchoBlock, EchoSynthesizer, scene_from_parameters
+from haps_model.echo_block import EchoBlock
+from haps_model.scene import scene_from_parameters
+from haps_sim.echo import EchoSynthesizer
+from haps_sim.synthetic import Circle, arc_blocks, merge_blocks
 from numpy.typing import NDArray
 
 CONFIG = ImagingConfig(image_size_px=320, pixel_spacing_m=0.4)  # +-64 m: targets at 22 m plus 10 range cells

@@ -11,10 +11,11 @@ from ground_station import quality
 from ground_station.config import config_from_parameters, default_node_parameters, default_scene
 from ground_station.imaging import ImageFormer, ImagingConfig
 from ground_station.offline import form_image_from_mcap
-from ground_station.synthetic import Circle, arc_blocks
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import block_to_msg
-from haps_sim.echo import EchoSynthesizer, scene_from_parameters
+from haps_model.scene import scene_from_parameters
+from haps_sim.echo import EchoSynthesizer
+from haps_sim.synthetic import Circle, arc_blocks
 from mcap.writer import Writer
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState

@@ -36,7 +36,7 @@ class FakeSynthesizer:
 
     def synthesize(self, t_s, apc_m, radar_power_w, presum, *, velocity_mps=None, acceleration_mps2=None,
                    aim_m=None):
-        from haps_sim.echo import EchoBlock
+        from haps_model.echo_block import EchoBlock
 
         t = np.asarray(t_s, dtype=float)
         self.calls.append({"t_s": t.copy(), "apc_m": np.array(apc_m), "radar_power_w": radar_power_w,

@@ -35,8 +35,8 @@ from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import from_flat, load_params, to_flat
+from haps_model.scene import scene_from_parameters
 from haps_model.transitions import slot_start_times_s
-from haps_sim.echo import scene_from_parameters
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg

@@ -43,8 +43,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from haps_model.echo_block import EchoBlock
 from haps_model.params import RadarParams
-from haps_sim.echo import EchoBlock, Scene
+from haps_model.scene import Scene
 from numpy.typing import NDArray
 
 from . import quality

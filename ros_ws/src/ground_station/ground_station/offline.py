@@ -21,7 +21,7 @@ from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ModelParams, load_params
-from haps_sim.echo import Scene, scene_from_parameters
+from haps_model.scene import Scene, scene_from_parameters
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory

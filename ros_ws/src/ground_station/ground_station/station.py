@@ -19,10 +19,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from haps_model.echo_block import EchoBlock
 from haps_model.params import ModelParams
+from haps_model.scene import Scene
 from haps_model.schedule import Schedule
 from haps_model.transitions import slot_start_times_s
-from haps_sim.echo import EchoBlock, Scene
 from numpy.typing import NDArray
 
 from . import quality

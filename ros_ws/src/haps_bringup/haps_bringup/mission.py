@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from haps_model.params import ParameterError, load_document, load_params, ros_parameters
+from haps_model.params import ALL_NODES, ParameterError, load_document, load_params, ros_parameters
 
 from .progress import ProgressLine
 from .report import write_summary
@@ -90,9 +90,10 @@ def effective_parameters(options: MissionOptions, out_dir: Path) -> Path:
 def validate_parameters(path: Path) -> None:
     """Reject unknown keys and bad values of every section before any node starts: rclpy silently ignores a
     params-file entry no node declares, so a misspelt key would otherwise run the mission with the default."""
-    from ground_station.config import config_from_parameters, default_node_parameters
+    from ground_station.config import NODE_SECTION, config_from_parameters, default_node_parameters
+    from haps_model.scene import scene_from_parameters
     from haps_planner.settings import planner_settings_from_mapping
-    from haps_sim.parameters import default_parameters, split_parameters
+    from haps_sim.parameters import NODE_NAME, default_parameters, split_parameters
 
     from .faults import faults_from_document
 
@@ -100,6 +101,8 @@ def validate_parameters(path: Path) -> None:
     load_params(path)  # model: unknown keys, ranges, relations
     split_parameters(default_parameters(path))  # platform_sim section
     config_from_parameters(default_node_parameters(path))  # ground_station section
+    for node in (ALL_NODES, NODE_NAME, NODE_SECTION):  # the scene of /**, and as each of its readers sees it
+        scene_from_parameters(ros_parameters(document, node).get("scene", {}))
     try:
         planner_settings_from_mapping(ros_parameters(document, "planner"))
     except ValueError as exc:

@@ -8,34 +8,11 @@ A received message is validated field by field; any defect raises EchoMessageErr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-from numpy.typing import NDArray
+from haps_model.echo_block import EchoBlock
 from sensor_msgs.msg import PointCloud2, PointField
 
 from .topics import MAP_FRAME
-
-
-@dataclass(frozen=True)
-class EchoBlock:
-    """Presummed pulses of one downlink block (docs/interfaces.md ``/downlink/echo``)."""
-
-    t_s: NDArray  # (P,) pulse times (sim time, s): mean time of the raw pulses averaged
-    apc_m: NDArray  # (P, 3) antenna phase centre per pulse, map frame
-    range_start_m: NDArray  # (P,) slant range of fast-time sample 0
-    sample_rate_hz: float
-    presum: int
-    iq: NDArray  # (P, Ns) complex64 baseband samples
-
-    @property
-    def num_pulses(self) -> int:
-        return int(self.t_s.size)
-
-    @property
-    def num_samples(self) -> int:
-        return int(self.iq.shape[1])
-
 
 SCALAR_FIELDS = ("t_s", "x_m", "y_m", "z_m", "range_start_m", "sample_rate_hz", "raw_bits")
 COUNTER_FIELDS = ("block_seq", "presum")

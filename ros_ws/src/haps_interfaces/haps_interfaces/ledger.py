@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import json
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rclpy.node import Node
+if TYPE_CHECKING:  # a type only: parse_log_line (mission runners) must not need rclpy
+    from rclpy.node import Node
 
 LOG_PREFIX = "published per topic: "
 

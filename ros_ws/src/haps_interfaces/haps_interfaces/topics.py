@@ -7,11 +7,17 @@ to the planner. ``absolute`` gives the name a recording holds for a graph in a n
 Latched topics (the plan, the final image) are reliable + transient_local with depth 1 so a late
 subscriber gets the last value; streams are reliable with a history deep enough that a burst
 (one slot of echo blocks, a backlog flush) never overwrites an undelivered sample in-process.
+
+The names import without rclpy (the codecs and the ROS-free cores use them); the QoS profiles are rclpy
+objects, so ``latched``, ``stream`` and ``QOS`` (built on first use) load rclpy only when a node asks.
 """
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
 
 CLOCK = "clock"
 PLAN_PATH = "plan/path"
@@ -51,27 +57,40 @@ def node_arguments() -> dict:
 
 def latched() -> QoSProfile:
     """Reliable, transient_local, keep_last 1: the last message reaches late subscribers."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def stream(depth: int) -> QoSProfile:
     """Reliable, volatile, keep_last ``depth``."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
 
-QOS = {
-    CLOCK: stream(100),  # a window of flow-controlled steps (haps_interfaces.flow) must fit: depth >= window
-    PLAN_PATH: latched(),
-    PLAN_SCHEDULE: latched(),
-    PLAN_SETPOINT: stream(10),
-    PLAN_STATUS: latched(),
-    ODOM: stream(50),
-    BATTERY: stream(50),
-    DOWNLINK_STATE: stream(100),
-    DOWNLINK_ECHO: stream(200),
-    DIAGNOSTICS: stream(1000),  # several writers (sim, station) the flow control does not gate: a deep history
-    SUBAPERTURE_IMAGE: stream(10),
-    FINAL_IMAGE: latched(),
-}
+def _qos_table() -> dict[str, QoSProfile]:
+    return {
+        CLOCK: stream(100),  # a window of flow-controlled steps (haps_interfaces.flow) must fit: depth >= window
+        PLAN_PATH: latched(),
+        PLAN_SCHEDULE: latched(),
+        PLAN_SETPOINT: stream(10),
+        PLAN_STATUS: latched(),
+        ODOM: stream(50),
+        BATTERY: stream(50),
+        DOWNLINK_STATE: stream(100),
+        DOWNLINK_ECHO: stream(200),
+        DIAGNOSTICS: stream(1000),  # several writers (sim, station) the flow control does not gate: a deep history
+        SUBAPERTURE_IMAGE: stream(10),
+        FINAL_IMAGE: latched(),
+    }
+
+
+def __getattr__(name: str) -> Any:
+    """``QOS``, the profile of every topic, built on first access (PEP 562) so the names stay ROS-free."""
+    if name == "QOS":
+        globals()["QOS"] = table = _qos_table()
+        return table
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

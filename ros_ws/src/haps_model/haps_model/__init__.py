@@ -2,7 +2,8 @@
 
 Modules: ``params`` (YAML loading and validation), ``atmosphere`` (eq. 30-32), ``geometry``
 (eq. 1-16, C1-C7), ``radar`` (eq. 17-23), ``link`` (eq. 24-28), ``energy`` (eq. 29-38) and
-``schedule`` (full schedules and ``evaluate``, the constraint check of P1).
+``schedule`` (full schedules and ``evaluate``, the constraint check of P1); the other types that cross the
+wire: ``echo_block`` (``EchoBlock``) and ``scene`` (``Scene``, ``scene_from_parameters``).
 """
 
 from .params import ModelParams, ParameterError, load_params

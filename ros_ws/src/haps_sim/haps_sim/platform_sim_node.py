@@ -57,7 +57,9 @@ def time_msg(t_s: float) -> Time:
 
 def default_synthesizer_factory(radar, scene_values: dict[str, Any], seed: int):
     """The real echo synthesiser of haps_sim.echo for the YAML scene."""
-    from .echo import EchoSynthesizer, scene_from_parameters
+    from haps_model.scene import scene_from_parameters
+
+    from .echo import EchoSynthesizer
 
     return EchoSynthesizer(radar, scene_from_parameters(scene_values), seed=seed)
 

@@ -75,7 +75,7 @@ class Delivery:
 
     seq: int
     t_s: float
-    block: Any                 # haps_sim.echo.EchoBlock
+    block: Any                 # haps_model.echo_block.EchoBlock
     raw_bits_per_pulse: float
     sweep: int
 

@@ -7,9 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from haps_model import geometry
+from haps_model.echo_block import EchoBlock
 from haps_model.params import ModelParams
-from haps_sim.echo import EchoBlock, EchoSynthesizer
 from numpy.typing import NDArray
+
+from .echo import EchoSynthesizer
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,61 @@
+"""The scene section (haps_model.scene): the default lattice, and every rule naming the key and the value."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from haps_model.params import ParameterError, load_document, ros_parameters
+from haps_model.scene import REQUIRED_KEYS, scene_from_parameters
+
+
+def default_section() -> dict:
+    return dict(ros_parameters(load_document())["scene"])
+
+
+def test_default_scene_is_the_nine_target_lattice():
+    section = default_section()
+    assert set(section) == set(REQUIRED_KEYS)
+    scene = scene_from_parameters(section)
+    assert scene.num_targets == 9 and scene.positions_m.shape == (9, 3) and scene.diameter_m == 220.0
+    np.testing.assert_array_equal(scene.positions_m[:, 2], 0.0)  # no target_up_m: the ground plane
+
+
+def test_target_up_m_is_optional():
+    section = default_section() | {"target_up_m": [1.5] * 9}
+    np.testing.assert_array_equal(scene_from_parameters(section).positions_m[:, 2], 1.5)
+
+
+def test_unknown_key_is_named_with_its_value():
+    section = default_section() | {"target_rcs_m": [1.0]}
+    with pytest.raises(ParameterError) as err:
+        scene_from_parameters(section)
+    assert str(err.value) == "scene.target_rcs_m: unknown parameter (value [1.0])"
+
+
+@pytest.mark.parametrize(
+    "key, value, match",
+    [
+        ("target_rcs_m2", [1.0] * 8 + [-1.0], "target_rcs_m2"),
+        ("target_east_m", [0.0] * 8, "target_north_m|target_east_m"),
+        ("target_north_m", [0.0] * 8 + [float("nan")], "target_north_m"),
+        ("scene_diameter_m", 0.0, "scene_diameter_m"),
+        ("target_east_m", [0.0] * 8 + [500.0], "outside scene_diameter_m"),
+        ("target_east_m", "abc", "target_east_m"),
+        ("target_up_m", [0.0] * 8, r"scene\.target_up_m: has 8 values"),
+        ("scene_diamter_m", 220.0, r"scene\.scene_diamter_m: unknown parameter \(value 220\.0\)"),
+    ],
+)
+def test_scene_rejects_bad_values(key, value, match):
+    section = default_section()
+    section[key] = value
+    with pytest.raises(ParameterError, match=match):
+        scene_from_parameters(section)
+
+
+def test_missing_key_and_non_mapping():
+    section = default_section()
+    del section["scene_diameter_m"]
+    with pytest.raises(ParameterError, match=r"scene\.scene_diameter_m: missing parameter"):
+        scene_from_parameters(section)
+    with pytest.raises(ParameterError, match="scene: expected a mapping"):
+        scene_from_parameters([1.0])
