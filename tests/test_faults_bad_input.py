@@ -25,15 +25,15 @@ FAULTS = "mission:\n  ros__parameters:\n    faults:\n"
 
 @pytest.mark.parametrize("text, expected", [
     (FAULTS + "      downlink_outage: {start_slot: 2, num_slots: -1}\n",
-     "mission.faults.downlink_outage.num_slots: expected an integer >= 0, got -1"),
-    (FAULTS + "      link_outage: {start_slot: 2}\n", "mission.faults.link_outage: unknown fault"),
-    (FAULTS + "      bad_echo: {time_s: 5.0, broken: 1}\n", "mission.faults.bad_echo.broken: unknown parameter"),
+     "faults.downlink_outage.num_slots: must be >= 0, got -1"),
+    (FAULTS + "      link_outage: {start_slot: 2}\n", "faults.link_outage.start_slot: unknown parameter (value 2)"),
+    (FAULTS + "      bad_echo: {time_s: 5.0, broken: 1}\n", "faults.bad_echo.broken: unknown parameter (value 1)"),
     (FAULTS + "      ground_station_restart: {stop_time_s: 900.0, restart_time_s: 800.0}\n",
-     "mission.faults.ground_station_restart.restart_time_s: must be after stop_time_s = 900.0 s, got 800.0"),
+     "faults.ground_station_restart.restart_time_s: must be after stop_time_s = 900.0 s, got 800.0"),
     (FAULTS + "      base_station_move: {time_s: 10.0, position_m: [1.0, 2.0]}\n",
-     "mission.faults.base_station_move.position_m: expected [x, y, z] in metres, got [1.0, 2.0]"),
+     "faults.base_station_move.position_m: expected a list of 3 finite numbers, got [1.0, 2.0]"),
     (FAULTS + "      downlink_outage: {start_slot: 0, num_slots: 3}\n",
-     "mission.faults.downlink_outage.start_slot: must be >= 1"),
+     "faults.downlink_outage.start_slot: must be >= 1"),
 ])
 def test_faults_section_errors_name_key_and_value(tmp_path, text, expected):
     from haps_bringup.faults import faults_from_document
@@ -51,9 +51,9 @@ def test_faults_section_errors_name_key_and_value(tmp_path, text, expected):
     ("/**:\n  ros__parameters:\n    model:\n      platform: {mass_kg: -3.0}\n",
      "model.platform.mass_kg: must be positive, got -3.0"),
     ("/**:\n  ros__parameters:\n    model:\n      radar: {look_angle_deg: 95.0}\n",
-     "model.radar.look_angle_deg: angle must be in (0, 90) deg, got 95.0"),
+     "model.radar.look_angle_deg: must be in (0, 90), got 95.0"),
     ("/**:\n  ros__parameters:\n    model:\n      mission: {altitude_max_m: 40000.0}\n", "altitude_max_m"),
-    (FAULTS + "      sim_battery_wh: -5.0\n", "mission.faults.sim_battery_wh: expected a finite number >= 0, got -5.0"),
+    (FAULTS + "      sim_battery_wh: -5.0\n", "faults.sim_battery_wh: must be >= 0, got -5.0"),
 ])
 def test_haps_mission_exit_code_2_and_stderr_names_the_bad_value(tmp_path, capsys, text, expected):
     from haps_bringup.mission import main

@@ -54,7 +54,7 @@ def test_unknown_section(tmp_path):
 @pytest.mark.parametrize(("section", "key", "value", "message"), [
     ("platform", "mass_kg", "'heavy'", r"model\.platform\.mass_kg: expected a number, got 'heavy'"),
     ("mission", "num_sweeps", "3.5", r"model\.mission\.num_sweeps: expected an integer, got 3\.5"),
-    ("link", "base_station_m", "[1.0, 2.0]", r"model\.link\.base_station_m: expected \[x, y, z\]"),
+    ("link", "base_station_m", "[1.0, 2.0]", r"model\.link\.base_station_m: expected a list of 3 finite numbers"),
     ("mission", "coverage_form", "area", r"model\.mission\.coverage_form: must be one of"),
 ])
 def test_wrong_type(tmp_path, section, key, value, message):
@@ -96,12 +96,12 @@ def test_altitude_outside_model_range(tmp_path, key, value):
     ("radar", "beamwidth_deg", "-5.0"), ("platform", "bank_angle_max_deg", "95.0"),
 ])
 def test_angle_outside_open_interval(tmp_path, section, key, value):
-    with pytest.raises(ParameterError, match=rf"model\.{section}\.{key}: angle must be in \(0, 90\) deg, got {value}"):
+    with pytest.raises(ParameterError, match=rf"model\.{section}\.{key}: must be in \(0, 90\), got {value}"):
         load_params(override(tmp_path, section, key, value))
 
 
 def test_efficiency_above_one(tmp_path):
-    with pytest.raises(ParameterError, match=r"model\.energy\.charge_efficiency: an efficiency must be in \(0, 1\]"):
+    with pytest.raises(ParameterError, match=r"model\.energy\.charge_efficiency: must be in \(0, 1\], got 1\.2"):
         load_params(override(tmp_path, "energy", "charge_efficiency", "1.2"))
 
 

@@ -7,7 +7,7 @@ import pytest
 
 ROS_FREE = [
     "haps_model", "haps_model.params", "haps_model.atmosphere", "haps_model.geometry", "haps_model.radar",
-    "haps_model.link", "haps_model.energy", "haps_model.schedule", "haps_model.transitions",
+    "haps_model.link", "haps_model.energy", "haps_model.schedule", "haps_model.transitions", "haps_model.schema",
     "haps_planner.algorithm1", "haps_planner.sca", "haps_planner.exact",
     "haps_sim.simulator", "haps_sim.flight", "haps_sim.downlink",
     "ground_station.pfa", "ground_station.backprojection", "ground_station.quality", "ground_station.c8_monitor",

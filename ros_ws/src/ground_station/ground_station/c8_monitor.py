@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from haps_model import radar as radar_model
+from haps_model import schema
 from haps_model.params import RadarParams
 from numpy.typing import ArrayLike
 
@@ -43,16 +44,8 @@ class C8Monitor:
     def __init__(
         self, radar: RadarParams, slot_duration_s: float, warn_fraction: float = 0.1, backlog_growth_slots: int = 3
     ):
-        if not (math.isfinite(warn_fraction) and 0.0 <= warn_fraction < 10.0):
-            raise ValueError(f"ground_station.warn_fraction: must be in [0, 10), got {warn_fraction!r}")
-        if (
-            isinstance(backlog_growth_slots, bool)
-            or int(backlog_growth_slots) != backlog_growth_slots
-            or backlog_growth_slots < 1
-        ):
-            raise ValueError(
-                f"ground_station.backlog_growth_slots: must be an integer >= 1, got {backlog_growth_slots!r}"
-            )
+        schema.validate({"ground_station.warn_fraction": warn_fraction,
+                         "ground_station.backlog_growth_slots": backlog_growth_slots}, "ground_station", partial=True)
         self.radar = radar
         self.slot_duration_s = float(slot_duration_s)
         self.warn_fraction = float(warn_fraction)

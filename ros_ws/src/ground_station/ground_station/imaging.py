@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from haps_model import schema
 from haps_model.params import RadarParams
 from haps_sim.echo import EchoBlock, Scene
 from numpy.typing import NDArray
@@ -67,18 +68,8 @@ class ImagingConfig:
     guard_pulses: int = 32
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.subaperture_arc_deg) and 0.5 <= self.subaperture_arc_deg <= 90.0):
-            raise ValueError(
-                f"ground_station.subaperture_arc_deg: must be in [0.5, 90], got {self.subaperture_arc_deg!r}"
-            )
-        if self.window not in ("rect", "taylor"):
-            raise ValueError(f"ground_station.window: must be 'rect' or 'taylor', got {self.window!r}")
-        if isinstance(self.interpolation_taps, bool) or self.interpolation_taps < 8 or self.interpolation_taps % 2:
-            raise ValueError(
-                f"ground_station.interpolation_taps: must be an even integer >= 8, got {self.interpolation_taps!r}"
-            )
-        if not 0.0 < self.min_coverage <= 1.0:
-            raise ValueError(f"ground_station.min_coverage: must be in (0, 1], got {self.min_coverage!r}")
+        values = {f"ground_station.{name}": getattr(self, name) for name in self.__dataclass_fields__}
+        schema.validate(values, "ground_station", partial=True)  # each value's type and range
         if self.guard_pulses < self.interpolation_taps // 2 + 1:
             raise ValueError(
                 f"ground_station.guard_pulses: must be >= taps / 2 + 1 = {self.interpolation_taps // 2 + 1}, "

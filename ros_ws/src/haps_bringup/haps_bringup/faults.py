@@ -1,7 +1,8 @@
 """Fault scenarios of a mission run, selected in the mission YAML (docs/faults.md).
 
 Section ``mission: ros__parameters: faults:`` of the params file (defaults in haps_mission.yaml: no fault).
-``parse_faults`` validates it (ROS-free; errors name ``mission.faults.<key>`` and the value);
+``parse_faults`` validates it (ROS-free; each value against its ``faults.*`` field of haps_model.schema, errors
+name ``faults.<group>.<key>`` and the value);
 ``FaultDriver`` injects the faults into the composed graph of ``haps_bringup.mission.Mission``:
 
 * ``downlink_outage``: link capacity 0 on plan slots start_slot .. start_slot + num_slots - 1 (the simulator's
@@ -20,15 +21,15 @@ Times are sim seconds; an action happens at the first simulator step boundary at
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+from haps_model import schema
 from haps_model.params import ParameterError, ros_parameters
 
 SECTION = "mission"          # node-name section of the params file that holds ``faults``
-PREFIX = "mission.faults"
+PREFIX = "faults"
 BASE_STATION_PARAM = "model.link.base_station_m"
 
 
@@ -102,56 +103,15 @@ _GROUPS = {"downlink_outage": DownlinkOutage, "base_station_move": BaseStationMo
 _SCALARS = ("sim_battery_wh", "recorder_kill_time_s")
 
 
-def _integer(key: str, value: Any, least: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < least:
-        raise ParameterError(f"{PREFIX}.{key}: expected an integer >= {least}, got {value!r}")
-    return value
-
-
-def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ParameterError(f"{PREFIX}.{key}: expected a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _position(key: str, value: Any) -> tuple[float, float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 3 or any(
-            isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in value):
-        raise ParameterError(f"{PREFIX}.{key}: expected [x, y, z] in metres, got {value!r}")
-    return tuple(float(v) for v in value)
-
-
-def _group(name: str, cls: type, values: Any) -> Any:
-    if not isinstance(values, Mapping):
-        raise ParameterError(f"{PREFIX}.{name}: expected a mapping, got {values!r}")
-    known = cls.__dataclass_fields__
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise ParameterError(f"{PREFIX}.{name}.{unknown[0]}: unknown parameter (value {values[unknown[0]]!r}; "
-                             f"known: {', '.join(known)})")
-    kwargs = {}
-    for key, value in values.items():
-        qualified = f"{name}.{key}"
-        if key == "position_m":
-            kwargs[key] = _position(qualified, value)
-        elif isinstance(getattr(cls(), key), int):
-            kwargs[key] = _integer(qualified, value)
-        else:
-            kwargs[key] = _number(qualified, value)
-    return cls(**kwargs)
-
-
 def parse_faults(tree: Mapping[str, Any] | None) -> FaultPlan:
     """The ``faults`` mapping -> FaultPlan; ParameterError naming the key and value of any defect."""
     tree = tree or {}
     if not isinstance(tree, Mapping):
         raise ParameterError(f"{PREFIX}: expected a mapping, got {tree!r}")
-    unknown = sorted(set(tree) - set(_GROUPS) - set(_SCALARS))
-    if unknown:
-        raise ParameterError(f"{PREFIX}.{unknown[0]}: unknown fault (value {tree[unknown[0]]!r}; known: "
-                             f"{', '.join([*_GROUPS, *_SCALARS])})")
-    kwargs: dict[str, Any] = {name: _group(name, cls, tree[name]) for name, cls in _GROUPS.items() if name in tree}
-    kwargs.update({name: _number(name, tree[name]) for name in _SCALARS if name in tree})
+    values = schema.subtree(schema.validate(schema.flatten(tree, PREFIX), PREFIX, partial=True), PREFIX)
+    kwargs: dict[str, Any] = {name: values[name] for name in _SCALARS if name in values}
+    for name, cls in _GROUPS.items():
+        kwargs[name] = cls(**{f.name: values[f"{name}.{f.name}"] for f in fields(cls) if f"{name}.{f.name}" in values})
     plan = FaultPlan(**kwargs)
     outage = plan.downlink_outage
     if outage.active and outage.start_slot < 1:

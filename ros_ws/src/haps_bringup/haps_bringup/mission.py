@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from haps_model.params import ParameterError, load_document, load_params, ros_parameters
+from haps_model import schema
+from haps_model.params import ParameterError, from_flat, load_document
 
 from .progress import ProgressLine
 from .report import write_summary
@@ -89,21 +90,26 @@ def effective_parameters(options: MissionOptions, out_dir: Path) -> Path:
 
 def validate_parameters(path: Path) -> None:
     """Reject unknown keys and bad values of every section before any node starts: rclpy silently ignores a
-    params-file entry no node declares, so a misspelt key would otherwise run the mission with the default."""
-    from ground_station.config import config_from_parameters, default_node_parameters
-    from haps_planner.settings import planner_settings_from_mapping
-    from haps_sim.parameters import default_parameters, split_parameters
+    params-file entry no node declares, so a misspelt key would otherwise run the mission with the default.
+    Each value against its field of haps_model.schema, then the relations of each node's sections."""
+    from ground_station.config import config_from_parameters
+    from haps_planner.settings import settings_from_values
+    from haps_sim.echo import scene_from_parameters
+    from haps_sim.parameters import split_parameters
 
     from .faults import faults_from_document
 
     document = load_document(path)
-    load_params(path)  # model: unknown keys, ranges, relations
-    split_parameters(default_parameters(path))  # platform_sim section
-    config_from_parameters(default_node_parameters(path))  # ground_station section
-    try:
-        planner_settings_from_mapping(ros_parameters(document, "planner"))
-    except ValueError as exc:
-        raise ParameterError(str(exc)) from exc
+    schema.validate_document(document)  # every section, the scene included: unknown keys, types, ranges
+    own_section = {"planner": lambda v: settings_from_values(schema.subtree(v, "planner")),
+                   "platform_sim": split_parameters,
+                   "ground_station": lambda v: config_from_parameters(schema.subtree(v, "ground_station"))}
+    for node, check in own_section.items():  # what each node gets: /** with its own section merged over it
+        values = schema.node_values(document, node)
+        from_flat(values)  # model relations (altitudes, beam edges, battery)
+        if "scene" in schema.NODE_SECTIONS[node]:
+            scene_from_parameters(schema.subtree(values, "scene"))
+        check(values)
     faults_from_document(document)
 
 

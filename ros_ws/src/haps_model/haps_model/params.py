@@ -2,7 +2,8 @@
 
 The defaults live in ``config/haps_mission.yaml`` (ROS 2 parameter-file form, section
 ``/**: ros__parameters: model``); a user file only needs the keys it changes. Every value is SI
-except keys ending in ``_deg`` (degrees) and ``_db`` / ``_dbm_per_hz`` (decibels).
+except keys ending in ``_deg`` (degrees) and ``_db`` / ``_dbm_per_hz`` (decibels). Each value's type and range
+come from ``haps_model.schema``; the rules between parameters (``_check_relations``) are here.
 """
 
 from __future__ import annotations
@@ -17,9 +18,8 @@ from typing import Any
 
 import yaml
 
-
-class ParameterError(ValueError):
-    """A parameter file or value is invalid; the message names the key and the value."""
+from . import schema
+from .schema import ParameterError  # defined beside the schema that raises it; imported from here too
 
 
 @dataclass(frozen=True)
@@ -210,25 +210,6 @@ _SECTIONS: dict[str, type] = {
     "energy": EnergyParams,
 }
 
-# Physical quantities that must be strictly positive (key names without section).
-_POSITIVE = {
-    "num_sweeps", "slot_duration_s", "altitude_min_m", "altitude_max_m", "mass_kg",
-    "wing_area_m2", "aspect_ratio", "zero_lift_drag", "oswald_efficiency",
-    "propeller_efficiency", "motor_efficiency", "lift_coefficient_max", "speed_max_mps",
-    "gravity_mps2", "base_pressure_pa", "base_temperature_k", "base_altitude_m",
-    "top_altitude_m", "molar_mass_kg_per_mol", "gas_constant_j_per_mol_k",
-    "specific_gas_constant_j_per_kg_k", "sea_level_pressure_pa", "carrier_frequency_hz",
-    "pulse_duration_s", "prf_hz", "pulse_bandwidth_hz", "power_max_w", "receiver_temperature_k",
-    "bits_per_complex_sample", "bandwidth_hz", "solar_constant_w_per_m2",
-    "solar_efficiency_area_m2", "battery_initial_wh", "battery_capacity_wh",
-    "charge_efficiency", "discharge_efficiency", "transition_time_quantum_s", "start_time_s",
-}
-_NON_NEGATIVE = {"extinction_coefficient", "battery_reserve_wh", "rate_margin"}
-_AT_MOST_ONE = {"oswald_efficiency", "propeller_efficiency", "motor_efficiency",
-                "charge_efficiency", "discharge_efficiency"}
-_OPEN_ANGLES = {"bank_angle_max_deg", "beamwidth_deg", "look_angle_deg"}
-_CHOICES = {"coverage_form": ("exact", "paper")}
-
 MODEL_ALTITUDE_RANGE_M = (20_000.0, 32_000.0)
 """The atmosphere layer in which eq. (30)-(32) hold (USSA 1976, +1 K/km)."""
 
@@ -390,54 +371,12 @@ def to_flat(params: ModelParams) -> dict[str, Any]:
 
 
 def _build_section(name: str, cls: type, values: Mapping[str, Any]) -> Any:
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ParameterError(f"model.{name}.{unknown[0]}: unknown parameter (value {values[unknown[0]]!r})")
-    missing = sorted(set(fields) - set(values))
+    """One dataclass from its YAML mapping; per-value rules from the schema (unknown, missing, type, range)."""
+    checked = schema.validate(schema.flatten(values, f"model.{name}"), "model", partial=True)
+    missing = [f.name for f in dataclasses.fields(cls) if f"model.{name}.{f.name}" not in checked]
     if missing:
         raise ParameterError(f"model.{name}.{missing[0]}: missing parameter")
-    kwargs = {key: _coerce(f"model.{name}.{key}", fields[key].type, values[key]) for key in fields}
-    for key, value in kwargs.items():
-        _check_value(f"model.{name}.{key}", key, value)
-    return cls(**kwargs)
-
-
-def _coerce(qualified: str, type_name: Any, value: Any) -> Any:
-    type_name = str(type_name)
-    if type_name == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ParameterError(f"{qualified}: expected an integer, got {value!r}")
-        return value
-    if type_name == "float":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f"{qualified}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ParameterError(f"{qualified}: expected a finite number, got {value!r}")
-        return float(value)
-    if type_name == "str":
-        if not isinstance(value, str):
-            raise ParameterError(f"{qualified}: expected a string, got {value!r}")
-        return value
-    if type_name.startswith("tuple"):
-        if (not isinstance(value, (list, tuple)) or len(value) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise ParameterError(f"{qualified}: expected [x, y, z] in metres, got {value!r}")
-        return tuple(float(v) for v in value)
-    raise ParameterError(f"{qualified}: unsupported parameter type {type_name}")
-
-
-def _check_value(qualified: str, key: str, value: Any) -> None:
-    if key in _POSITIVE and not value > 0:
-        raise ParameterError(f"{qualified}: must be positive, got {value!r}")
-    if key in _NON_NEGATIVE and value < 0:
-        raise ParameterError(f"{qualified}: must be non-negative, got {value!r}")
-    if key in _AT_MOST_ONE and value > 1:
-        raise ParameterError(f"{qualified}: an efficiency must be in (0, 1], got {value!r}")
-    if key in _OPEN_ANGLES and not 0.0 < value < 90.0:
-        raise ParameterError(f"{qualified}: angle must be in (0, 90) deg, got {value!r}")
-    if key in _CHOICES and value not in _CHOICES[key]:
-        raise ParameterError(f"{qualified}: must be one of {_CHOICES[key]}, got {value!r}")
+    return cls(**{f.name: checked[f"model.{name}.{f.name}"] for f in dataclasses.fields(cls)})
 
 
 def _check_relations(params: ModelParams) -> None:

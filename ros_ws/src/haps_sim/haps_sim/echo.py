@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from haps_interfaces.echo_codec import EchoBlock  # noqa: F401  (re-exported: the synthesiser's output)
 from haps_model import radar as radar_model
+from haps_model import schema
 from haps_model.params import SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
 from numpy.typing import ArrayLike, NDArray
 
@@ -52,43 +53,18 @@ class Scene:
 
 
 def scene_from_parameters(scene: Mapping[str, Any]) -> Scene:
-    """The YAML ``scene`` section -> Scene; every rule names the key and the bad value (ParameterError)."""
-    keys = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
-    for key in keys:
-        if key not in scene:
-            raise ParameterError(f"scene.{key}: missing parameter")
-    arrays = {}
-    for key in keys[:3] + ("target_up_m",):
-        if key not in scene:
-            continue
-        value = scene[key]
-        if (
-            not isinstance(value, (list, tuple, np.ndarray))
-            or len(value) == 0
-            or any(isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) for v in value)
-        ):
-            raise ParameterError(f"scene.{key}: expected a non-empty list of numbers, got {value!r}")
-        array = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(array)):
-            raise ParameterError(f"scene.{key}: values must be finite, got {value!r}")
-        arrays[key] = array
+    """The YAML ``scene`` section -> Scene; every rule names the key and the bad value (ParameterError).
+
+    Each value's type and range come from the ``scene.*`` fields of haps_model.schema; the relations between
+    them (one value per target in every list, every target inside the scene) are checked here."""
+    values = schema.subtree(schema.validate(schema.prefixed(scene, "scene"), "scene"), "scene")
+    arrays = {key: np.asarray(values[key], dtype=float) for key in ("target_east_m", "target_north_m", "target_rcs_m2")}
     count = arrays["target_east_m"].size
     for key, array in arrays.items():
         if array.size != count:
             raise ParameterError(f"scene.{key}: has {array.size} values, target_east_m has {count}")
-    rcs = arrays["target_rcs_m2"]
-    if np.any(rcs <= 0.0):
-        raise ParameterError(f"scene.target_rcs_m2: must be positive, got {scene['target_rcs_m2']!r}")
-    diameter = scene["scene_diameter_m"]
-    if (
-        isinstance(diameter, bool)
-        or not isinstance(diameter, (int, float))
-        or not math.isfinite(diameter)
-        or diameter <= 0
-    ):
-        raise ParameterError(f"scene.scene_diameter_m: must be a positive number, got {diameter!r}")
-    up = arrays.get("target_up_m", np.zeros(count))
-    positions = np.stack([arrays["target_east_m"], arrays["target_north_m"], up], axis=-1)
+    diameter = values["scene_diameter_m"]
+    positions = np.stack([arrays["target_east_m"], arrays["target_north_m"], np.zeros(count)], axis=-1)
     radius = np.hypot(positions[:, 0], positions[:, 1])
     outside = np.flatnonzero(radius > diameter / 2.0)
     if outside.size:
@@ -97,7 +73,7 @@ def scene_from_parameters(scene: Mapping[str, Any]) -> Scene:
             f"scene.target_east_m/target_north_m: target {i} at ({positions[i, 0]!r}, "
             f"{positions[i, 1]!r}) m lies outside scene_diameter_m {diameter!r}"
         )
-    return Scene(positions_m=positions, rcs_m2=rcs.copy(), diameter_m=float(diameter))
+    return Scene(positions_m=positions, rcs_m2=arrays["target_rcs_m2"], diameter_m=diameter)
 
 
 def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:

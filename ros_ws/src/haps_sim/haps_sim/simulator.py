@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from haps_model import radar
-from haps_model.params import ModelParams, ParameterError
+from haps_model import radar, schema
+from haps_model.params import ModelParams
 from haps_model.schedule import Schedule
 
 from .downlink import DownlinkQueue, QueuedBlock
@@ -56,17 +56,9 @@ class SimConfig:
         return config
 
     def validate(self) -> None:
-        if not (isinstance(self.step_s, (int, float)) and self.step_s > 0 and math.isfinite(self.step_s)):
-            raise ParameterError(f"platform_sim.step_s: must be a positive number, got {self.step_s!r}")
-        if isinstance(self.pulses_per_block, bool) or not isinstance(self.pulses_per_block, int) \
-                or self.pulses_per_block < 1:
-            raise ParameterError("platform_sim.pulses_per_block: must be an integer >= 1, "
-                                 f"got {self.pulses_per_block!r}")
-        if not (self.buffer_capacity_bits > 0 and math.isfinite(self.buffer_capacity_bits)):
-            raise ParameterError("platform_sim.buffer_capacity_bits: must be positive, "
-                                 f"got {self.buffer_capacity_bits!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ParameterError(f"platform_sim.seed: must be a non-negative integer, got {self.seed!r}")
+        """Each value within its ``platform_sim.*`` field of haps_model.schema (ParameterError naming it)."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "record_history"}
+        schema.validate(schema.prefixed(values, "platform_sim"), "platform_sim", partial=True)
 
 
 @dataclass
