@@ -190,7 +190,7 @@ def test_recorder_declares_the_names_compose_uses(ros_context, tmp_path):
 
     node = Recorder(output_path=str(tmp_path / "r.mcap"), context=ros_context)
     try:
-        declared = set(node._parameters)
+        declared = set(node.list_parameters([], 0).names)
     finally:
         node.destroy_node()
     args = overrides(entry_of(list(compose_services()["recorder"]["command"]))[2])

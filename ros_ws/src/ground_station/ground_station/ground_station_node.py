@@ -33,10 +33,13 @@ from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
 from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import msg_to_link_state
+from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.plan_codec import msg_to_schedule
-from haps_model.params import from_flat, load_params, to_flat
+from haps_model import schema
+from haps_model.params import ParameterError, from_flat
 from haps_model.transitions import slot_start_times_s
 from haps_sim.echo import scene_from_parameters
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -44,10 +47,9 @@ from sensor_msgs.msg import Image, JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
 from .c8_monitor import C8Status
-from .config import NODE_SECTION, config_from_parameters, default_node_parameters, default_scene
+from .config import NODE_SECTION, GroundStationConfig, config_from_parameters
 from .station import GroundStation, StationResult
 
-SCENE_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
 _FINALIZE = object()  # the worker's job that forms the final image
 _STOP = object()
 LOG_THROTTLE_S = 5.0
@@ -58,17 +60,13 @@ class GroundStationNode(Node):
                  cli_args: list[str] | None = None):
         super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [],
                          cli_args=[*topics.node_arguments()["cli_args"], *(cli_args or [])])
-        for name, value in to_flat(load_params()).items():
-            self.declare_parameter(name, value)
-        for key, value in default_scene().items():
-            self.declare_parameter(f"scene.{key}", value)
-        for key, value in default_node_parameters().items():
-            self.declare_parameter(f"{NODE_SECTION}.{key}", value)
-        params = from_flat({n: self.get_parameter(n).value for n in to_flat(load_params())}, source="ros parameters")
-        scene = scene_from_parameters({k: self.get_parameter(f"scene.{k}").value for k in SCENE_KEYS})
-        node_values = {k: self.get_parameter(f"{NODE_SECTION}.{k}").value for k in default_node_parameters()}
-        self.config = config_from_parameters(node_values)
+        values = declare_parameters(self, NODE_SECTION)  # read-only but for the two applied in _apply_parameters
+        params = from_flat(values, source="ros parameters")
+        scene = scene_from_parameters(schema.subtree(values, "scene"))
+        self.config = config_from_parameters(schema.subtree(values, NODE_SECTION))
         self.station = GroundStation(params, scene, self.config)
+        self.add_on_set_parameters_callback(self._check_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
         self._lock = threading.Lock()  # the queue's stamps; the station has locks of its own
         self._jobs: queue.Queue = queue.Queue()
         self._outstanding: deque[float] = deque()  # stamps of the queued blocks, oldest first
@@ -102,6 +100,27 @@ class GroundStationNode(Node):
         self._closing = False  # the graph is gone (Ctrl-C): image what is queued, write files, publish nothing
         self._worker = threading.Thread(target=self._work, name="ground-station-imaging", daemon=True)
         self._worker.start()
+
+    # -------------------------------------------------------------- parameters
+    def _config(self, changes=()) -> GroundStationConfig:
+        values = schema.subtree(parameter_values(self, NODE_SECTION), NODE_SECTION)
+        values.update(schema.subtree({p.name: p.value for p in changes}, NODE_SECTION))
+        return config_from_parameters(values)
+
+    def _check_parameters(self, parameters) -> SetParametersResult:
+        """ground_station.diagnostics_period_s and max_echo_bytes may change (the schema checks each value)."""
+        try:
+            self._config(parameters)
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
+        """Read at every /downlink/state and /downlink/echo: the new values apply from the next message."""
+        if any(p.name.startswith(NODE_SECTION + ".") for p in parameters):
+            self.config = self._config()
+            self.get_logger().info(f"diagnostics every {self.config.diagnostics_period_s} s, echo messages up to "
+                                   f"{self.config.max_echo_bytes} bytes")
 
     # -------------------------------------------------------------- flow control
     def _ready(self) -> bool:

@@ -254,13 +254,12 @@ class FaultDriver:
     def attach(self, mission) -> None:
         """After the nodes exist: the ``mission`` node (fault parameters, echo injection), outage, recorder watch."""
         from haps_interfaces import topics
-        from rcl_interfaces.msg import ParameterDescriptor
+        from haps_interfaces.parameters import declare_parameters
         from rclpy.node import Node
         from sensor_msgs.msg import PointCloud2
 
         self.node = Node(SECTION, context=mission.context)
-        for name, value in flat_parameters(self.plan).items():
-            self.node.declare_parameter(name, value, ParameterDescriptor(read_only=True))
+        declare_parameters(self.node, SECTION, flat_parameters(self.plan))  # read-only (docs/parameters.md)
         if self.plan.bad_echo.active:
             self._publisher = self.node.create_publisher(PointCloud2, topics.DOWNLINK_ECHO,
                                                          topics.QOS[topics.DOWNLINK_ECHO])

@@ -36,12 +36,10 @@ from haps_interfaces import topics as graph_topics
 from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from haps_interfaces.parameters import declare_parameters, parameter_values
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -52,8 +50,9 @@ from rclpy.serialization import deserialize_message
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from haps_bringup.mcap_recorder import DEFAULT_CHUNK_SIZE_BYTES, McapBagWriter
+from haps_bringup.mcap_recorder import McapBagWriter
 
+ROLE = "recorder"  # its parameters in haps_model.schema
 #: keep_last depth of the recorder's subscriptions: deep enough that a burst of echo blocks
 #: is not dropped while the executor is busy writing a chunk.
 RECORD_DEPTH = 1000
@@ -100,13 +99,11 @@ def topic_selected(topic: str, include: Sequence[str], exclude: Sequence[str]) -
     return (not include or hit(include)) and not hit(exclude)
 
 
-_STRING_ARRAY = ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY)
-
-
 class Recorder(Node):
     """Record topics of the graph to an MCAP file; add it to any executor.
 
-    Keyword arguments set parameter defaults (``--ros-args -p`` still overrides them).
+    Keyword arguments set parameter defaults (``--ros-args -p`` still overrides them); None: the schema's default
+    (docs/parameters.md). ``discovery_period_s`` may change at runtime; the others are read-only.
     The file is finished by ``close()``, ``destroy_node()`` or at interpreter exit.
     """
 
@@ -125,10 +122,10 @@ class Recorder(Node):
         """Create the node, open the output file and start discovery."""
         cli_args = [*graph_topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
         super().__init__(node_name, cli_args=cli_args, **node_kwargs)
-        p = self._declare_parameters(
-            output_path, topics, exclude_topics, discovery_period_s, chunk_size_bytes,
-            max_chunk_interval_s,
-        )
+        given = {"output_path": output_path, "topics": topics, "exclude_topics": exclude_topics,
+                 "discovery_period_s": discovery_period_s, "chunk_size_bytes": chunk_size_bytes,
+                 "max_chunk_interval_s": max_chunk_interval_s}
+        p = declare_parameters(self, ROLE, {k: v for k, v in given.items() if v is not None})
         self._include: list[str] = list(p["topics"])
         self._exclude: list[str] = list(p["exclude_topics"])
         self._subscriptions_by_topic: dict[str, Any] = {}
@@ -150,36 +147,18 @@ class Recorder(Node):
         self._discovery_timer = self.create_timer(p["discovery_period_s"], self.discover, clock=steady)
         self._flush_timer = self.create_timer(0.5, self.writer.poll, clock=steady)
         self.flow = FlowAcknowledger(self, ready=lambda: self._clock_topic in self._subscriptions_by_topic)
+        self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(f"recording to {self.writer.path}")
         self.discover()
 
     # ----------------------------------------------------------------------- parameters
 
-    def _declare_parameters(self, output_path, topics, exclude, period, chunk, interval) -> dict:
-        """Declare the node parameters (constructor values as defaults) and read them."""
-        specs: list[tuple[str, Any, ParameterDescriptor | None]] = [
-            ("output_path", output_path or "recording.mcap", None),
-            ("topics", list(topics or []), _STRING_ARRAY),
-            ("exclude_topics", list(exclude or []), _STRING_ARRAY),
-            ("discovery_period_s", float(period if period is not None else 0.5), None),
-            ("chunk_size_bytes", int(chunk or DEFAULT_CHUNK_SIZE_BYTES), None),
-            ("max_chunk_interval_s", float(interval if interval is not None else 5.0), None),
-        ]
-        values = {}
-        for name, default, descriptor in specs:
-            if descriptor is None:
-                self.declare_parameter(name, default)
-            elif not default:  # rclpy types an empty list as BYTE_ARRAY and would refuse a -p list of names
-                self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
-                try:
-                    values[name] = list(self.get_parameter(name).value)
-                except ParameterUninitializedException:  # not overridden: the empty default
-                    values[name] = []
-                continue
-            else:
-                self.declare_parameter(name, default, descriptor)
-            values[name] = self.get_parameter(name).value
-        return values
+    def _apply_parameters(self, parameters: list) -> None:
+        """discovery_period_s: the discovery timer's new period, from now."""
+        if any(p.name == "discovery_period_s" for p in parameters):
+            period_s = parameter_values(self, ROLE)["discovery_period_s"]
+            self._discovery_timer.timer_period_ns = round(period_s * 1e9)
+            self._discovery_timer.reset()
 
     # ----------------------------------------------------------------------- discovery
 

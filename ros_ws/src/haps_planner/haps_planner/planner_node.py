@@ -1,8 +1,9 @@
 """The ``planner`` node: solves the mission plan and publishes it (docs/interfaces.md, docs/planner.md).
 
-* Parameters: every model parameter ``model.<section>.<key>`` (defaults from haps_mission.yaml via
-  ``haps_model.params.to_flat``) and the node's own ``planner.*``. A change is validated first
-  (a bad value is rejected with the reason) and then triggers a re-plan.
+* Parameters: every model parameter ``model.<section>.<key>`` and the node's own ``planner.*``, declared from
+  ``haps_model.schema`` (haps_interfaces.parameters, docs/parameters.md). A change is validated first (a bad
+  value is rejected with the reason); ``planner.setpoint_check_period_s`` changes the setpoint timer's period,
+  any other change triggers a re-plan.
 * Solving runs in a worker thread so the node keeps answering its service and timers; a request
   that arrives while a solve is running is queued (one re-plan after the current one).
 * Publishes the plan latched on plan/path and plan/schedule, the status latched on plan/status
@@ -24,7 +25,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
 from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.ledger import PublicationLedger
-from haps_model.params import ParameterError, from_flat, load_params, to_flat
+from haps_interfaces.parameters import declare_parameters, parameter_values
+from haps_model import schema
+from haps_model.params import ParameterError, from_flat
 from haps_model.schedule import evaluate
 from haps_model.transitions import slot_start_times_s
 from nav_msgs.msg import Path
@@ -35,20 +38,18 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .algorithm1 import PlanInfeasibleError, plan
-from .settings import planner_defaults, settings_from_values
+from .settings import settings_from_values
 
 NODE_NAME = "planner"
 PLANNER_PREFIX = "planner."
+PERIOD_PARAM = PLANNER_PREFIX + "setpoint_check_period_s"
 
 
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         cli_args = [*topics.node_arguments()["cli_args"], *(kwargs.pop("cli_args", None) or [])]
         super().__init__(NODE_NAME, cli_args=cli_args, **kwargs)
-        for name, value in to_flat(load_params()).items():
-            self.declare_parameter(name, value)
-        for key, value in planner_defaults().items():
-            self.declare_parameter(PLANNER_PREFIX + key, value)
+        period = declare_parameters(self, NODE_NAME)[PERIOD_PARAM]
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._pending: str | None = None
@@ -71,23 +72,15 @@ class PlannerNode(Node):
         self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._after_parameters)
-        period = float(self.get_parameter(PLANNER_PREFIX + "setpoint_check_period_s").value)
         self._timer = self.create_timer(period, self._publish_setpoint)
         self.request_replan("start-up")
 
     # ---- parameters ----------------------------------------------------------------------
-    def _current_values(self, overrides=None) -> tuple[dict, dict]:
-        model, planner = {}, {}
-        names = [n for n in self._parameters if n.startswith("model.") or n.startswith(PLANNER_PREFIX)]
-        values = {n: self.get_parameter(n).value for n in names}
-        for p in overrides or []:
-            values[p.name] = p.value
-        for name, value in values.items():
-            if name.startswith("model."):
-                model[name] = tuple(value) if name.endswith("base_station_m") else value
-            else:
-                planner[name[len(PLANNER_PREFIX):]] = value
-        return model, planner
+    def _current_values(self, changes=()) -> tuple[dict, dict]:
+        """(model flat values, planner values without the prefix), with ``changes`` applied."""
+        values = parameter_values(self, NODE_NAME)
+        values.update({p.name: p.value for p in changes if p.name in values})
+        return {k: v for k, v in values.items() if k.startswith("model.")}, schema.subtree(values, "planner")
 
     def _validate_parameters(self, parameters) -> SetParametersResult:
         """Reject a change that does not give valid model/planner parameters, with the reason."""
@@ -96,7 +89,7 @@ class PlannerNode(Node):
             return SetParametersResult(successful=True)
         model, planner = self._current_values(relevant)
         try:
-            from_flat({k: list(v) if isinstance(v, tuple) else v for k, v in model.items()})
+            from_flat(model)
             settings_from_values(planner)
         except (ParameterError, ValueError, TypeError) as exc:
             self.get_logger().warning(f"rejected parameter change: {exc}")
@@ -105,8 +98,16 @@ class PlannerNode(Node):
 
     def _after_parameters(self, parameters) -> None:
         names = [p.name for p in parameters if p.name.startswith("model.") or p.name.startswith(PLANNER_PREFIX)]
-        if names and not all(n == PLANNER_PREFIX + "setpoint_check_period_s" for n in names):
+        if PERIOD_PARAM in names:
+            self._timer.timer_period_ns = round(parameter_values(self, NODE_NAME)[PERIOD_PARAM] * 1e9)
+            self._timer.reset()  # the next check one new period from now
+        if any(n != PERIOD_PARAM for n in names):
             self.request_replan("parameters changed: " + ", ".join(names))
+
+    @property
+    def setpoint_check_period_s(self) -> float:
+        """The setpoint timer's current period (s)."""
+        return self._timer.timer_period_ns * 1e-9
 
     # ---- solving --------------------------------------------------------------------------
     def _on_replan(self, request, response):
@@ -144,7 +145,7 @@ class PlannerNode(Node):
         log = self.get_logger()
         model, planner = self._current_values()
         try:
-            params = from_flat({k: list(v) if isinstance(v, tuple) else v for k, v in model.items()})
+            params = from_flat(model)
             settings = settings_from_values(planner)
             log.info(f"planning ({reason}) with method {settings.method}")
             result = plan(params, settings, progress=lambda msg: log.debug(msg), with_exact=True)

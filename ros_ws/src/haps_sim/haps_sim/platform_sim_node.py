@@ -26,10 +26,11 @@ from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.flow import FlowGate
 from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import link_state_to_msg
+from haps_interfaces.parameters import declare_parameters
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_model.params import ParameterError, from_flat
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -39,7 +40,7 @@ from sensor_msgs.msg import BatteryState, JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
 from .attitude import body_twist, quaternion_xyzw, rpy_of_state
-from .parameters import NODE_NAME, default_parameters, split_parameters
+from .parameters import NODE_NAME, split_parameters
 from .simulator import Delivery, MissionSimulator, StepReport
 
 POWER_STATUS = "platform_sim: power"
@@ -69,7 +70,7 @@ class PlatformSimNode(Node):
                  synthesizer_factory: Callable[[Any, dict[str, Any], int], Any] | None = None, **node_kwargs: Any):
         cli_args = [*topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
         super().__init__(node_name, cli_args=cli_args, **node_kwargs)
-        values = self._declare_all(default_parameters())
+        values = declare_parameters(self, NODE_NAME)  # read-only but for the two applied below
         model_flat, self._scene, self.sim_config, self.node_config = split_parameters(values)
         self.params = from_flat(model_flat, source=f"{node_name} parameters")
         self._synthesizer_factory = synthesizer_factory or default_synthesizer_factory
@@ -112,17 +113,6 @@ class PlatformSimNode(Node):
                                f"{self.sim_config.step_s} s, echo sweeps {self.sim_config.echo_sweeps!r}, "
                                f"never ahead of: {consumers})")
 
-    # ------------------------------------------------------------------ parameters
-
-    def _declare_all(self, defaults: dict[str, Any]) -> dict[str, Any]:
-        """Declare every parameter with its YAML default; overrides come from the node options."""
-        dynamic = ParameterDescriptor(dynamic_typing=True)  # 1000 and 1000.0 are both accepted
-        values = {}
-        for name, default in defaults.items():
-            default = list(default) if isinstance(default, tuple) else default
-            values[name] = self.declare_parameter(name, default, dynamic).value
-        return values
-
     # ------------------------------------------------------------------ plan
 
     @property
@@ -138,11 +128,8 @@ class PlatformSimNode(Node):
             self.sim.set_link_outage(first_slot, num_slots)
 
     def _check_base_station(self, parameters) -> SetParametersResult:
+        """A new base station must give valid model parameters (flow consumers: the schema checks the names)."""
         for p in parameters:
-            if p.name == FLOW_CONSUMERS_PARAM:
-                names = list(p.value or [])
-                if not all(isinstance(n, str) and n and "/" not in n for n in names):
-                    return SetParametersResult(successful=False, reason=f"{p.name}: {names!r} are not node names")
             if p.name == BASE_STATION_PARAM:
                 try:
                     self.params.replace(link={"base_station_m": tuple(p.value)})
