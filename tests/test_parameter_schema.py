@@ -113,3 +113,17 @@ def test_ranges_and_descriptions_read_as_a_user_expects():
     assert str(schema.Range(0.0, 60.0, high_open=True)) == "in [0, 60)"
     assert all(f.description and f.type in schema.ARRAY_TYPES + (schema.BOOL, schema.INTEGER, schema.DOUBLE,
                                                                   schema.STRING) for f in schema.fields())
+
+
+def test_python_api_defaults_are_the_schema_defaults():
+    """The dataclasses' own defaults (for direct Python use) repeat the YAML's: they must not drift."""
+    from ground_station.imaging import ImagingConfig
+    from haps_bringup.mcap_recorder import DEFAULT_CHUNK_SIZE_BYTES
+    from haps_sim.parameters import NodeConfig
+    from haps_sim.simulator import SimConfig
+
+    for cls, section in ((SimConfig, "platform_sim"), (NodeConfig, "platform_sim"), (ImagingConfig, "ground_station")):
+        for f in dataclasses.fields(cls):
+            if f.name != "record_history":
+                assert schema.field(f"{section}.{f.name}").default == f.default, (cls.__name__, f.name)
+    assert schema.field("chunk_size_bytes").default == DEFAULT_CHUNK_SIZE_BYTES

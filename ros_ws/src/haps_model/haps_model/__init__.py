@@ -1,6 +1,7 @@
 """The HAPs-SAR system model of the paper (Sec. II and the constraints of P1), ROS-free.
 
-Modules: ``params`` (YAML loading and validation), ``atmosphere`` (eq. 30-32), ``geometry``
+Modules: ``schema`` (every ROS parameter once: type, unit, range, description, runtime changes),
+``params`` (YAML loading and validation), ``atmosphere`` (eq. 30-32), ``geometry``
 (eq. 1-16, C1-C7), ``radar`` (eq. 17-23), ``link`` (eq. 24-28), ``energy`` (eq. 29-38) and
 ``schedule`` (full schedules and ``evaluate``, the constraint check of P1).
 """

@@ -609,7 +609,8 @@ def markdown() -> str:
                   "|---|---|---|---|---|---|---|"]
         for f in fields(section):
             dynamic = ", ".join(sorted(f.dynamic)) or "-"
-            lines.append(f"| `{f.name}` | {f.type} | {_yaml_text(f.default)} | {f.unit or '-'} | "
+            default = _yaml_text(f.default) + ("" if f.in_yaml else " (not in the YAML)")
+            lines.append(f"| `{f.name}` | {f.type} | {default} | {f.unit or '-'} | "
                          f"{f.constraints().replace('|', '/') or '-'} | {dynamic} | {f.description} |")
     return "\n".join(lines) + "\n"
 
