@@ -19,6 +19,7 @@ CHECKED_PACKAGES = ("haps_model", "haps_interfaces", "haps_planner", "haps_sim",
 #: The modules that need rclpy by nature, and why; everything else of CHECKED_PACKAGES must import without it.
 ROS_BY_NATURE = {
     "haps_interfaces.flow": "FlowAcknowledger / FlowGate run inside nodes: rclpy Node, Clock and QoS at module level",
+    "haps_interfaces.parameters": "declares a node's parameters with rclpy ParameterDescriptors",
     "haps_planner.planner_node": "the planner node",
     "haps_sim.platform_sim_node": "the platform_sim node",
     "ground_station.ground_station_node": "the ground_station node",
