@@ -57,7 +57,7 @@ def test_faults_section_errors_name_key_and_value(tmp_path, text, expected):
     ("/**:\n  ros__parameters:\n    scene: {target_rcs_m: [1.0]}\n",
      "scene.target_rcs_m: unknown parameter (value [1.0])"),
     ("ground_station:\n  ros__parameters:\n    scene: {scene_diameter_m: -1.0}\n",
-     "scene.scene_diameter_m: must be a positive number, got -1.0"),
+     "scene.scene_diameter_m: must be positive, got -1.0"),
 ])
 def test_haps_mission_exit_code_2_and_stderr_names_the_bad_value(tmp_path, capsys, text, expected):
     from haps_bringup.mission import main
