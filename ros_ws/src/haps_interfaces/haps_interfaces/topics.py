@@ -71,19 +71,29 @@ def stream(depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def stream_all() -> QoSProfile:
+    """Reliable, volatile, keep_all: for the streams the flow control does not gate (the station's and the
+    planner's outputs), a stalled subscriber (a starved recorder process) delays samples but loses none; their
+    counts per mission (at most a few thousand) stay far below the middleware's sample limits."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
 def _qos_table() -> dict[str, QoSProfile]:
     return {
         CLOCK: stream(100),  # a window of flow-controlled steps (haps_interfaces.flow) must fit: depth >= window
         PLAN_PATH: latched(),
         PLAN_SCHEDULE: latched(),
-        PLAN_SETPOINT: stream(10),
+        PLAN_SETPOINT: stream_all(),
         PLAN_STATUS: latched(),
         ODOM: stream(50),
         BATTERY: stream(50),
         DOWNLINK_STATE: stream(100),
         DOWNLINK_ECHO: stream(200),
-        DIAGNOSTICS: stream(1000),  # several writers (sim, station) the flow control does not gate: a deep history
-        SUBAPERTURE_IMAGE: stream(10),
+        DIAGNOSTICS: stream_all(),  # the station's writer is not flow-gated
+        SUBAPERTURE_IMAGE: stream_all(),
         FINAL_IMAGE: latched(),
     }
 
