@@ -67,8 +67,8 @@ def validate_parameters(path: Path) -> None:
     params-file entry no node declares, so a misspelt key would otherwise run the mission with the default.
     Each value against its field of haps_model.schema, then the relations of each node's sections."""
     from ground_station.config import config_from_parameters
-    from haps_planner.settings import settings_from_values
     from haps_model.scene import scene_from_parameters
+    from haps_planner.settings import settings_from_values
     from haps_sim.parameters import split_parameters
 
     from .faults import faults_from_document
