@@ -14,11 +14,14 @@ ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
     MPLBACKEND=Agg
 WORKDIR /opt/haps
 
-# Dependencies first, so a source change does not reinstall them.
-COPY requirements.txt scripts/bootstrap.sh ./bootstrap-cache/
+# Dependencies first, so a source change does not reinstall them. Both files, with the bootstrap's stamp
+# (the image runs the tests too: requirements-dev.txt has pytest-timeout, which pytest.ini needs).
+COPY requirements.txt requirements-dev.txt scripts/bootstrap.sh ./bootstrap-cache/
 RUN python3.11 -m venv .venv \
- && .venv/bin/pip install --quiet --disable-pip-version-check -r bootstrap-cache/requirements.txt \
- && sha256sum < bootstrap-cache/requirements.txt | cut -c1-16 > .venv/.requirements.stamp \
+ && .venv/bin/pip install --quiet --disable-pip-version-check \
+      -r bootstrap-cache/requirements.txt -r bootstrap-cache/requirements-dev.txt \
+ && cat bootstrap-cache/requirements.txt bootstrap-cache/requirements-dev.txt | sha256sum | cut -c1-16 \
+      > .venv/.requirements.stamp \
  && rm -rf bootstrap-cache
 
 COPY . .

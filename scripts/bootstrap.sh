@@ -1,5 +1,6 @@
 # Source this file (". scripts/bootstrap.sh"): it makes the checkout ready to run and sets the
-# environment. Idempotent: the venv is reinstalled only when requirements.txt changes and the
+# environment. Idempotent: the venv is reinstalled only when requirements.txt (runtime) or
+# requirements-dev.txt (tests, linters) changes and the
 # workspace is rebuilt only when a package's layout (setup files, file list) changes; with
 # nothing changed it returns in about a second. Bash only: other shells have no BASH_SOURCE, so the root
 # would resolve to the wrong place (dash: '/', and a venv at /.venv).
@@ -19,11 +20,12 @@ if [ ! -x "$_haps_venv/bin/python" ]; then
   "$_haps_python" -m venv "$_haps_venv" || return 1 2>/dev/null || exit 1
 fi
 
-_haps_req_stamp="$(_haps_hash < "$_haps_root/requirements.txt")"
+# The stamp covers both files (docker/Dockerfile computes the same one in its dependency layer).
+_haps_req_stamp="$(cat "$_haps_root/requirements.txt" "$_haps_root/requirements-dev.txt" | _haps_hash)"
 if [ "$(cat "$_haps_venv/.requirements.stamp" 2>/dev/null)" != "$_haps_req_stamp" ]; then
   echo "[bootstrap] installing pinned requirements (first run takes about a minute)" >&2
   "$_haps_venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-      -r "$_haps_root/requirements.txt" > "$_haps_venv/pip-install.log" 2>&1 \
+      -r "$_haps_root/requirements.txt" -r "$_haps_root/requirements-dev.txt" > "$_haps_venv/pip-install.log" 2>&1 \
     || { grep -v "is ignored: it is neither" "$_haps_venv/pip-install.log" >&2
          echo "[bootstrap] pip install failed (log: $_haps_venv/pip-install.log)" >&2; return 1 2>/dev/null || exit 1; }
   echo "$_haps_req_stamp" > "$_haps_venv/.requirements.stamp"

@@ -1,4 +1,4 @@
-"""docker/ stays in step with the README and the packages: the image runs the README's main command,
+"""docker/ stays in step with the README, the bootstrap and the packages: the image runs the README's main command,
 compose runs one service per node entry point with valid parameters, on loopback-only DDS, on an
 internal network. Contract with the README: the two commands in the fenced block right after a line
 ``<!-- commands -->``."""
@@ -127,6 +127,41 @@ def test_image_entry_point_runs_commands_in_the_bootstrapped_environment():
     done = subprocess.run(["bash", str(ROOT / "scripts" / "in-env.sh"), "haps-plan", "--help"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr[-2000:]
+
+
+REQUIREMENTS = ["requirements.txt", "requirements-dev.txt"]  # the order the stamp hashes them in
+
+
+def _bootstrap_stamp() -> str:
+    """The requirements stamp scripts/bootstrap.sh computes for this checkout (its own two lines, run)."""
+    import subprocess
+
+    lines = (ROOT / "scripts" / "bootstrap.sh").read_text().splitlines()
+    hash_fn = next(line for line in lines if line.startswith("_haps_hash()"))
+    stamp = next(line for line in lines if line.startswith("_haps_req_stamp="))
+    script = f'_haps_root={shlex.quote(str(ROOT))}\n{hash_fn}\n{stamp}\necho "$_haps_req_stamp"'
+    return subprocess.run(["bash", "-c", script], capture_output=True, text=True, check=True).stdout.strip()
+
+
+def test_dependency_layer_installs_both_requirements_files_with_the_bootstrap_stamp(tmp_path):
+    """The image's dependency layer copies and installs requirements.txt and requirements-dev.txt (the image runs
+    the tests) and writes the stamp the bootstrap computes, so the bootstrap in the next layer installs nothing."""
+    import subprocess
+
+    text = DOCKERFILE.read_text()
+    copy = next(line for line in text.splitlines() if line.startswith("COPY ") and "bootstrap-cache" in line)
+    assert all(name in copy.split() for name in REQUIREMENTS), copy
+    run = text[text.index("RUN python3.11 -m venv .venv"):].split("\n\n")[0].replace("\\\n", " ")
+    assert all(f"-r bootstrap-cache/{name}" in run for name in REQUIREMENTS), run
+    assert (ROOT / "requirements-dev.txt").read_text().count("-r requirements.txt") == 1
+    step = next(s for s in run.split("&&") if ".requirements.stamp" in s)
+    cache = tmp_path / "bootstrap-cache"
+    cache.mkdir()
+    for name in REQUIREMENTS:
+        (cache / name).write_bytes((ROOT / name).read_bytes())
+    (tmp_path / ".venv").mkdir()
+    subprocess.run(["bash", "-c", step], cwd=tmp_path, check=True)
+    assert (tmp_path / ".venv" / ".requirements.stamp").read_text().strip() == _bootstrap_stamp()
 
 
 def test_compose_has_one_service_per_node_entry_point():
