@@ -232,7 +232,12 @@ class GroundStationNode(Node):
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
         """Until the worker has imaged every queued block (tests, the in-process runner)."""
         done = threading.Event()
-        waiter = threading.Thread(target=lambda: (self._jobs.join(), done.set()), daemon=True)
+
+        def wait() -> None:
+            self._jobs.join()
+            done.set()
+
+        waiter = threading.Thread(target=wait, daemon=True)
         waiter.start()
         return done.wait(timeout_s)
 

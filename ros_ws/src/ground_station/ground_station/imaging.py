@@ -207,6 +207,7 @@ class _AzimuthTrack:
         if self.earliest is None:
             k = int(np.argmin(t_s))
             self.earliest = self.latest = (float(t_s[k]), float(wrapped_rad[k] % TWO_PI))
+        assert self.earliest is not None and self.latest is not None  # set together
         (t0, a0), (t1, a1) = self.earliest, self.latest
         near_first = np.abs(t_s - t0) <= np.abs(t_s - t1)
         predicted = np.where(near_first, a0 + self.rate_rad_s * (t_s - t0), a1 + self.rate_rad_s * (t_s - t1))
@@ -219,6 +220,7 @@ class _AzimuthTrack:
         return azimuth
 
     def predict(self, t_s: float) -> float:
+        assert self.earliest is not None, "predict() before unwrap()"
         t0, a0 = self.earliest
         return a0 + self.rate_rad_s * (t_s - t0)
 
@@ -283,15 +285,18 @@ class ImageFormer:
     # ---------------------------------------------------------------- geometry
     @property
     def pulse_interval_s(self) -> float:
+        assert self._layout is not None, "no echo block yet"
         return self._layout[2] / self.radar.prf_hz
 
     @property
     def _direction(self) -> float:
+        assert self._track is not None, "no azimuth rate yet"
         return 1.0 if self._track.rate_rad_s >= 0.0 else -1.0
 
     @property
     def _step_rad(self) -> float:
         """Azimuth between two presummed pulses."""
+        assert self._track is not None, "no azimuth rate yet"
         return abs(self._track.rate_rad_s) * self.pulse_interval_s
 
     @property
@@ -375,6 +380,7 @@ class ImageFormer:
         t, apc = block.t_s[rows], block.apc_m[rows]
         if slot.size == 0:
             return _Pulses(slot, t, apc, np.zeros(0)), rows
+        assert self._track is not None, "no azimuth rate yet"
         azimuth = self._track.unwrap(t, _wrapped_azimuth(apc))
         bins = np.floor(azimuth / self.arc).astype(np.int64)
         lo, hi = int(bins.min()), int(bins.max())
@@ -485,6 +491,7 @@ class ImageFormer:
 
     def _regularise(self, pulses: _Pulses) -> tuple[PhaseHistory, int]:
         """Pulses on the regular grid; missing ones zero-filled, their antenna positions along the circle."""
+        assert pulses.data is not None and self._freq_hz is not None  # range-compressed pulses
         rel = pulses.slot - pulses.slot[0]
         count = int(rel[-1]) + 1
         full = np.zeros((count, pulses.data.shape[1]), dtype=complex)
@@ -600,14 +607,16 @@ class ImageFormer:
         }
         if received == 0 or self._track is None:
             return out
+        earliest, latest = self._track.earliest, self._track.latest
+        assert earliest is not None and latest is not None  # pulses were received
         spanned = runs.stops[-1] - runs.starts[0]
         gaps = runs.gaps()
         out.update(
             pulses_spanned=spanned,
             fraction=received / spanned,
             revolution_fraction=received * self._step_rad / TWO_PI,
-            first_azimuth_deg=math.degrees(self._track.earliest[1]),
-            last_azimuth_deg=math.degrees(self._track.latest[1]),
+            first_azimuth_deg=math.degrees(earliest[1]),
+            last_azimuth_deg=math.degrees(latest[1]),
             gap_count=len(gaps),
             gaps=[self._gap_summary(a, b) for a, b in gaps[:MAX_REPORTED_GAPS]],
         )
@@ -615,8 +624,10 @@ class ImageFormer:
 
     def _gap_summary(self, start: int, stop: int) -> dict[str, Any]:
         """A run of missing slots, with the azimuths predicted at its first and last slot."""
+        track, t0_s = self._track, self._t0_s
+        assert track is not None and t0_s is not None  # pulses were received
         first, last = (
-            math.degrees(self._track.predict(self._t0_s + s * self.pulse_interval_s)) for s in (start, stop - 1)
+            math.degrees(track.predict(t0_s + s * self.pulse_interval_s)) for s in (start, stop - 1)
         )
         return {"pulses": stop - start, "from_azimuth_deg": first, "to_azimuth_deg": last}
 

@@ -13,6 +13,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from haps_model.params import SPEED_OF_LIGHT_MPS
@@ -26,7 +27,7 @@ TABLE = {  # SAR_NOTES "Theory to compare against"
     "rect": {"pslr_db": -13.26, "islr_db": -9.70},
     "taylor": {"pslr_db": -35.2, "islr_db": -27.2},
 }
-THRESHOLDS = {
+THRESHOLDS: dict[str, Any] = {
     "peak_error_cells": 0.1,
     "width_rel": 0.05,
     "pslr_db": {"rect": -12.5, "taylor": -32.0},

@@ -130,11 +130,11 @@ class GroundStation:
         with self._imaging_lock:
             if self._result is not None:
                 return []
-            block = self._inside_sweep(block)
-            if block is None:
+            inside = self._inside_sweep(block)
+            if inside is None:
                 return []
             try:
-                return self.former.ingest(block)
+                return self.former.ingest(inside)
             except ValueError as exc:
                 self.reject(f"echo block {block_seq}: {exc}")
                 return []
@@ -207,6 +207,7 @@ class GroundStation:
     def _write_quality(self, directory: Path) -> str:
         path = directory / "quality.json"
         result = self._result
+        assert result is not None, "finalize() first"
         report = {
             "imaging": result.quality,
             "c8": result.c8,
@@ -219,6 +220,7 @@ class GroundStation:
     def write_outputs(self, directory: Path) -> dict[str, str]:
         directory.mkdir(parents=True, exist_ok=True)
         result = self._result
+        assert result is not None, "finalize() first"
         grid = self.former.grid
         paths = {"quality_json": self._write_quality(directory)}
         if self.former.results:
@@ -231,6 +233,7 @@ class GroundStation:
                 f"CSAR non-coherent combination of {len(self.former.results)} sub-apertures",
             )
             last = self.former.last_image
+            assert last is not None and last.image is not None  # the newest image is kept
             paths["subaperture_png"] = str(directory / "subaperture.png")
             quality.write_png(
                 paths["subaperture_png"],

@@ -23,10 +23,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from haps_model import schema
 from haps_model.params import ParameterError, ros_parameters
+
+if TYPE_CHECKING:  # rclpy is imported when the driver attaches
+    from haps_interfaces.ledger import CountedPublisher
+    from rclpy.node import Node
 
 SECTION = "mission"          # node-name section of the params file that holds ``faults``
 PREFIX = "faults"
@@ -224,8 +228,8 @@ class FaultDriver:
 
     def __init__(self, plan: FaultPlan):
         self.plan = plan
-        self.node = None
-        self._publisher = None
+        self.node: Node | None = None
+        self._publisher: CountedPublisher | None = None
         self._held_by: set[str] = set()
         self._done: set[str] = set()
         self._bs_state: dict[str, Any] = {}
@@ -254,22 +258,21 @@ class FaultDriver:
         from rclpy.node import Node
         from sensor_msgs.msg import PointCloud2
 
-        self.node = Node(SECTION, context=mission.context)
-        declare_parameters(self.node, SECTION, flat_parameters(self.plan))  # read-only (docs/parameters.md)
+        node = self.node = Node(SECTION, context=mission.context)
+        declare_parameters(node, SECTION, flat_parameters(self.plan))  # read-only (docs/parameters.md)
         if self.plan.bad_echo.active:
-            self.node.ledger = PublicationLedger(self.node)  # injected blocks count as published on downlink/echo
-            self._publisher = self.node.ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO,
-                                                         topics.QOS[topics.DOWNLINK_ECHO])
-            mission.ledgers.append(self.node.ledger)
-        mission.nodes[SECTION] = self.node  # Mission.close() destroys it with the others
-        mission.executor.add_node(self.node)
+            ledger = PublicationLedger(node)  # injected blocks count as published on downlink/echo
+            self._publisher = ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
+            mission.ledgers.append(ledger)
+        mission.nodes[SECTION] = node  # Mission.close() destroys it with the others
+        mission.executor.add_node(node)
         outage = self.plan.downlink_outage
         if outage.active:
             mission.sim.set_link_outage(outage.start_slot, outage.num_slots)
         if self.plan.recorder_kill_time_s > 0 and "recorder" in mission.nodes:
             self._recorder_watch = ChunkWatch(mission.nodes["recorder"].writer)
         if self.plan.active:
-            self.node.get_logger().warning(f"fault scenario: {', '.join(self.plan.active)}")
+            node.get_logger().warning(f"fault scenario: {', '.join(self.plan.active)}")
 
     # ---------------------------------------------------------------- during the run
 
@@ -388,6 +391,7 @@ class FaultDriver:
         station = mission.nodes.get("ground_station")
         limit = station.config.max_echo_bytes if station is not None else 64 * 1024 * 1024
         stamp = time_msg(t)
+        assert self._publisher is not None  # attach() made it: bad_echo is active
         for _ in range(bad.malformed):
             self._publisher.publish(malformed_echo(stamp))
         for _ in range(bad.oversized):

@@ -282,7 +282,7 @@ class McapBagWriter:
         """rosbag2's BagMetadata (version 9) as YAML, ``indent`` spaces deep."""
         st = self._stats
         start = _NO_START if st.start_ns is None else st.start_ns
-        duration = 0 if st.start_ns is None else st.end_ns - st.start_ns
+        duration = 0 if st.start_ns is None or st.end_ns is None else st.end_ns - st.start_ns
         name = self.path.name
         lines = [
             f"version: {JAZZY_METADATA_VERSION}",

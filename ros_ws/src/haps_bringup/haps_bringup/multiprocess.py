@@ -77,6 +77,8 @@ class NodeProcess:
 
     def signal_group(self, sig: signal.Signals) -> bool:
         """Send ``sig`` to the node's whole process group; False if the group is gone."""
+        if self.popen is None:
+            return False
         try:
             os.killpg(self.popen.pid, sig)
         except ProcessLookupError:
@@ -85,6 +87,8 @@ class NodeProcess:
         return True
 
     def group_alive(self) -> bool:
+        if self.popen is None:
+            return False
         try:
             os.killpg(self.popen.pid, 0)
         except ProcessLookupError:

@@ -141,7 +141,12 @@ class Recorder(Node):
         # Close the file at interpreter exit even if nobody calls destroy_node (weakref: the
         # atexit hook must not keep a destroyed node alive).
         ref = weakref.ref(self)
-        self._atexit = lambda: (r := ref()) is not None and r.close()
+
+        def close_at_exit() -> None:
+            if (node := ref()) is not None:
+                node.close()
+
+        self._atexit = close_at_exit
         atexit.register(self._atexit)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discovery_timer = self.create_timer(p["discovery_period_s"], self.discover, clock=steady)
@@ -198,8 +203,9 @@ class Recorder(Node):
         def on_message(data: bytes, info: dict) -> None:
             self._on_message(topic, data, info)
 
+        # The ignore: rclpy's annotation omits the (message, MessageInfo) callback form it accepts.
         self._subscriptions_by_topic[topic] = self.create_subscription(
-            msg_type, topic, on_message, adapted_subscription_qos(offers), raw=True
+            msg_type, topic, on_message, adapted_subscription_qos(offers), raw=True  # type: ignore[arg-type]
         )
         self.get_logger().info(f"recording {topic} [{type_name}]")
 

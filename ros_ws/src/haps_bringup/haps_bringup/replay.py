@@ -63,6 +63,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.timer import Timer
 from rclpy.validate_namespace import validate_namespace
 
 from haps_bringup.progress import ProgressLine
@@ -176,6 +177,8 @@ def _message_counts(path: str) -> dict[str, int] | None:
     try:
         with open(path, "rb") as fh:
             summary = make_reader(fh).get_summary()
+        if summary is None or summary.statistics is None:
+            return None
         counts = summary.statistics.channel_message_counts
         channels = summary.channels
     except Exception:  # noqa: BLE001 - any damage: the total is only for the progress line
@@ -277,8 +280,8 @@ class Replayer(Node):
         self.published: list[tuple[str, int]] = []
         self.error: BaseException | None = None
         self._lockstep = lockstep
-        self._pending_messages: Iterator[BagMessage] | None = None
-        self._lockstep_timer = None
+        self._pending_messages: Iterator[BagMessage] = iter(())
+        self._lockstep_timer: Timer | None = None
         self._next: tuple[BagMessage, float] | None = None  # lockstep: the message due, with its sim time
         counts = _message_counts(path)
         self.total = sum(counts.get(t, 0) for t in self.channels) if counts is not None else None
@@ -419,6 +422,7 @@ class Replayer(Node):
                 self._held_since = None
                 self.waiting = None
             return False
+        assert self.flow is not None  # holding implies a gate
         if self._held_since is None:
             self._held_since = now
             if self.flow.started:  # held by a consumer's pace, not by the start
@@ -442,7 +446,9 @@ class Replayer(Node):
             return False
         waited = self._waited_s("end")
         if waited > self.wait_timeout_s:
-            name, acked = self.flow.slowest()
+            slowest = self.flow.slowest()
+            assert slowest is not None  # not caught up: there are consumers
+            name, acked = slowest
             raise ReplayWaitError(
                 f"flow: {name} acknowledged t = {acked:.1f} s, not the last /clock "
                 f"t = {self.flow.produced_s:.1f} s, after {waited:.1f} s"
@@ -474,6 +480,7 @@ class Replayer(Node):
 
     def _lockstep_hold(self) -> None:
         """Lockstep: nothing to publish this turn; sleep until the idle timer or an acknowledgement."""
+        assert self._lockstep_timer is not None  # lockstep turns run on it
         self._lockstep_timer.cancel()
 
     def _publish_next(self) -> None:
@@ -502,6 +509,7 @@ class Replayer(Node):
             self._lockstep_end()
 
     def _lockstep_end(self) -> None:
+        assert self._lockstep_timer is not None  # lockstep turns run on it
         self._lockstep_timer.cancel()
         self._lockstep_idle.cancel()
         self._done.set()
@@ -583,7 +591,7 @@ class Replayer(Node):
         self.published.append((msg.topic, time.monotonic_ns()))
 
     def _publish_clock(self, time_ns: int) -> None:
-        if time_ns > getattr(self, "_last_clock_ns", -1):
+        if self._clock_pub is not None and time_ns > getattr(self, "_last_clock_ns", -1):
             self._last_clock_ns = time_ns
             self._clock_pub.publish(clock_message(time_ns))
             self._clock_published(time_ns * 1e-9)

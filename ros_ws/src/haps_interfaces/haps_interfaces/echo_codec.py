@@ -26,7 +26,7 @@ class EchoMessageError(ValueError):
 
 def point_dtype(num_samples: int) -> np.dtype:
     """The packed little-endian record of one pulse with ``num_samples`` complex samples."""
-    fields = [(name, "<f8") for name in SCALAR_FIELDS] + [(name, "<u4") for name in COUNTER_FIELDS]
+    fields: list[tuple] = [(name, "<f8") for name in SCALAR_FIELDS] + [(name, "<u4") for name in COUNTER_FIELDS]
     fields.append(("iq", "<f4", (2 * num_samples,)))
     return np.dtype(fields)
 

@@ -177,5 +177,8 @@ class FlowGate:
             return f"waiting for {', '.join(missing)} on {FLOW_ACK}"
         if not self.started:
             return f"consumers present; settling {self.settle_s:.1f} s"
-        name, acked = self.slowest()
+        slowest = self.slowest()
+        if slowest is None:
+            return "no flow consumers"
+        name, acked = slowest
         return f"waiting for {name} (acknowledged t = {acked:.1f} s, window {self.window_s:.1f} s)"

@@ -236,9 +236,9 @@ class McapBagReader:
                     info = _channel_info(self.path, record, schemas.get(record.schema_id))
                     infos[record.id] = found[info.topic] = info
                 elif isinstance(record, Message):
-                    info = infos.get(record.channel_id)
-                    if info is not None and (wanted is None or info.topic in wanted):
-                        yield _bag_message(info, record)
+                    known = infos.get(record.channel_id)
+                    if known is not None and (wanted is None or known.topic in wanted):
+                        yield _bag_message(known, record)
                 elif isinstance(record, Footer):
                     break
 

@@ -100,7 +100,7 @@ def _initial(field: Field, value: Any) -> Any:
 def _typed(field: Field | None, parameter: Parameter) -> Parameter:
     """A runtime change in the field's ROS type when only the typing differs (1000 -> 1000.0, [] -> str[])."""
     wanted = ROS_TYPES[field.type] if field is not None else None
-    if wanted is None or parameter.type_ in (wanted, Parameter.Type.NOT_SET):
+    if field is None or wanted is None or parameter.type_ in (wanted, Parameter.Type.NOT_SET):
         return parameter
     try:
         value = field.coerce(parameter.value)

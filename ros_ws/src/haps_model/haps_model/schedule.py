@@ -184,15 +184,15 @@ class ConstraintReport:
     def worst(self) -> tuple[str, float]:
         """The most violated constraint and its relative violation (or the tightest inequality)."""
         violations = {name: self.violation(name) for name in self.slack}
-        name = max(violations, key=violations.get)
+        name = max(violations, key=violations.__getitem__)
         if violations[name] > 0.0:
             return name, violations[name]
         inequalities = {n: float(np.min(self.relative(n))) for n in self.slack
                         if n not in self.equality and self.slack[n].size}
-        name = min(inequalities, key=inequalities.get)
+        name = min(inequalities, key=inequalities.__getitem__)
         return name, -inequalities[name]
 
-    def summary(self) -> dict[str, dict[str, float]]:
+    def summary(self) -> dict[str, dict[str, float | str | bool]]:
         """Per constraint: worst relative slack (or residual) and whether it holds at 1e-9."""
         out = {}
         for name in self.slack:

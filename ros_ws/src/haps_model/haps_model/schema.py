@@ -150,9 +150,9 @@ class Field:
             return value
         if kind == STRING and isinstance(value, str):
             return value
-        if kind == INTEGER and isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        if kind == INTEGER and not isinstance(value, bool) and isinstance(value, numbers.Integral):
             return int(value)
-        if kind == DOUBLE and isinstance(value, numbers.Real) and not isinstance(value, bool) \
+        if kind == DOUBLE and not isinstance(value, bool) and isinstance(value, numbers.Real) \
                 and math.isfinite(value):
             return float(value)
         raise self._type_error(given)

@@ -199,7 +199,7 @@ def plan(params: ModelParams, settings: PlannerSettings = PlannerSettings(), pro
     """
     base_reserve_wh = params.energy.battery_reserve_wh
     reserve_wh, result = base_reserve_wh, None
-    iterations = settings.transition_iterations if settings.reserve_transitions else 1
+    iterations = max(1, settings.transition_iterations) if settings.reserve_transitions else 1
     for iteration in range(1, iterations + 1):
         planned = params if reserve_wh == base_reserve_wh else _with_reserve(params, reserve_wh)
         result = _plan_once(planned, settings, progress, policy, with_exact)
@@ -211,6 +211,7 @@ def plan(params: ModelParams, settings: PlannerSettings = PlannerSettings(), pro
         if progress:
             progress(f"transitions need {need_wh:.2f} Wh beyond the reserve: re-planning with it held back")
         reserve_wh = base_reserve_wh + need_wh * (1.0 + 1e-4)  # a hair above, so the next check passes
+    assert result is not None  # the loop ran at least once
     raise PlanInfeasibleError(
         f"C14: the ring transitions' reserve did not settle after {iterations} plans "
         f"(last need {result.transition_energy_wh:.2f} Wh, reserve {result.transition_reserve_wh:.2f} Wh)")
@@ -259,11 +260,12 @@ def _plan_once(params: ModelParams, settings: PlannerSettings, progress: Progres
         raise explain_infeasible(params, rng)
     n_star = _select(coverages, settings.coverage_rtol)
     z_star = altitudes[n_star]
+    assert z_star is not None  # feasible results carry their altitudes
     schedule = schedule_for(params, z_star, n_star, policy)
     report = evaluate(params, schedule)
     violated = report.violated(1e-9)
     if violated:
-        name = max(violated, key=violated.get)
+        name = max(violated, key=violated.__getitem__)
         raise PlanInfeasibleError(f"{name}: the plan at N={n_star} violates it by {violated[name]:.3e} (relative); "
                                   "refusing to return it")
     return PlanResult(method=settings.method, n_star=n_star, altitudes_m=z_star, schedule=schedule, report=report,
@@ -299,7 +301,7 @@ def run_benchmarks(params: ModelParams, result: PlanResult, settings: PlannerSet
     for name, policy in cases.items():
         res = run_p5(params, result.n_star, policy, settings.sca)
         bench = BenchmarkResult(name=name, policy=policy, slots_per_sweep=result.n_star, feasible=res.feasible, sca=res)
-        if res.feasible:
+        if res.feasible and res.altitudes_m is not None:
             sched = schedule_for(params, res.altitudes_m, result.n_star, policy)
             if not evaluate(params, sched).satisfied(1e-9):
                 bench.feasible = False

@@ -152,7 +152,7 @@ class PlannerNode(Node):
             report = evaluate(params, result.schedule)  # the check of record before publishing
             violated = report.violated(1e-9)
             if violated:
-                name = max(violated, key=violated.get)
+                name = max(violated, key=violated.__getitem__)
                 raise PlanInfeasibleError(f"{name}: plan violates it by {violated[name]:.3e} (relative); not published")
         except (PlanInfeasibleError, ParameterError, ValueError) as exc:
             log.error(f"no plan: {exc}")
@@ -198,7 +198,7 @@ class PlannerNode(Node):
     def _publish_setpoint(self) -> None:
         with self._lock:
             schedule, starts = self._schedule, self._slot_starts
-            if schedule is None or self._closing:
+            if schedule is None or starts is None or self._closing:
                 return
             now = self.get_clock().now()
             started = int(np.searchsorted(starts, now.nanoseconds * 1e-9, side="right"))  # slots begun by now

@@ -558,8 +558,10 @@ def run_p7(params: ModelParams, max_iterations: int = 50, rel_tol: float = 1.0e-
         prob.problem.solve(solver=prob.solver, canon_backend="SCIPY")
         if prob.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             break
-        z = np.clip(prob.z.value * ZU, p.mission.altitude_min_m, p.mission.altitude_max_m)
-        v = np.clip(prob.nu.value * prob.vs, 1e-3, p.platform.speed_max_mps)
+        z_value, nu_value = prob.z.value, prob.nu.value
+        assert z_value is not None and nu_value is not None  # an optimal solve sets them
+        z = np.clip(z_value * ZU, p.mission.altitude_min_m, p.mission.altitude_max_m)
+        v = np.clip(nu_value * prob.vs, 1e-3, p.platform.speed_max_mps)
         new_value = float(prob.problem.value)
         history.append(new_value)
         bound = n_bound_from_net_power(p, new_value / m)

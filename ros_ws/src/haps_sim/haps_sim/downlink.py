@@ -148,6 +148,7 @@ class DownlinkQueue:
 
     def _close_block(self, events: QueueEvents) -> None:
         block, self._recording = self._recording, None
+        assert block is not None  # called while a block is recording
         self.generated_blocks += 1
         if block.state == RECORDING:
             block.state, block.tail_bits = QUEUED, self.admitted_bits
@@ -157,6 +158,7 @@ class DownlinkQueue:
 
     def _drop_recording(self, events: QueueEvents) -> None:
         block = self._recording
+        assert block is not None  # called while a block is recording
         purge = min(self.admitted_bits - block.head_bits, self.backlog_bits)
         self.admitted_bits -= purge
         self.dropped_bits += purge

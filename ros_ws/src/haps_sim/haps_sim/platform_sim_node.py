@@ -151,8 +151,8 @@ class PlatformSimNode(Node):
                 self.get_logger().info(f"flow consumers now: {', '.join(self.flow.consumers) or 'none'}")
                 self._wake()
             if p.name == BASE_STATION_PARAM:
-                position = tuple(float(v) for v in p.value)
-                self.params = self.params.replace(link={"base_station_m": position})
+                self.params = self.params.replace(link={"base_station_m": tuple(float(v) for v in p.value)})
+                position = self.params.link.base_station_m
                 if self.sim is not None:
                     self.sim.move_base_station(position)
                 self.get_logger().info(f"base station moved to {position} m at t = "
@@ -189,6 +189,7 @@ class PlatformSimNode(Node):
 
     def _adopt_plan(self, msg: JointTrajectory) -> None:
         """A plan during the flight: its P_Com from the next slot on (MissionSimulator.adopt_plan)."""
+        assert self.sim is not None  # a plan is being flown
         p = self.params
         try:
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
@@ -220,6 +221,7 @@ class PlatformSimNode(Node):
 
     def _flow_open(self) -> bool:
         """May the next step be flown? Logs (throttled) what the sim waits for while it may not."""
+        assert self.sim is not None  # has_work() and step() ask only with a plan
         if self.flow.may_produce(self.sim.time_s + self.sim_config.step_s):
             self._waiting_since_s = None
             return True
@@ -272,7 +274,7 @@ class PlatformSimNode(Node):
 
     def summary(self) -> dict[str, Any]:
         """The simulator's summary (energies, battery, link, brown-out) and message counts."""
-        out = self.sim.summary() if self.sim else {"finished": False, "plan": None}
+        out: dict[str, Any] = self.sim.summary() if self.sim else {"finished": False, "plan": None}
         out["published"] = dict(self.published)
         return out
 
@@ -283,6 +285,7 @@ class PlatformSimNode(Node):
         self.published["clock"] += 1
         self._pending.extend(report.deliveries)
         self._publish_pending()
+        assert self.sim is not None  # steps are flown only with a plan
         if self.sim.step_index % self._telemetry_steps == 0 or self.sim.finished:
             self._publish_telemetry(report, stamp)
         if report.drops:
@@ -316,6 +319,7 @@ class PlatformSimNode(Node):
             self.get_logger().error(report.brownout)
             self._diagnose(DiagnosticStatus.ERROR, POWER_STATUS, report.brownout, report.t_end_s)
         else:
+            assert self.sim is not None  # a flown plan finished
             s = self.sim.summary()
             text = (f"mission complete at t = {report.t_end_s:.0f} s, "
                     f"battery {100 * s['battery']['final_ratio']:.1f} %, "

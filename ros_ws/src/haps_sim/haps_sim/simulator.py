@@ -247,6 +247,7 @@ class MissionSimulator:
 
     def _schedule_sweep_blocks(self, m: int) -> None:
         flight = self.flight
+        assert self.synthesizer is not None  # echo sweeps exist only with a synthesizer
         presum = int(self.synthesizer.presum_factor(float(flight.radii_m[m]), float(flight.altitudes_m[m]),
                                                     flight.sweep_duration_s))
         specs = plan_sweep_blocks(m, float(flight.sweep_start_s[m]), flight.sweep_duration_s,
@@ -262,6 +263,7 @@ class MissionSimulator:
         apc = self.flight.circle_positions_m(spec.sweep, spec.pulse_times_s)
         velocity, acceleration = self.flight.circle_motion(spec.sweep, spec.pulse_times_s)
         slot = self.flight.slot_index(0.5 * (spec.start_s + spec.end_s), spec.sweep)
+        assert self.synthesizer is not None  # echo blocks exist only with a synthesizer
         self._ready[block.seq] = self.synthesizer.synthesize(
             spec.pulse_times_s, apc, float(self.schedule.p_rad_w[slot]), spec.presum, velocity_mps=velocity,
             acceleration_mps2=acceleration, aim_m=self.flight.boresight_aim_m(spec.sweep, apc))
@@ -285,6 +287,7 @@ class MissionSimulator:
     def _record(self, t0: float, t1: float, powers: StepPowers, curtailed: float, capacity: float,
                 required: float) -> None:
         h = self.history
+        assert h is not None  # called only when recording history
         for key, value in (("t0_s", t0), ("t1_s", t1), ("p_mot_w", powers.p_mot_w), ("p_climb_w", powers.p_climb_w),
                            ("p_rad_w", powers.p_rad_w), ("p_com_w", powers.p_com_w), ("p_har_w", powers.p_har_w),
                            ("battery_j", self.battery_j), ("curtailed_j", curtailed), ("capacity_bps", capacity),
