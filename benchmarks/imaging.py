@@ -25,6 +25,7 @@ from ground_station.grid import ImageGrid
 from ground_station.pfa import form_pfa
 from ground_station.rangecomp import phase_history
 from haps_model import load_params
+from haps_model.jsonio import write_json
 from haps_model.scene import scene_from_parameters
 from haps_model.schedule import least_powers
 from haps_sim.echo import EchoSynthesizer
@@ -188,7 +189,7 @@ def main() -> None:
         result["echo_sweep_pulses"] = int(t.size)
     out = Path(__file__).resolve().parent / "results" / "imaging.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2, default=quality._json_default))
+    write_json(out, result, indent=2)
     print(json.dumps({k: result[k] for k in ("pfa_s", "bp_s", "speedup", "echo_sweep_s") if k in result}, indent=2))
     print(
         "PFA pass:", result["quality_pfa"]["pass"], " BP pass:", result["quality_bp"]["pass"], " agreement:", agreement

@@ -29,6 +29,7 @@ def main() -> int:
     from haps_bringup.domains import lease_domain
     from haps_bringup.mission import MissionOptions, run_mission
     from haps_bringup.multiprocess import ProcessOptions, run_processes
+    from haps_model.jsonio import write_json
 
     with lease_domain() as lease, tempfile.TemporaryDirectory(prefix="haps_bench_") as tmp:
         t = time.perf_counter()
@@ -55,7 +56,7 @@ def main() -> int:
                 "recording; both wall times include planning, flight, imaging and the report",
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=1))
+    write_json(RESULTS, result)
     print(json.dumps(result, indent=1))
     return 0
 

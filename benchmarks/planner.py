@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from haps_model import load_params
+from haps_model.jsonio import write_json
 from haps_planner.algorithm1 import PlannerSettings, plan
 from haps_planner.feasibility import PowerPolicy
 from haps_planner.sca import ModelTerms, P5Problem, feasible_start
@@ -68,7 +69,7 @@ def main(repeats: int = 15) -> dict:
         "default_plan_transition_reserve_wh": default.transition_reserve_wh,
     }
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(doc, indent=1))
+    write_json(OUT, doc)
     return doc
 
 

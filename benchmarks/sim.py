@@ -29,6 +29,7 @@ from haps_interfaces import topics  # noqa: E402
 from haps_interfaces.echo_codec import block_to_msg  # noqa: E402
 from haps_interfaces.plan_codec import schedule_to_msg  # noqa: E402
 from haps_model import load_params  # noqa: E402
+from haps_model.jsonio import write_json  # noqa: E402
 from haps_model.params import load_document, ros_parameters  # noqa: E402
 from haps_model.schedule import evaluate  # noqa: E402
 from haps_sim.echo import synthesizer_from_parameters  # noqa: E402
@@ -198,7 +199,7 @@ def main() -> None:
         "machine": {"cpus": os.cpu_count()},
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2, default=float))
+    write_json(RESULTS, result, indent=2)
     print(json.dumps({k: result[k] for k in ("realtime_factor", "echo_MBps", "baseline_MBps",
                                              "echo_to_baseline_ratio")}, indent=2))
 

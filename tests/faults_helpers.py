@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 from conftest import domain_id
+from haps_model.jsonio import read_json
 
 DATA = Path(__file__).resolve().parent / "data"
 SMALL = DATA / "faults_small.yaml"
@@ -45,7 +45,7 @@ def run_scenario(name: str, out_root: Path, keep_mission: bool = False) -> Fault
         mission.finish(time.monotonic() - start)
     finally:
         mission.close()
-    summary = json.loads((options.out_dir / "summary.json").read_text())
+    summary = read_json(options.out_dir / "summary.json")
     return FaultRun(options.out_dir, summary, mission if keep_mission else None)
 
 

@@ -6,12 +6,12 @@ two shared cores); each asks for it through a module fixture, and the first call
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from conftest import domain_id
+from haps_model.jsonio import read_json
 
 REDUCED_PARAMS = Path(__file__).resolve().parent / "data" / "reduced_mission.yaml"
 
@@ -42,7 +42,7 @@ def reduced_mission(tmp_root: Path) -> MissionRun:
         out_dir = tmp_root / "reduced_mission"
         summary = run_mission(MissionOptions(params_path=REDUCED_PARAMS, out_dir=out_dir, progress=False,
                                              domain_id=domain_id(), timeout_s=300.0))
-        on_disk = json.loads((out_dir / "summary.json").read_text())
+        on_disk = read_json(out_dir / "summary.json")
         assert on_disk["run_dir"] == summary["run_dir"]
         _RUNS["reduced"] = MissionRun(out_dir, on_disk)
     return _RUNS["reduced"]

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import json
-
 import pytest
 from faults_helpers import assert_nothing_lost, c8_statuses, decoded, run_scenario
+from haps_model.jsonio import read_json
 
 pytestmark = pytest.mark.ros
 
@@ -45,7 +44,7 @@ def test_missing_span_reported_in_c8_summary_and_summary_json(run):
             seqs_while_down.append(seq)
     assert set(range(never[0], never[1] + 1)) <= seqs
     assert seqs_while_down and never[0] <= min(seqs_while_down) and max(seqs_while_down) <= never[1]
-    quality = json.loads((run.out_dir / "quality.json").read_text())
+    quality = read_json(run.out_dir / "quality.json")
     assert quality["c8"]["missing_spans"][0] == [0, first - 1]
     assert run.summary["link"]["c8"]["missing_blocks"] == first
 

@@ -23,6 +23,7 @@ from ground_station.config import config_from_parameters, default_node_parameter
 from ground_station.imaging import ImageFormer, ImagingConfig
 from ground_station.station import GroundStation
 from haps_model.echo_block import EchoBlock
+from haps_model.jsonio import read_json
 from haps_model.scene import scene_from_parameters
 from haps_sim.echo import EchoSynthesizer
 from haps_sim.synthetic import Circle, arc_blocks, merge_blocks
@@ -490,7 +491,7 @@ def test_station_finalize_never_raises(model_params, scene, circle, first_arc, t
     assert result.quality["subapertures_formed"] == 0 and result.quality["combined"] is None
     assert result.combined_image.shape == (CONFIG.image_size_px,) * 2 and not np.any(result.combined_image)
     assert result.last_subaperture_image is None
-    written = json.loads((tmp_path / "empty" / "quality.json").read_text())
+    written = read_json(tmp_path / "empty" / "quality.json")
     assert written["imaging"]["subapertures_formed"] == 0 and not (tmp_path / "empty" / "final_image.png").exists()
     assert empty.finalize() is result
 
@@ -504,7 +505,7 @@ def test_station_finalize_never_raises(model_params, scene, circle, first_arc, t
     for seq, block in enumerate(kept):
         station.on_block(block, seq, 1.0e6, float(block.t_s[-1]))
     result = station.finalize()
-    imaging = json.loads((tmp_path / "gap" / "quality.json").read_text())["imaging"]
+    imaging = read_json(tmp_path / "gap" / "quality.json")["imaging"]
     assert (
         imaging["subapertures_missing"] == [2]
         and imaging["subapertures_formed"] == result.quality["subapertures_formed"] == 1

@@ -174,9 +174,9 @@ def test_c8_holds_with_the_plans_margin(run, schedule, model):
 
 
 def _quality(run) -> dict:
-    import json
+    from haps_model.jsonio import read_json
 
-    return json.loads((run.out_dir / "quality.json").read_text())["imaging"]
+    return read_json(run.out_dir / "quality.json")["imaging"]
 
 
 def worst_pslr_db(spacing_m: float, band_cell_m: float, image_snr_db: float) -> float:
@@ -342,8 +342,10 @@ def test_recording_has_rosbag2s_structure(run):
 
 
 def test_summary_and_outputs(run, schedule, model):
-    """summary.json holds the headline figures; the run folder holds every output the README promises."""
+    """summary.json holds the headline figures; the run folder holds every output the README promises, its
+    JSON files strict JSON (no NaN or Infinity)."""
     from haps_model.geometry import coverage_exact_m2
+    from haps_model.jsonio import read_json
 
     s = run.summary
     assert s["coverage_km2"] == pytest.approx(float(coverage_exact_m2(model.radar, schedule.sweep_altitudes_m)) / 1e6,
@@ -358,3 +360,5 @@ def test_summary_and_outputs(run, schedule, model):
                 "fig8_motion_harvest.png", "fig9_energy_ratio.png"]
     missing = [name for name in expected if not (run.out_dir / name).is_file()]
     assert not missing
+    for path in run.out_dir.glob("*.json"):
+        read_json(path)  # ValueError on NaN or Infinity

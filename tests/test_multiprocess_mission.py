@@ -8,7 +8,6 @@ process exits cleanly."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import threading
@@ -17,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import private_domain
+from haps_model.jsonio import read_json
 from mission_runs import REDUCED_PARAMS
 
 STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
@@ -192,7 +192,9 @@ def test_outputs_and_image_quality(run):
     for name in ("mission.mcap", "metadata.yaml", "params.yaml", "plan.json", "summary.json", "quality.json",
                  "final_image.png", "subaperture.png", "mission_battery.png", "mission_downlink.png"):
         assert (out_dir / name).is_file(), name
-    quality = json.loads((out_dir / "quality.json").read_text())["imaging"]
+    for path in out_dir.glob("*.json"):
+        read_json(path)  # strict JSON: ValueError on NaN or Infinity
+    quality = read_json(out_dir / "quality.json")["imaging"]
     assert quality["subapertures_formed"] == 36
     cell_m = quality["combined"]["theory_width_east_m"]
     errors = [math.hypot(t["error_east_m"], t["error_north_m"]) for t in quality["combined"]["targets"]]

@@ -5,7 +5,6 @@ or SIGTERM at any moment ends any node with exit code 0 and no traceback, the re
 
 from __future__ import annotations
 
-import json
 import os
 import random
 import signal
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import domain_id
+from haps_model.jsonio import read_json
 from mission_runs import REDUCED_PARAMS, reduced_mission
 
 ENTRIES = {"recorder": ("haps_bringup", "recorder"), "ground_station": ("ground_station", "ground_station"),
@@ -110,8 +110,8 @@ def test_shuffled_start_gives_the_in_process_mission(by_hand, tmp_path_factory):
     assert recorded_counts(out_dir / "mission.mcap") == recorded_counts(reference.mcap), order
     # the same data through the same code: the same final image (float32 as published)
     np.testing.assert_array_equal(final_image(out_dir / "mission.mcap"), final_image(reference.mcap))
-    live = json.loads((out_dir / "quality.json").read_text())["imaging"]
-    ref = json.loads((reference.out_dir / "quality.json").read_text())["imaging"]
+    live = read_json(out_dir / "quality.json")["imaging"]
+    ref = read_json(reference.out_dir / "quality.json")["imaging"]
     assert live["subapertures_formed"] == ref["subapertures_formed"] == 36
     assert live["subapertures"] == ref["subapertures"] and live["combined"] == ref["combined"]
 
@@ -154,7 +154,7 @@ def test_ctrl_c_at_any_moment_exits_zero(tmp_path):
     for name in ENTRIES:
         assert "Traceback" not in (tmp_path / f"{name}.log").read_text(), name
     # the station wrote what it had; the recorder closed its file (a summary section, not a truncated read)
-    quality = json.loads((tmp_path / "quality.json").read_text())["imaging"]
+    quality = read_json(tmp_path / "quality.json")["imaging"]
     assert quality["subapertures_formed"] >= 4
     reader = McapBagReader(tmp_path / "mission.mcap")
     assert sum(1 for _ in reader.messages(log_time_order=False)) > 0 and not reader.report.truncated

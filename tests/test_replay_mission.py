@@ -3,12 +3,12 @@ fresh ground station in a fresh context, and reprocessed offline, gives the live
 
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
 import pytest
 from conftest import domain_id
+from haps_model.jsonio import read_json
 from mission_runs import MissionRun, reduced_mission
 
 REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]
@@ -32,7 +32,7 @@ def live_image(run) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def live_quality(run) -> dict:
-    return json.loads((run.out_dir / "quality.json").read_text())["imaging"]
+    return read_json(run.out_dir / "quality.json")["imaging"]
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,6 @@ rclpy.serialization (no rclpy context is needed).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
+from haps_model.jsonio import dumps
 from haps_model.params import ModelParams, load_params
 from haps_model.scene import Scene, scene_from_parameters
 from rclpy.serialization import deserialize_message
@@ -110,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     result = form_image_from_mcap(args.mcap, config=config, params_file=args.params, namespace=args.namespace)
     print(
-        json.dumps(
+        dumps(
             {
                 "subapertures": result.quality["subapertures_formed"],
                 "c8": result.c8,
@@ -118,7 +118,6 @@ def main(argv: list[str] | None = None) -> int:
                 "outputs": result.outputs,
             },
             indent=2,
-            default=str,
         )
     )
     return 0

@@ -9,7 +9,6 @@ extent is a few per cent below B because the rectangle is inscribed in the annul
 from __future__ import annotations
 
 import functools
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -314,20 +313,6 @@ def _half_power_width(power: NDArray, offsets: NDArray) -> float:
 
 
 # ------------------------------------------------------------------ outputs
-def write_json(path: str | Path, report: dict) -> None:
-    Path(path).write_text(json.dumps(report, indent=2, default=_json_default))
-
-
-def _json_default(value):
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
 def write_png(
     path: str | Path,
     magnitude: NDArray,

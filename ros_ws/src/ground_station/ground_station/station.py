@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from haps_model.echo_block import EchoBlock
+from haps_model.jsonio import write_json
 from haps_model.params import ModelParams
 from haps_model.scene import Scene
 from haps_model.schedule import Schedule
@@ -214,7 +215,7 @@ class GroundStation:
             "rejected_blocks": result.rejected_blocks,
             "rejections": result.rejections,
         }
-        quality.write_json(str(path), report)
+        write_json(path, report, indent=2)
         return str(path)
 
     def write_outputs(self, directory: Path) -> dict[str, str]:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import math
 import os
 import sys
@@ -24,6 +23,7 @@ from typing import Any
 
 import yaml
 from haps_model import schema
+from haps_model.jsonio import dumps
 from haps_model.params import ParameterError, from_flat, load_document
 
 from .progress import ProgressLine
@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("haps-mission: interrupted; the recording is closed and readable", file=sys.stderr)
         return 130
-    print(json.dumps({k: summary[k] for k in ("run_dir", "coverage_km2", "battery_final_ratio", "wall_s")}, indent=2))
+    print(dumps({k: summary[k] for k in ("run_dir", "coverage_km2", "battery_final_ratio", "wall_s")}, indent=2))
     return 0
 
 

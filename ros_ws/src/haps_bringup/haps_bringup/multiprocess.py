@@ -21,7 +21,6 @@ exited 0 with no orphan, and the recording holds exactly what each node says it 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import shutil
@@ -358,14 +357,15 @@ def count_mismatches(published: dict[str, int], recorded: dict[str, int]) -> dic
 def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     """summary.json (+ plan.json and the mission figures when the plan was recorded); returns the summary."""
     from haps_interfaces.plan_codec import msg_to_schedule
+    from haps_model.jsonio import read_json, write_json
     from haps_model.params import load_params
     from haps_model.transitions import slot_start_times_s
 
     from .mission_figures import mission_figures
-    from .report import _jsonable, image_summary
+    from .report import image_summary
 
     out_dir = mission.out_dir
-    quality = json.loads((out_dir / "quality.json").read_text()) if (out_dir / "quality.json").exists() else {}
+    quality = read_json(out_dir / "quality.json") if (out_dir / "quality.json").exists() else {}
     facts = recording_facts(mission.mcap_path, mission.namespace) if mission.mcap_path.exists() else {"counts": {}}
     status, state = facts.get("plan_status", {}), facts.get("link_state", {})
     c8 = quality.get("c8", {})
@@ -378,7 +378,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         plan_doc = {"source": "recorded plan/schedule and plan/status", "status": status,
                     "N_star": schedule.slots_per_sweep, "altitudes_m": schedule.sweep_altitudes_m.tolist(),
                     "energy_final_j": float(schedule.energy_j[-1])}
-        (out_dir / "plan.json").write_text(json.dumps(_jsonable(plan_doc), indent=1))
+        write_json(out_dir / "plan.json", plan_doc)
         starts = slot_start_times_s(params, schedule)
         figures = [path.name for path in mission_figures(mission.mcap_path, schedule, out_dir, starts,
                                                          mission.namespace)]
@@ -412,7 +412,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         "processes": processes,
         "wall_s": wall_s,
     }
-    (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    write_json(out_dir / "summary.json", summary)
     return summary
 
 
@@ -444,6 +444,7 @@ def parse_args(argv: list[str] | None) -> ProcessOptions:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from haps_model.jsonio import dumps
     from haps_model.params import ParameterError
 
     default_localhost_discovery()
@@ -458,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("haps multiprocess: interrupted; every node process was stopped", file=sys.stderr)
         return 130
-    print(json.dumps({k: summary[k] for k in ("run_dir", "completed", "coverage_km2", "wall_s")}, indent=2))
+    print(dumps({k: summary[k] for k in ("run_dir", "completed", "coverage_km2", "wall_s")}, indent=2))
     return 0 if summary["completed"] else 1
 
 

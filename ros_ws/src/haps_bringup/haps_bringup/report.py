@@ -3,28 +3,14 @@ recording, and summary.json. ROS-free except for deserialising recorded messages
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from haps_model.jsonio import write_json
 
 WH = 3600.0
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
 
 
 def energy_summary(plan_result, sim_summary: dict[str, Any]) -> dict[str, Any]:
@@ -38,6 +24,11 @@ def energy_summary(plan_result, sim_summary: dict[str, Any]) -> dict[str, Any]:
         "flown_books_wh": {k.removesuffix("_j"): v / WH for k, v in sweeps.items() if k.endswith("_j")},
         "transition_books_wh": {k.removesuffix("_j"): v / WH for k, v in transitions.items() if k.endswith("_j")},
     }
+
+
+def _mean(values: list[Any]) -> float:
+    """Mean, a null (an unmeasurable width, as quality.json writes NaN) counting as NaN."""
+    return float(np.mean([math.nan if v is None else v for v in values]))
 
 
 def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
@@ -59,8 +50,8 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
         entry = {
             "index": index, "true_east_m": rows[0]["true_east_m"], "true_north_m": rows[0]["true_north_m"],
             "position_error_cells_max": error,
-            "width_range_m_mean": float(np.mean([r["width_range_m"] for r in rows])),
-            "width_cross_m_mean": float(np.mean([r["width_cross_m"] for r in rows])),
+            "width_range_m_mean": _mean([r["width_range_m"] for r in rows]),
+            "width_cross_m_mean": _mean([r["width_cross_m"] for r in rows]),
             "pslr_db_max": max(max(r["pslr_range_db"], r["pslr_cross_db"]) for r in rows),
             "islr_db_max": max(max(r["islr_range_db"], r["islr_cross_db"]) for r in rows),
             "subapertures_passing": sum(all(r["checks"].values()) for r in rows),
@@ -91,7 +82,7 @@ def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_p
     else:  # quick runs (fault tests): plan.json without the benchmarks, the second solve and the figures
         from haps_planner.cli import plan_to_json
 
-        (out_dir / "plan.json").write_text(json.dumps(_jsonable(plan_to_json(result, {})), indent=1))
+        write_json(out_dir / "plan.json", plan_to_json(result, {}))
     sim_summary = sim.summary()
     c8 = station.c8 if station is not None else {}
     summary = {
@@ -131,5 +122,5 @@ def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_p
 
         starts = slot_start_times_s(planner.last_params, result.schedule)
         summary["figures"] = [p.name for p in mission_figures(mcap_path, result.schedule, out_dir, starts)]
-    (out_dir / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    write_json(out_dir / "summary.json", summary)
     return summary

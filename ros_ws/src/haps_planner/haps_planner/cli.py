@@ -6,15 +6,14 @@ Also ``python -m haps_planner.cli``. Progress (the N being solved) goes to stder
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from haps_interfaces.environment import default_localhost_discovery
+from haps_model.jsonio import write_json
 from haps_model.params import ParameterError, load_document, load_params, ros_parameters
 
 from . import figures
@@ -93,7 +92,7 @@ def write_plan_outputs(out_dir: Path, params, settings, result, figures_too: boo
     except PlanInfeasibleError as exc:
         stderr_progress(f"moved base station: infeasible: {exc}")
     doc = plan_to_json(result, benchmarks, moved)
-    (out_dir / "plan.json").write_text(json.dumps(doc, indent=1, default=lambda o: np.asarray(o).tolist()))
+    write_json(out_dir / "plan.json", doc)
     if figures_too:
         paths = figures.all_figures(out_dir, result, moved, benchmarks, params.link.base_station_m)
         stderr_progress("figures: " + ", ".join(p.name for p in paths))
@@ -119,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         result = plan(params, settings, progress=stderr_progress, with_exact=True)
     except PlanInfeasibleError as exc:
         print(f"haps-plan: infeasible: {exc}", file=sys.stderr)
-        (args.out / "plan.json").write_text(json.dumps({"feasible": False, "error": str(exc)}, indent=1))
+        write_json(args.out / "plan.json", {"feasible": False, "error": str(exc)})
         return 1
     write_plan_outputs(args.out, params, settings, result, figures_too=not args.no_figures)
     return 0
