@@ -116,12 +116,3 @@ def coordinated_turn_speed_mps(ring_radius_m: ArrayLike, bank_rad: ArrayLike, gr
 def sweep_of_slot(slots_per_sweep: int, num_sweeps: int) -> NDArray:
     """Zero-based sweep index m - 1 = ceil(n / N) - 1 for each slot n = 1..MN."""
     return np.arange(num_sweeps * slots_per_sweep) // slots_per_sweep
-
-
-def slot_positions_m(radar: RadarParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> NDArray:
-    """(x, y, z) of every slot, shape (MN, 3): C3, C4 (circle of the ring radius) and C5."""
-    z = np.asarray(sweep_altitudes_m, dtype=float)
-    radii = ring_radii_m(radar, z)
-    m = sweep_of_slot(slots_per_sweep, z.shape[-1])
-    phi = slot_angles_rad(slots_per_sweep, z.shape[-1])
-    return np.stack([radii[m] * np.cos(phi), radii[m] * np.sin(phi), z[m]], axis=-1)

@@ -18,13 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from haps_model.params import ModelParams
-from haps_model.schedule import ConstraintReport, Schedule, build_schedule, evaluate
+from haps_model.schedule import ConstraintReport, Schedule, evaluate
 from haps_model.transitions import transition_battery_change_j
 from numpy.typing import NDArray
 
 from .exact import BoundResult, ExactResult, ExactSettings, least_energy_j, p6_exact, solve_exact
 from .feasibility import (
-    ADAPTIVE,
     FIXED_COMM,
     FIXED_RADAR,
     PowerPolicy,
@@ -310,20 +309,3 @@ def run_benchmarks(params: ModelParams, result: PlanResult, settings: PlannerSet
                 bench.energy_used_wh = float(sched.energy_initial_j - np.min(sched.energy_j)) / 3600.0
         out[name] = bench
     return out
-
-
-def sca_gap_rel(result: PlanResult) -> float | None:
-    """Relative coverage gap of the SCA at N* to the certified upper bound of the exact solver there."""
-    exact = result.exact_per_n.get(result.n_star)
-    if exact is None or not exact.feasible:
-        return None
-    return max(0.0, 1.0 - result.coverage_km2 / exact.coverage_upper_km2)
-
-
-def adaptive_policy() -> PowerPolicy:
-    return PowerPolicy(ADAPTIVE)
-
-
-def build_plan_schedule(params: ModelParams, altitudes_m: NDArray, n: int) -> Schedule:
-    """The published schedule: least powers at the given altitudes (all equalities exact)."""
-    return build_schedule(params, altitudes_m, n)

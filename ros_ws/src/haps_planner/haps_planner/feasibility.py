@@ -226,11 +226,6 @@ class SweepEvaluator:
         z = np.atleast_2d(np.asarray(sweep_altitudes_m, dtype=float))
         return self.params.energy.battery_initial_j - self.energy_min_j(z, self.sweep_terms(z))
 
-    def outer_radius_m(self, sweep_altitudes_m: ArrayLike) -> NDArray:
-        """x_M - z_M tan a2, linear in the altitudes (MODEL_NOTES resolution 4)."""
-        return np.asarray(sweep_altitudes_m, dtype=float) @ self.outer_coeffs
-
-
 def coverage_km2(params: ModelParams, sweep_altitudes_m: ArrayLike) -> float:
     """Exact covered area pi (x_M - z_M tan a2)^2 in km^2."""
     return float(geometry.coverage_exact_m2(params.radar, np.asarray(sweep_altitudes_m, dtype=float))) / 1e6

@@ -80,11 +80,6 @@ class DownlinkQueue:
     def backlog_bits(self) -> float:
         return max(self.admitted_bits - self.delivered_bits, 0.0)
 
-    @property
-    def pending_blocks(self) -> int:
-        """Blocks recorded or being recorded but not yet delivered."""
-        return len(self._queued) + (self._recording is not None and self._recording.state == RECORDING)
-
     def schedule_block(self, seq: int, start_s: float, end_s: float) -> QueuedBlock:
         """Announce a block window (in time order, not overlapping, not in the past)."""
         last_end = self._upcoming[-1].end_s if self._upcoming else (
