@@ -6,8 +6,7 @@ test runner exports a private one), always on loopback.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
@@ -16,7 +15,6 @@ ROS_AVAILABLE = True
 try:
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
 except ImportError:  # pragma: no cover - the venv always has rclpy
     ROS_AVAILABLE = False
 
@@ -39,16 +37,3 @@ def ros_context() -> Iterator[Context]:
         yield ctx
     finally:
         rclpy.try_shutdown(context=ctx)
-
-
-def spin_until(
-    executor: SingleThreadedExecutor, predicate: Callable[[], bool], timeout_s: float,
-    step_s: float = 0.02,
-) -> bool:
-    """Spin ``executor`` until ``predicate()`` holds or ``timeout_s`` (wall s) elapses."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=step_s)
-    return predicate()

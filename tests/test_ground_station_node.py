@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
@@ -17,6 +15,7 @@ from haps_sim.echo import EchoSynthesizer
 from haps_sim.synthetic import Circle, arc_blocks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 
 pytestmark = pytest.mark.ros
@@ -67,14 +66,9 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
     echo_pub = peer.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
     state_pub = peer.create_publisher(JointState, topics.DOWNLINK_STATE, topics.QOS[topics.DOWNLINK_STATE])
 
-    def spin_until(condition, timeout_s=30.0):
-        deadline = time.monotonic() + timeout_s
-        while not condition() and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        return condition()
-
     try:
         assert spin_until(
+            executor,
             lambda: (
                 echo_pub.get_subscription_count() > 0
                 and state_pub.get_subscription_count() > 0
@@ -82,11 +76,11 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
             ),
             10.0,
         )
-        spin_until(lambda: False, 0.3)  # let discovery settle for the subscriptions of the peer
+        spin_until(executor, lambda: False, 0.3)  # let discovery settle for the subscriptions of the peer
         required = 3.2e7
         state_pub.publish(_link_state(1, 1.5 * required, required, 10.0))
         state_pub.publish(_link_state(2, 0.8 * required, required, 30.0))  # forced C8 violation
-        assert spin_until(lambda: len(diagnostics) >= 2)
+        assert spin_until(executor, lambda: len(diagnostics) >= 2, 30.0)
         levels = [d.status[0].level for d in diagnostics]
         assert levels[:2] == [b"\x00", b"\x02"]
         assert "C8 violated" in diagnostics[1].status[0].message
@@ -96,7 +90,9 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
         echo_pub.publish(bad)  # malformed: rejected and counted, node keeps going
         for seq, block in enumerate(blocks):
             echo_pub.publish(block_to_msg(block, seq, 1e6, _stamp(float(block.t_s[-1]))))
-        assert spin_until(lambda: len(images) >= 1 and node.station.monitor.blocks_received == len(blocks), 60.0)
+        assert spin_until(
+            executor, lambda: len(images) >= 1 and node.station.monitor.blocks_received == len(blocks), 60.0
+        )
         assert node.station.rejected == 1 and "fields" in node.station.rejections[0]
         image = images[0]
         assert image.encoding == "32FC1" and image.header.frame_id == "map" and image.height == image.width == 400
@@ -108,7 +104,7 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
         assert np.min(np.hypot(scene.positions_m[:, 0] - east, scene.positions_m[:, 1] - north)) < 2.0
 
         result = node.finalize()
-        assert spin_until(lambda: len(finals) == 1, 10.0)
+        assert spin_until(executor, lambda: len(finals) == 1, 10.0)
         assert result.c8["violations"] == 1 and result.c8["slots_in_violation"] == [2]
         assert result.rejected_blocks == 1 and result.quality["subapertures_formed"] == 1
         assert (tmp_path / "quality.json").exists() and (tmp_path / "final_image.png").exists()

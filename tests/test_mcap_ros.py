@@ -12,7 +12,8 @@ import warnings
 from pathlib import Path
 
 import pytest
-from mcap_fixtures import needs_ros, ros_context, spin_until
+from mcap_fixtures import needs_ros, ros_context
+from ros_helpers import spin_until
 
 pytestmark = [needs_ros, pytest.mark.ros]
 
