@@ -93,8 +93,15 @@ def main() -> None:
 
     blocks = arc_blocks(syn, circle, CENTRE_DEG - ARC_DEG / 2 - 1.0, ARC_DEG + 2.0, power, noise=True)
     block = merge_blocks(blocks)
-    ph, rc_s = timed(phase_history, radar, block.iq.astype(complex), block.range_start_m, block.apc_m,
-                     block.t_s, block.sample_rate_hz)
+    ph, rc_s = timed(
+        phase_history,
+        radar,
+        block.iq.astype(complex),
+        block.range_start_m,
+        block.apc_m,
+        block.t_s,
+        block.sample_rate_hz,
+    )
     grid = ImageGrid(args.size, args.spacing)
     band = (
         radar.carrier_frequency_hz - radar.pulse_bandwidth_hz / 2,

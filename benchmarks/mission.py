@@ -33,12 +33,20 @@ def main() -> int:
 
     with lease_domain() as lease, tempfile.TemporaryDirectory(prefix="haps_bench_") as tmp:
         t = time.perf_counter()
-        single = run_mission(MissionOptions(params_path=args.params, out_dir=Path(tmp) / "single", progress=False,
-                                            domain_id=lease.domain_id, plan_extras=False))
+        single = run_mission(
+            MissionOptions(
+                params_path=args.params,
+                out_dir=Path(tmp) / "single",
+                progress=False,
+                domain_id=lease.domain_id,
+                plan_extras=False,
+            )
+        )
         single_s = time.perf_counter() - t
         t = time.perf_counter()
-        multi = run_processes(ProcessOptions(params_path=args.params, out_dir=Path(tmp) / "multi",
-                                             domain_id=lease.domain_id))
+        multi = run_processes(
+            ProcessOptions(params_path=args.params, out_dir=Path(tmp) / "multi", domain_id=lease.domain_id)
+        )
         multi_s = time.perf_counter() - t
     recorded_single, recorded_multi = single["messages"]["recorded"], multi["messages"]["recorded"]
     result = {
@@ -52,8 +60,8 @@ def main() -> int:
         "recorded_counts_equal": recorded_single == recorded_multi,
         "recorded_counts": {"inprocess": recorded_single, "multiprocess": recorded_multi},
         "note": "same scenario, same flow control (haps_interfaces.flow); inprocess = run_mission without the "
-                "planner benchmarks and Figs. 4-9; multiprocess = run_processes (4 OS processes), report from the "
-                "recording; both wall times include planning, flight, imaging and the report",
+        "planner benchmarks and Figs. 4-9; multiprocess = run_processes (4 OS processes), report from the "
+        "recording; both wall times include planning, flight, imaging and the report",
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     write_json(RESULTS, result)

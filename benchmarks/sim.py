@@ -70,11 +70,16 @@ class Sink(Node):
         from sensor_msgs.msg import BatteryState, JointState
 
         self.echo_count, self.echo_bytes = 0, 0
-        for msg_type, topic in ((Clock, topics.CLOCK), (Odometry, topics.ODOM), (BatteryState, topics.BATTERY),
-                                (JointState, topics.DOWNLINK_STATE)):
+        for msg_type, topic in (
+            (Clock, topics.CLOCK),
+            (Odometry, topics.ODOM),
+            (BatteryState, topics.BATTERY),
+            (JointState, topics.DOWNLINK_STATE),
+        ):
             self.create_subscription(msg_type, topic, lambda m: None, topics.QOS[topic])
-        self.create_subscription(PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO],
-                                 raw=True)
+        self.create_subscription(
+            PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO], raw=True
+        )
 
     def _on_echo(self, data: bytes) -> None:
         self.echo_count += 1
@@ -89,8 +94,10 @@ def graph(echo_sweeps: str, synthesizer_factory=None):
     pub = planner.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE, topics.QOS[topics.PLAN_SCHEDULE])
     pub.publish(schedule_to_msg(plan(params), Time(sec=1)))
     # the sink is a plain subscriber, not a flow consumer: the simulator runs as fast as it can
-    overrides = [Parameter("platform_sim.echo_sweeps", value=echo_sweeps),
-                 Parameter("platform_sim.flow_consumers", value=[])]
+    overrides = [
+        Parameter("platform_sim.echo_sweeps", value=echo_sweeps),
+        Parameter("platform_sim.flow_consumers", value=[]),
+    ]
     sim = PlatformSimNode(context=context, parameter_overrides=overrides, synthesizer_factory=synthesizer_factory)
     sink = Sink(context)
     executor = SingleThreadedExecutor(context=context)
@@ -117,9 +124,15 @@ def realtime_factor(echo_sweeps: str) -> dict:
         summary = sim.summary()
         for _ in range(200):
             executor.spin_once(timeout_sec=0.005)
-        return {"sim_s": summary["time_s"], "wall_s": wall, "realtime_factor": summary["time_s"] / wall,
-                "completed": summary["completed"], "echo_blocks_published": summary["published"]["echo"],
-                "echo_blocks_received": sink.echo_count, "echo_MB": sink.echo_bytes / 1e6}
+        return {
+            "sim_s": summary["time_s"],
+            "wall_s": wall,
+            "realtime_factor": summary["time_s"] / wall,
+            "completed": summary["completed"],
+            "echo_blocks_published": summary["published"]["echo"],
+            "echo_blocks_received": sink.echo_count,
+            "echo_MB": sink.echo_bytes / 1e6,
+        }
     finally:
         close(context, (planner, sim, sink))
 
@@ -164,8 +177,13 @@ def throughput(deliveries) -> dict:
                     executor.spin_once(timeout_sec=0.01)
                 rates[name].append(sink.echo_bytes / (time.perf_counter() - start) / 1e6)
         plain_node.destroy_node()
-        return {"echo_MBps": max(rates["node"]), "baseline_MBps": max(rates["plain"]), "runs": rates,
-                "block_bytes": len(prebuilt[0].data), "blocks": len(deliveries)}
+        return {
+            "echo_MBps": max(rates["node"]),
+            "baseline_MBps": max(rates["plain"]),
+            "runs": rates,
+            "block_bytes": len(prebuilt[0].data),
+            "blocks": len(deliveries),
+        }
     finally:
         close(context, (planner, sim, sink))
 
@@ -176,9 +194,14 @@ def default_outcome() -> dict:
     sim = MissionSimulator(params, plan(params))
     sim.run()
     s = sim.summary()
-    return {"completed": s["completed"], "brownout": s["brownout"], "battery_final_ratio": s["battery"]["final_ratio"],
-            "plan_final_j": s["battery"]["plan_final_j"], "transitions": s["transitions"],
-            "transition_battery_change_j": s["energy_totals"]["transitions"]["battery_change_j"]}
+    return {
+        "completed": s["completed"],
+        "brownout": s["brownout"],
+        "battery_final_ratio": s["battery"]["final_ratio"],
+        "plan_final_j": s["battery"]["plan_final_j"],
+        "transitions": s["transitions"],
+        "transition_battery_change_j": s["energy_totals"]["transitions"]["battery_change_j"],
+    }
 
 
 def main() -> None:
@@ -186,12 +209,16 @@ def main() -> None:
     with_echo = realtime_factor("1")
     rates = throughput(echo_blocks(ECHO_BLOCKS))
     result = {
-        "plan": {"altitudes_m": default_plan().sweep_altitudes_m.tolist(),
-                 "slots_per_sweep": default_plan().slots_per_sweep,
-                 "battery_wh": load_params().energy.battery_initial_wh, "step_s": 1.0},
+        "plan": {
+            "altitudes_m": default_plan().sweep_altitudes_m.tolist(),
+            "slots_per_sweep": default_plan().slots_per_sweep,
+            "battery_wh": load_params().energy.battery_initial_wh,
+            "step_s": 1.0,
+        },
         "realtime_factor": {"no_echo": no_echo["realtime_factor"], "echo_dds": with_echo["realtime_factor"]},
         "runs": {"no_echo": no_echo, "echo_dds": with_echo},
-        "echo_MBps": rates["echo_MBps"], "baseline_MBps": rates["baseline_MBps"],
+        "echo_MBps": rates["echo_MBps"],
+        "baseline_MBps": rates["baseline_MBps"],
         "echo_to_baseline_ratio": rates["echo_MBps"] / rates["baseline_MBps"],
         "throughput": rates,
         "targets": {"realtime_factor_min": 100.0, "echo_to_baseline_ratio_min": 0.5},
@@ -200,8 +227,12 @@ def main() -> None:
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     write_json(RESULTS, result, indent=2)
-    print(json.dumps({k: result[k] for k in ("realtime_factor", "echo_MBps", "baseline_MBps",
-                                             "echo_to_baseline_ratio")}, indent=2))
+    print(
+        json.dumps(
+            {k: result[k] for k in ("realtime_factor", "echo_MBps", "baseline_MBps", "echo_to_baseline_ratio")},
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

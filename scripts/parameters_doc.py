@@ -1,7 +1,7 @@
 """Write docs/parameters.md from haps_model.schema (after `. scripts/bootstrap.sh`):
 
-    python scripts/parameters_doc.py            # regenerate
-    python scripts/parameters_doc.py --check    # exit 1 if the file is stale
+python scripts/parameters_doc.py            # regenerate
+python scripts/parameters_doc.py --check    # exit 1 if the file is stale
 """
 
 from __future__ import annotations

@@ -36,8 +36,15 @@ def run_scenario(name: str, out_root: Path, keep_mission: bool = False) -> Fault
 
     from haps_bringup.mission import Mission, MissionOptions
 
-    options = MissionOptions(params_path=SMALL, out_dir=out_root / name, progress=False, domain_id=domain_id(),
-                             timeout_s=240.0, extra=scenario_extra(name), plan_extras=False)
+    options = MissionOptions(
+        params_path=SMALL,
+        out_dir=out_root / name,
+        progress=False,
+        domain_id=domain_id(),
+        timeout_s=240.0,
+        extra=scenario_extra(name),
+        plan_extras=False,
+    )
     start = time.monotonic()
     mission = Mission(options)
     try:
@@ -54,8 +61,10 @@ def decoded(mcap: Path, topic: str, msg_type) -> list[tuple[int, Any]]:
     from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
 
-    return [(m.log_time_ns, deserialize_message(m.data, msg_type))
-            for m in McapBagReader(mcap).messages([topic], log_time_order=False)]
+    return [
+        (m.log_time_ns, deserialize_message(m.data, msg_type))
+        for m in McapBagReader(mcap).messages([topic], log_time_order=False)
+    ]
 
 
 def link_states(mcap: Path) -> list[dict[str, float]]:
@@ -78,8 +87,14 @@ def c8_statuses(mcap: Path) -> list[dict[str, Any]]:
         for status in msg.status:
             if status.name == C8_NAME:
                 values = {kv.key: kv.value for kv in status.values}
-                out.append({"slot": int(values["slot"]), "level": status.level[0] if isinstance(status.level, bytes)
-                            else int(status.level), "message": status.message, "values": values})
+                out.append(
+                    {
+                        "slot": int(values["slot"]),
+                        "level": status.level[0] if isinstance(status.level, bytes) else int(status.level),
+                        "message": status.message,
+                        "values": values,
+                    }
+                )
     return out
 
 

@@ -40,8 +40,11 @@ def reduced_mission(tmp_root: Path) -> MissionRun:
         from haps_bringup.mission import MissionOptions, run_mission
 
         out_dir = tmp_root / "reduced_mission"
-        summary = run_mission(MissionOptions(params_path=REDUCED_PARAMS, out_dir=out_dir, progress=False,
-                                             domain_id=domain_id(), timeout_s=300.0))
+        summary = run_mission(
+            MissionOptions(
+                params_path=REDUCED_PARAMS, out_dir=out_dir, progress=False, domain_id=domain_id(), timeout_s=300.0
+            )
+        )
         on_disk = read_json(out_dir / "summary.json")
         assert on_disk["run_dir"] == summary["run_dir"]
         _RUNS["reduced"] = MissionRun(out_dir, on_disk)

@@ -124,8 +124,12 @@ def test_image_entry_point_runs_commands_in_the_bootstrapped_environment():
     text = DOCKERFILE.read_text()
     entry = [line for line in text.splitlines() if line.startswith("ENTRYPOINT ")]
     assert len(entry) == 1 and yaml.safe_load(entry[0].removeprefix("ENTRYPOINT ")) == ["scripts/in-env.sh"]
-    done = subprocess.run(["bash", str(ROOT / "scripts" / "in-env.sh"), "haps-plan", "--help"],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        ["bash", str(ROOT / "scripts" / "in-env.sh"), "haps-plan", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0 and "usage" in done.stdout.lower(), done.stderr[-2000:]
 
 
@@ -151,7 +155,7 @@ def test_dependency_layer_installs_both_requirements_files_with_the_bootstrap_st
     text = DOCKERFILE.read_text()
     copy = next(line for line in text.splitlines() if line.startswith("COPY ") and "bootstrap-cache" in line)
     assert all(name in copy.split() for name in REQUIREMENTS), copy
-    run = text[text.index("RUN python3.11 -m venv .venv"):].split("\n\n")[0].replace("\\\n", " ")
+    run = text[text.index("RUN python3.11 -m venv .venv") :].split("\n\n")[0].replace("\\\n", " ")
     assert all(f"-r bootstrap-cache/{name}" in run for name in REQUIREMENTS), run
     assert (ROOT / "requirements-dev.txt").read_text().count("-r requirements.txt") == 1
     step = next(s for s in run.split("&&") if ".requirements.stamp" in s)

@@ -23,18 +23,29 @@ def _yaml(tmp_path: Path, text: str) -> Path:
 FAULTS = "mission:\n  ros__parameters:\n    faults:\n"
 
 
-@pytest.mark.parametrize("text, expected", [
-    (FAULTS + "      downlink_outage: {start_slot: 2, num_slots: -1}\n",
-     "faults.downlink_outage.num_slots: must be >= 0, got -1"),
-    (FAULTS + "      link_outage: {start_slot: 2}\n", "faults.link_outage.start_slot: unknown parameter (value 2)"),
-    (FAULTS + "      bad_echo: {time_s: 5.0, broken: 1}\n", "faults.bad_echo.broken: unknown parameter (value 1)"),
-    (FAULTS + "      ground_station_restart: {stop_time_s: 900.0, restart_time_s: 800.0}\n",
-     "faults.ground_station_restart.restart_time_s: must be after stop_time_s = 900.0 s, got 800.0"),
-    (FAULTS + "      base_station_move: {time_s: 10.0, position_m: [1.0, 2.0]}\n",
-     "faults.base_station_move.position_m: expected a list of 3 finite numbers, got [1.0, 2.0]"),
-    (FAULTS + "      downlink_outage: {start_slot: 0, num_slots: 3}\n",
-     "faults.downlink_outage.start_slot: must be >= 1"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (
+            FAULTS + "      downlink_outage: {start_slot: 2, num_slots: -1}\n",
+            "faults.downlink_outage.num_slots: must be >= 0, got -1",
+        ),
+        (FAULTS + "      link_outage: {start_slot: 2}\n", "faults.link_outage.start_slot: unknown parameter (value 2)"),
+        (FAULTS + "      bad_echo: {time_s: 5.0, broken: 1}\n", "faults.bad_echo.broken: unknown parameter (value 1)"),
+        (
+            FAULTS + "      ground_station_restart: {stop_time_s: 900.0, restart_time_s: 800.0}\n",
+            "faults.ground_station_restart.restart_time_s: must be after stop_time_s = 900.0 s, got 800.0",
+        ),
+        (
+            FAULTS + "      base_station_move: {time_s: 10.0, position_m: [1.0, 2.0]}\n",
+            "faults.base_station_move.position_m: expected a list of 3 finite numbers, got [1.0, 2.0]",
+        ),
+        (
+            FAULTS + "      downlink_outage: {start_slot: 0, num_slots: 3}\n",
+            "faults.downlink_outage.start_slot: must be >= 1",
+        ),
+    ],
+)
 def test_faults_section_errors_name_key_and_value(tmp_path, text, expected):
     from haps_bringup.faults import faults_from_document
     from haps_model.params import load_document
@@ -44,21 +55,34 @@ def test_faults_section_errors_name_key_and_value(tmp_path, text, expected):
     assert expected in str(err.value)
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("/**:\n  ros__parameters:\n    model:\n      mission: {num_sweeps: 3\n", "YAML syntax error"),
-    ("/**:\n  ros__parameters:\n    model:\n      platform: {mass_kgs: 75.0}\n",
-     "model.platform.mass_kgs: unknown parameter (value 75.0)"),
-    ("/**:\n  ros__parameters:\n    model:\n      platform: {mass_kg: -3.0}\n",
-     "model.platform.mass_kg: must be positive, got -3.0"),
-    ("/**:\n  ros__parameters:\n    model:\n      radar: {look_angle_deg: 95.0}\n",
-     "model.radar.look_angle_deg: must be in (0, 90), got 95.0"),
-    ("/**:\n  ros__parameters:\n    model:\n      mission: {altitude_max_m: 40000.0}\n", "altitude_max_m"),
-    (FAULTS + "      sim_battery_wh: -5.0\n", "faults.sim_battery_wh: must be >= 0, got -5.0"),
-    ("/**:\n  ros__parameters:\n    scene: {target_rcs_m: [1.0]}\n",
-     "scene.target_rcs_m: unknown parameter (value [1.0])"),
-    ("ground_station:\n  ros__parameters:\n    scene: {scene_diameter_m: -1.0}\n",
-     "scene.scene_diameter_m: must be positive, got -1.0"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("/**:\n  ros__parameters:\n    model:\n      mission: {num_sweeps: 3\n", "YAML syntax error"),
+        (
+            "/**:\n  ros__parameters:\n    model:\n      platform: {mass_kgs: 75.0}\n",
+            "model.platform.mass_kgs: unknown parameter (value 75.0)",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    model:\n      platform: {mass_kg: -3.0}\n",
+            "model.platform.mass_kg: must be positive, got -3.0",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    model:\n      radar: {look_angle_deg: 95.0}\n",
+            "model.radar.look_angle_deg: must be in (0, 90), got 95.0",
+        ),
+        ("/**:\n  ros__parameters:\n    model:\n      mission: {altitude_max_m: 40000.0}\n", "altitude_max_m"),
+        (FAULTS + "      sim_battery_wh: -5.0\n", "faults.sim_battery_wh: must be >= 0, got -5.0"),
+        (
+            "/**:\n  ros__parameters:\n    scene: {target_rcs_m: [1.0]}\n",
+            "scene.target_rcs_m: unknown parameter (value [1.0])",
+        ),
+        (
+            "ground_station:\n  ros__parameters:\n    scene: {scene_diameter_m: -1.0}\n",
+            "scene.scene_diameter_m: must be positive, got -1.0",
+        ),
+    ],
+)
 def test_haps_mission_exit_code_2_and_stderr_names_the_bad_value(tmp_path, capsys, text, expected):
     from haps_bringup.mission import main
 
@@ -92,8 +116,14 @@ def test_haps_replay_on_a_foreign_file_fails_naming_it(tmp_path):
     foreign = tmp_path / "notes.mcap"
     foreign.write_bytes(b"PK\x03\x04 this is a zip file")
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    proc = subprocess.run([sys.executable, "-m", "haps_bringup.replay", str(foreign), "--delay", "0"],
-                          capture_output=True, text=True, timeout=60, env=env, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "haps_bringup.replay", str(foreign), "--delay", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert f"haps-replay: {foreign}: not an MCAP file (starts with b'PK\\x03\\x04 thi'" in proc.stderr
     assert "Traceback" not in proc.stderr

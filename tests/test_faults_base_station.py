@@ -18,8 +18,9 @@ def run(tmp_path_factory):
 def _plans(run):
     from trajectory_msgs.msg import JointTrajectory
 
-    return [np.array([p.positions for p in msg.points]) for _, msg in decoded(run.mcap, "/plan/schedule",
-                                                                                JointTrajectory)]
+    return [
+        np.array([p.positions for p in msg.points]) for _, msg in decoded(run.mcap, "/plan/schedule", JointTrajectory)
+    ]
 
 
 def test_planner_replans_and_sim_adopts_from_the_next_slot(run):

@@ -20,8 +20,7 @@ def test_restarted_station_resumes_with_the_latched_plan(run):
     assert record["resumed_time_s"] == 1600.0  # sim time held until it was subscribed and had the plan
     assert record["image"]["subapertures_formed"] > 0  # it imaged the rest of the CSAR sweep
     statuses = c8_statuses(run.mcap)
-    assert any(s["values"]["required_source"] == "plan" and float(s["values"]["stamp_s"]) > 1600.0
-               for s in statuses)
+    assert any(s["values"]["required_source"] == "plan" and float(s["values"]["stamp_s"]) > 1600.0 for s in statuses)
 
 
 def test_missing_span_reported_in_c8_summary_and_summary_json(run):

@@ -29,13 +29,16 @@ def test_mcap_reads_back_every_complete_chunk(run):
         read = [(m.topic, m.log_time_ns) for m in reader.messages(log_time_order=False)]
     assert reader.report.truncated and any(issubclass(w.category, TruncatedMcapWarning) for w in caught)
     # Exactly the messages written before the last complete chunk, in the order they were written.
-    assert read == watch.log[:watch.on_disk]
+    assert read == watch.log[: watch.on_disk]
     assert record["messages_lost_in_open_chunk"] == len(watch.log) - watch.on_disk
 
 
 def test_mission_completes_and_outputs_are_written(run):
     assert run.summary["completed"] is True
-    assert run.summary["messages"]["recorded"] and sum(run.summary["messages"]["recorded"].values()) == \
-        run.summary["faults"]["recorder_kill"]["messages_in_complete_chunks"]
+    assert (
+        run.summary["messages"]["recorded"]
+        and sum(run.summary["messages"]["recorded"].values())
+        == run.summary["faults"]["recorder_kill"]["messages_in_complete_chunks"]
+    )
     for name in ("summary.json", "plan.json", "quality.json"):
         assert (run.out_dir / name).exists(), name

@@ -27,8 +27,12 @@ def test_adoption_takes_p_com_from_the_next_slot_and_refuses_another_shape():
     params, schedule, sim = _sim()
     while sim.time_s < sim.flight.slot_start_s[5] + 10.0:  # inside slot 6
         sim.step()
-    other = build_schedule(params, list(schedule.sweep_altitudes_m), schedule.slots_per_sweep,
-                           comm_power_w=np.full(schedule.num_slots, 7.0))
+    other = build_schedule(
+        params,
+        list(schedule.sweep_altitudes_m),
+        schedule.slots_per_sweep,
+        comm_power_w=np.full(schedule.num_slots, 7.0),
+    )
     record = sim.adopt_plan(other)
     assert record["first_slot"] == 7 and record["geometry_difference_max_m"] == 0.0
     assert np.array_equal(sim.schedule.p_com_w[:6], schedule.p_com_w[:6])

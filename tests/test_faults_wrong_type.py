@@ -63,8 +63,9 @@ def test_wrong_type_from_another_participant_is_never_delivered(ros_context, tmp
         assert station.blocks_received == 0 and station.station.rejected == 0
         assert sorted(types["/downlink/echo"]) == ["sensor_msgs/msg/PointCloud2", "std_msgs/msg/String"]
         # A recorder that discovers the topic now refuses it with a warning.
-        recorder = Recorder(output_path=str(tmp_path / "wrong_type.mcap"), topics=["/downlink/echo"],
-                            context=ros_context)
+        recorder = Recorder(
+            output_path=str(tmp_path / "wrong_type.mcap"), topics=["/downlink/echo"], context=ros_context
+        )
         assert "/downlink/echo" in recorder._warned and "/downlink/echo" not in recorder.recorded_topics
     finally:
         if recorder is not None:

@@ -55,11 +55,19 @@ def graph(ros_context):
 
     params, schedule = default_plan(with_battery(default_plan()[0], 3000.0))
     planner, _ = _publish_plan(ros_context, schedule)
-    sim = PlatformSimNode(context=ros_context, synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
-                          parameter_overrides=_overrides(**{
-                              "model.energy.battery_initial_wh": 3000.0, "model.energy.battery_capacity_wh": 3000.0,
-                              "platform_sim.flow_consumers": ["slow"], "platform_sim.flow_window_steps": WINDOW_STEPS,
-                              "platform_sim.flow_settle_s": 0.2}))
+    sim = PlatformSimNode(
+        context=ros_context,
+        synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
+        parameter_overrides=_overrides(
+            **{
+                "model.energy.battery_initial_wh": 3000.0,
+                "model.energy.battery_capacity_wh": 3000.0,
+                "platform_sim.flow_consumers": ["slow"],
+                "platform_sim.flow_window_steps": WINDOW_STEPS,
+                "platform_sim.flow_settle_s": 0.2,
+            }
+        ),
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     for node in (planner, sim):
         executor.add_node(node)

@@ -35,11 +35,27 @@ def test_non_finite_floats_become_null(value):
 
 def test_numpy_values_tuples_and_paths_become_plain_json():
     doc = to_jsonable(
-        {1: np.int64(3), "f": np.float32(0.5), "b": np.bool_(True), "t": (1, 2), "p": Path("/tmp/x.png"),
-         "m": np.arange(4).reshape(2, 2), "s": "text", "n": None}
+        {
+            1: np.int64(3),
+            "f": np.float32(0.5),
+            "b": np.bool_(True),
+            "t": (1, 2),
+            "p": Path("/tmp/x.png"),
+            "m": np.arange(4).reshape(2, 2),
+            "s": "text",
+            "n": None,
+        }
     )
-    assert doc == {"1": 3, "f": 0.5, "b": True, "t": [1, 2], "p": "/tmp/x.png", "m": [[0, 1], [2, 3]], "s": "text",
-                   "n": None}
+    assert doc == {
+        "1": 3,
+        "f": 0.5,
+        "b": True,
+        "t": [1, 2],
+        "p": "/tmp/x.png",
+        "m": [[0, 1], [2, 3]],
+        "s": "text",
+        "n": None,
+    }
     assert type(doc["1"]) is int and type(doc["f"]) is float and type(doc["b"]) is bool
 
 
@@ -59,7 +75,7 @@ def test_unknown_values_are_refused_and_no_file_is_written(tmp_path):
 
 
 def test_read_json_refuses_nan_and_infinity(tmp_path):
-    for text in ('{"x": NaN}', '[Infinity]', '[-Infinity]'):
+    for text in ('{"x": NaN}', "[Infinity]", "[-Infinity]"):
         (tmp_path / "f.json").write_text(text)
         with pytest.raises(ValueError):
             read_json(tmp_path / "f.json")
@@ -69,9 +85,20 @@ def test_quality_json_with_an_unmeasurable_width_is_strict_and_summarised(tmp_pa
     """The station's writer (NaN width -> null) and the summary that reads the file back (multiprocess runs)."""
     from haps_bringup.report import image_summary
 
-    target = {"index": 0, "true_east_m": 0.0, "true_north_m": 0.0, "error_range_cells": 0.0, "error_cross_cells": 0.0,
-              "width_range_m": math.nan, "width_cross_m": 0.5, "pslr_range_db": -13.0, "pslr_cross_db": -13.0,
-              "islr_range_db": -10.0, "islr_cross_db": -10.0, "checks": {"width_range": False}}
+    target = {
+        "index": 0,
+        "true_east_m": 0.0,
+        "true_north_m": 0.0,
+        "error_range_cells": 0.0,
+        "error_cross_cells": 0.0,
+        "width_range_m": math.nan,
+        "width_cross_m": 0.5,
+        "pslr_range_db": -13.0,
+        "pslr_cross_db": -13.0,
+        "islr_range_db": -10.0,
+        "islr_cross_db": -10.0,
+        "checks": {"width_range": False},
+    }
     quality = {"imaging": {"subapertures_formed": 1, "subapertures": [{"targets": [target]}]}}
     write_json(tmp_path / "quality.json", quality, indent=2)
     written = strict_load(tmp_path / "quality.json")

@@ -74,8 +74,19 @@ def test_truncated_file_returns_every_complete_chunk(tmp_path: Path) -> None:
     data = bag.read_bytes()
     ends = _chunk_ends(bag)
     assert len(ends) >= 4
-    cuts = sorted({9, 40, ends[0][0] - 1, ends[0][0], ends[1][0] + 3, ends[-1][0] - 5,
-                   ends[-1][0] + 1, len(data) - 20, len(data) // 2})
+    cuts = sorted(
+        {
+            9,
+            40,
+            ends[0][0] - 1,
+            ends[0][0],
+            ends[1][0] + 3,
+            ends[-1][0] - 5,
+            ends[-1][0] + 1,
+            len(data) - 20,
+            len(data) // 2,
+        }
+    )
     for cut in cuts:
         part = tmp_path / f"cut_{cut}.mcap"
         part.write_bytes(data[:cut])

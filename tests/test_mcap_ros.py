@@ -25,8 +25,7 @@ if True:  # imports after the skip marker so a ROS-less machine only skips
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message, serialize_message
 
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 VOLATILE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 EXCLUDE = ["/rosout", "/parameter_events"]
 
@@ -79,15 +78,15 @@ def _record(ctx, bag: Path) -> dict[str, list]:
     pubs = _publishers(talker)
     latched = String(data="the plan")
     pubs["/latched"].publish(latched)  # before the recorder exists: only latching saves it
-    recorder = Recorder(context=ctx, output_path=str(bag), exclude_topics=EXCLUDE,
-                        discovery_period_s=0.1, chunk_size_bytes=8192)
+    recorder = Recorder(
+        context=ctx, output_path=str(bag), exclude_topics=EXCLUDE, discovery_period_s=0.1, chunk_size_bytes=8192
+    )
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(talker)
     ex.add_node(recorder)
     try:
         assert spin_until(ex, lambda: len(recorder.recorded_topics) == 4, 10.0)
-        assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1
-                                          for p in pubs.values()), 10.0)
+        assert spin_until(ex, lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 10.0)
         sent: dict[str, list] = {"/latched": [latched]}
         for topic, msg in _messages():
             pubs[topic].publish(msg)
@@ -130,7 +129,8 @@ def test_round_trip_read_by_mcap_ros2_and_rosbags(tmp_path: Path) -> None:
         decoded.setdefault(m.channel.topic, []).append(m.ros_msg)
     assert [d.data for d in decoded["/chatter"]] == [f"hello {i}" for i in range(8)]
     assert [bytes(c.data) for c in decoded["/cloud"]] == [
-        bytes((i * 7 + k) % 256 for k in range(4096)) for i in range(8)]
+        bytes((i * 7 + k) % 256 for k in range(4096)) for i in range(8)
+    ]
     assert [o.pose.pose.position.x for o in decoded["/odom"]] == [float(i) for i in range(8)]
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -175,8 +175,9 @@ _CHILD = textwrap.dedent("""
 def test_sigkill_keeps_every_complete_chunk(tmp_path: Path) -> None:
     bag = tmp_path / "killed.mcap"
     env = dict(os.environ)
-    proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(bag)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, str(bag)], env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+    )
     try:
         written = 0
         deadline = time.monotonic() + 30
@@ -214,8 +215,7 @@ def test_replay_reproduces_bytes_order_timing_and_latching(tmp_path: Path) -> No
     rate = 2.0
 
     with ros_context() as ctx:
-        replayer = Replayer(str(bag), rate=rate, context=ctx, startup_delay_s=0.0,
-                            start_paused=True)
+        replayer = Replayer(str(bag), rate=rate, context=ctx, startup_delay_s=0.0, start_paused=True)
         listener = rclpy.create_node("listener", context=ctx)
         got: list[tuple[str, bytes, float]] = []
         for topic, ch in replayer.channels.items():
@@ -226,18 +226,22 @@ def test_replay_reproduces_bytes_order_timing_and_latching(tmp_path: Path) -> No
             def cb(data, topic=topic):
                 got.append((topic, data, time.monotonic()))
 
-            listener.create_subscription(message_class(ch.type_name), topic, cb,
-                                         QoSProfile(depth=100), raw=True)
+            listener.create_subscription(message_class(ch.type_name), topic, cb, QoSProfile(depth=100), raw=True)
         clock_seen = []
         from rosgraph_msgs.msg import Clock
+
         listener.create_subscription(Clock, "/clock", clock_seen.append, 10)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(listener)
         ex.add_node(replayer)
         try:
-            assert spin_until(ex, lambda: all(
-                p.get_subscription_count() >= 1
-                for t, p in replayer._publishers_by_topic.items() if t != "/latched"), 10.0)
+            assert spin_until(
+                ex,
+                lambda: all(
+                    p.get_subscription_count() >= 1 for t, p in replayer._publishers_by_topic.items() if t != "/latched"
+                ),
+                10.0,
+            )
             replayer.start()
             replayer.resume()
             assert spin_until(ex, lambda: replayer.done, 20.0)
@@ -259,8 +263,7 @@ def test_replay_reproduces_bytes_order_timing_and_latching(tmp_path: Path) -> No
     # bytes and order: per topic exactly the recorded CDR (cross-topic arrival order is not
     # defined by DDS, so the global order is checked on the publish side)
     for topic in ("/chatter", "/cloud", "/odom"):
-        assert [d for t, d, _ in got if t == topic] == [
-            m.data for m in recorded if m.topic == topic]
+        assert [d for t, d, _ in got if t == topic] == [m.data for m in recorded if m.topic == topic]
     assert [t for t, _ in replayer.published] == [m.topic for m in recorded]
     clock_ns = [_ns(c.clock) for c in clock_seen]
     assert clock_ns == sorted(clock_ns) and clock_ns[0] >= recorded[0].log_time_ns
@@ -298,8 +301,7 @@ def test_replay_as_fast_as_possible_keeps_order(tmp_path: Path) -> None:
         replayer = Replayer(str(bag), rate=0.0, context=ctx, startup_delay_s=0.0)
         listener = rclpy.create_node("fast_listener", context=ctx)
         got: list[bytes] = []
-        listener.create_subscription(String, "/fast", got.append, QoSProfile(depth=1000),
-                                     raw=True)
+        listener.create_subscription(String, "/fast", got.append, QoSProfile(depth=1000), raw=True)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(listener)
         try:

@@ -86,12 +86,21 @@ def test_qos_yaml_round_trips_rosbag2_text() -> None:
 
 
 def test_qos_yaml_jazzy_names() -> None:
-    offer = QosSpec(history=3, depth=0, reliability=1, durability=1,
-                    deadline_ns=DURATION_INFINITE_NS, lifespan_ns=10_000_000_000,
-                    liveliness=1, liveliness_lease_duration_ns=DURATION_INFINITE_NS)
+    offer = QosSpec(
+        history=3,
+        depth=0,
+        reliability=1,
+        durability=1,
+        deadline_ns=DURATION_INFINITE_NS,
+        lifespan_ns=10_000_000_000,
+        liveliness=1,
+        liveliness_lease_duration_ns=DURATION_INFINITE_NS,
+    )
     text = qos_profiles_to_yaml([offer])
     assert text.splitlines()[:4] == [
-        "- history: unknown", "  depth: 0", "  reliability: reliable",
+        "- history: unknown",
+        "  depth: 0",
+        "  reliability: reliable",
         "  durability: transient_local",
     ]
     assert "  lifespan:\n    sec: 10\n    nsec: 0\n" in text

@@ -48,9 +48,8 @@ def messages(run):
 def schedule(messages, model):
     from haps_interfaces.plan_codec import msg_to_schedule
 
-    (_, msg), = messages["/plan/schedule"]
-    return msg_to_schedule(msg, model.mission.num_sweeps, model.mission.slot_duration_s,
-                           model.energy.battery_initial_j)
+    ((_, msg),) = messages["/plan/schedule"]
+    return msg_to_schedule(msg, model.mission.num_sweeps, model.mission.slot_duration_s, model.energy.battery_initial_j)
 
 
 @pytest.fixture(scope="module")
@@ -228,8 +227,14 @@ def test_combined_image_puts_every_target_within_a_tenth_of_a_cell(run):
     targets = run.summary["image"]["targets"]
     assert len(targets) == 9
     for entry in targets:
-        for key in ("combined_position_error_m", "position_error_cells_max", "width_range_m_mean",
-                    "width_cross_m_mean", "pslr_db_max", "islr_db_max"):
+        for key in (
+            "combined_position_error_m",
+            "position_error_cells_max",
+            "width_range_m_mean",
+            "width_cross_m_mean",
+            "pslr_db_max",
+            "islr_db_max",
+        ):
             assert math.isfinite(entry[key]), (entry["index"], key)
         assert entry["combined_position_error_m"] <= 0.1 * cell_m
 
@@ -239,7 +244,7 @@ def test_final_image_is_published_when_the_csar_sweep_ends(messages, schedule, m
     echoes of later sweeps: the latched image is recorded before sweep 2 starts, not at mission end."""
     from haps_model.transitions import slot_start_times_s
 
-    (_, image), = messages["/ground_station/image"]
+    ((_, image),) = messages["/ground_station/image"]
     assert (image.encoding, image.height, image.width) == ("32FC1", 448, 448)
     sweep2_start = slot_start_times_s(model, schedule)[schedule.slots_per_sweep]
     assert stamp_s(image.header.stamp) < sweep2_start
@@ -319,11 +324,14 @@ def test_recording_has_rosbag2s_structure(run):
         with open(path, "rb") as stream:
             reader = make_reader(stream)
             summary = reader.get_summary()
-            return (reader.get_header().profile, {s.encoding for s in summary.schemas.values()},
-                    {c.message_encoding for c in summary.channels.values()},
-                    {c.compression for c in summary.chunk_indexes},
-                    set().union(*(set(c.metadata) for c in summary.channels.values())),
-                    [m for m in reader.iter_metadata()])
+            return (
+                reader.get_header().profile,
+                {s.encoding for s in summary.schemas.values()},
+                {c.message_encoding for c in summary.channels.values()},
+                {c.compression for c in summary.chunk_indexes},
+                set().union(*(set(c.metadata) for c in summary.channels.values())),
+                [m for m in reader.iter_metadata()],
+            )
 
     ours = structure(run.mcap)
     compressions = set()
@@ -348,16 +356,31 @@ def test_summary_and_outputs(run, schedule, model):
     from haps_model.jsonio import read_json
 
     s = run.summary
-    assert s["coverage_km2"] == pytest.approx(float(coverage_exact_m2(model.radar, schedule.sweep_altitudes_m)) / 1e6,
-                                              rel=1e-9)
+    assert s["coverage_km2"] == pytest.approx(
+        float(coverage_exact_m2(model.radar, schedule.sweep_altitudes_m)) / 1e6, rel=1e-9
+    )
     assert set(s["energy_Wh"]) >= {"planned", "flown", "transitions"}
     assert 0.0 <= s["battery_final_ratio"] <= 1.0
     assert set(s["link"]) >= {"min_margin_bps", "dropped_blocks", "c8_violations"}
     assert 0 < s["wall_s"] < 300
-    expected = ["mission.mcap", "metadata.yaml", "params.yaml", "plan.json", "summary.json", "quality.json",
-                "final_image.png", "subaperture.png", "mission_battery.png", "mission_downlink.png",
-                "fig4_convergence.png", "fig5_trajectory_3d.png", "fig6_comm_power.png", "fig7_sar_power.png",
-                "fig8_motion_harvest.png", "fig9_energy_ratio.png"]
+    expected = [
+        "mission.mcap",
+        "metadata.yaml",
+        "params.yaml",
+        "plan.json",
+        "summary.json",
+        "quality.json",
+        "final_image.png",
+        "subaperture.png",
+        "mission_battery.png",
+        "mission_downlink.png",
+        "fig4_convergence.png",
+        "fig5_trajectory_3d.png",
+        "fig6_comm_power.png",
+        "fig7_sar_power.png",
+        "fig8_motion_harvest.png",
+        "fig9_energy_ratio.png",
+    ]
     missing = [name for name in expected if not (run.out_dir / name).is_file()]
     assert not missing
     for path in run.out_dir.glob("*.json"):

@@ -32,14 +32,17 @@ def perturbed(schedule, **changes):
     return dataclasses.replace(schedule, **changes)
 
 
-@pytest.mark.parametrize(("field", "index", "delta", "constraint"), [
-    ("x_m", 0, 5.0, "C1"),
-    ("z_m", 3, 10.0, "C5"),
-    ("speed_mps", 5, 0.5, "C7"),
-    ("p_rad_w", 7, 0.1, "C10"),
-    ("energy_j", 9, 100.0, "C9"),
-    ("p_mot_w", 2, 10.0, "P_Mot_eq29"),
-])
+@pytest.mark.parametrize(
+    ("field", "index", "delta", "constraint"),
+    [
+        ("x_m", 0, 5.0, "C1"),
+        ("z_m", 3, 10.0, "C5"),
+        ("speed_mps", 5, 0.5, "C7"),
+        ("p_rad_w", 7, 0.1, "C10"),
+        ("energy_j", 9, 100.0, "C9"),
+        ("p_mot_w", 2, 10.0, "P_Mot_eq29"),
+    ],
+)
 def test_perturbation_is_caught(model_params, schedule, field, index, delta, constraint):
     values = getattr(schedule, field).copy()
     values[index] += delta

@@ -14,13 +14,16 @@ def write(tmp_path, body: str):
 
 
 def override(tmp_path, section: str, key: str, value: str):
-    return write(tmp_path, f"""
+    return write(
+        tmp_path,
+        f"""
         /**:
           ros__parameters:
             model:
               {section}:
                 {key}: {value}
-        """)
+        """,
+    )
 
 
 def test_defaults_load_and_have_sources(model_params):
@@ -51,36 +54,45 @@ def test_unknown_section(tmp_path):
         load_params(path)
 
 
-@pytest.mark.parametrize(("section", "key", "value", "message"), [
-    ("platform", "mass_kg", "'heavy'", r"model\.platform\.mass_kg: expected a number, got 'heavy'"),
-    ("mission", "num_sweeps", "3.5", r"model\.mission\.num_sweeps: expected an integer, got 3\.5"),
-    ("link", "base_station_m", "[1.0, 2.0]", r"model\.link\.base_station_m: expected a list of 3 finite numbers"),
-    ("mission", "coverage_form", "area", r"model\.mission\.coverage_form: must be one of"),
-])
+@pytest.mark.parametrize(
+    ("section", "key", "value", "message"),
+    [
+        ("platform", "mass_kg", "'heavy'", r"model\.platform\.mass_kg: expected a number, got 'heavy'"),
+        ("mission", "num_sweeps", "3.5", r"model\.mission\.num_sweeps: expected an integer, got 3\.5"),
+        ("link", "base_station_m", "[1.0, 2.0]", r"model\.link\.base_station_m: expected a list of 3 finite numbers"),
+        ("mission", "coverage_form", "area", r"model\.mission\.coverage_form: must be one of"),
+    ],
+)
 def test_wrong_type(tmp_path, section, key, value, message):
     with pytest.raises(ParameterError, match=message):
         load_params(override(tmp_path, section, key, value))
 
 
-@pytest.mark.parametrize(("section", "key", "value"), [
-    ("platform", "mass_kg", "0.0"),
-    ("platform", "wing_area_m2", "-35.0"),
-    ("radar", "prf_hz", "0.0"),
-    ("energy", "battery_initial_wh", "-1.0"),
-    ("mission", "slot_duration_s", "0.0"),
-])
+@pytest.mark.parametrize(
+    ("section", "key", "value"),
+    [
+        ("platform", "mass_kg", "0.0"),
+        ("platform", "wing_area_m2", "-35.0"),
+        ("radar", "prf_hz", "0.0"),
+        ("energy", "battery_initial_wh", "-1.0"),
+        ("mission", "slot_duration_s", "0.0"),
+    ],
+)
 def test_non_positive_physical_quantity(tmp_path, section, key, value):
     with pytest.raises(ParameterError, match=rf"model\.{section}\.{key}: must be positive, got {value}"):
         load_params(override(tmp_path, section, key, value))
 
 
 def test_z_min_not_below_z_max(tmp_path):
-    path = write(tmp_path, """
+    path = write(
+        tmp_path,
+        """
         /**:
           ros__parameters:
             model:
               mission: {altitude_min_m: 25000.0, altitude_max_m: 25000.0}
-        """)
+        """,
+    )
     with pytest.raises(ParameterError, match=r"altitude_min_m: 25000\.0 must be below altitude_max_m 25000\.0"):
         load_params(path)
 
@@ -91,10 +103,15 @@ def test_altitude_outside_model_range(tmp_path, key, value):
         load_params(override(tmp_path, "mission", key, value))
 
 
-@pytest.mark.parametrize(("section", "key", "value"), [
-    ("radar", "look_angle_deg", "0.0"), ("radar", "look_angle_deg", "90.0"),
-    ("radar", "beamwidth_deg", "-5.0"), ("platform", "bank_angle_max_deg", "95.0"),
-])
+@pytest.mark.parametrize(
+    ("section", "key", "value"),
+    [
+        ("radar", "look_angle_deg", "0.0"),
+        ("radar", "look_angle_deg", "90.0"),
+        ("radar", "beamwidth_deg", "-5.0"),
+        ("platform", "bank_angle_max_deg", "95.0"),
+    ],
+)
 def test_angle_outside_open_interval(tmp_path, section, key, value):
     with pytest.raises(ParameterError, match=rf"model\.{section}\.{key}: must be in \(0, 90\), got {value}"):
         load_params(override(tmp_path, section, key, value))

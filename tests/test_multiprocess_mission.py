@@ -49,8 +49,14 @@ def runs(tmp_path_factory):
         out_dir = tmp_path_factory.mktemp(f"multiprocess_{name}")
         params = off_default_params(out_dir.parent) if name == "c" else REDUCED_PARAMS
         try:
-            results[name] = (out_dir, run_processes(ProcessOptions(
-                params_path=params, out_dir=out_dir, domain_id=domain, namespace=namespace, timeout_s=300.0)))
+            results[name] = (
+                out_dir,
+                run_processes(
+                    ProcessOptions(
+                        params_path=params, out_dir=out_dir, domain_id=domain, namespace=namespace, timeout_s=300.0
+                    )
+                ),
+            )
         except BaseException as exc:  # noqa: BLE001 - reported by the test that reads it
             results[name] = exc
 
@@ -100,8 +106,9 @@ def plan(run, recording):
 
     params = load_params(run[0] / "params.yaml")
     (msg,) = recording[topic("plan/schedule")]
-    schedule = msg_to_schedule(msg, params.mission.num_sweeps, params.mission.slot_duration_s,
-                               params.energy.battery_initial_j)
+    schedule = msg_to_schedule(
+        msg, params.mission.num_sweeps, params.mission.slot_duration_s, params.energy.battery_initial_j
+    )
     from haps_model.params import ros_parameters
 
     sim = ros_parameters(yaml.safe_load((run[0] / "params.yaml").read_text()), "platform_sim")["platform_sim"]
@@ -189,8 +196,18 @@ def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
 
 def test_outputs_and_image_quality(run):
     out_dir, summary = run
-    for name in ("mission.mcap", "metadata.yaml", "params.yaml", "plan.json", "summary.json", "quality.json",
-                 "final_image.png", "subaperture.png", "mission_battery.png", "mission_downlink.png"):
+    for name in (
+        "mission.mcap",
+        "metadata.yaml",
+        "params.yaml",
+        "plan.json",
+        "summary.json",
+        "quality.json",
+        "final_image.png",
+        "subaperture.png",
+        "mission_battery.png",
+        "mission_downlink.png",
+    ):
         assert (out_dir / name).is_file(), name
     for path in out_dir.glob("*.json"):
         read_json(path)  # strict JSON: ValueError on NaN or Infinity

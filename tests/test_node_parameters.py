@@ -141,8 +141,10 @@ def test_a_params_file_with_loose_types_is_coerced_and_a_bad_value_named(tmp_pat
     from haps_sim.platform_sim_node import PlatformSimNode
 
     good = tmp_path / "good.yaml"
-    good.write_text("/**:\n  ros__parameters:\n    model:\n      radar: {prf_hz: 1000}\n"
-                    "    platform_sim: {flow_consumers: [], step_s: 5}\n")
+    good.write_text(
+        "/**:\n  ros__parameters:\n    model:\n      radar: {prf_hz: 1000}\n"
+        "    platform_sim: {flow_consumers: [], step_s: 5}\n"
+    )
     bad = tmp_path / "bad.yaml"
     bad.write_text("/**:\n  ros__parameters:\n    platform_sim: {step_s: fast}\n")
     for path, check in ((good, None), (bad, "platform_sim.step_s: expected a number, got 'fast'")):

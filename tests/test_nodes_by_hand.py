@@ -18,8 +18,12 @@ from conftest import domain_id
 from haps_model.jsonio import read_json
 from mission_runs import REDUCED_PARAMS, reduced_mission
 
-ENTRIES = {"recorder": ("haps_bringup", "recorder"), "ground_station": ("ground_station", "ground_station"),
-           "planner": ("haps_planner", "planner"), "platform_sim": ("haps_sim", "platform_sim")}
+ENTRIES = {
+    "recorder": ("haps_bringup", "recorder"),
+    "ground_station": ("ground_station", "ground_station"),
+    "planner": ("haps_planner", "planner"),
+    "platform_sim": ("haps_sim", "platform_sim"),
+}
 
 
 def entry(name: str) -> str:
@@ -141,8 +145,11 @@ def test_ctrl_c_at_any_moment_exits_zero(tmp_path):
         assert interrupt(procs["planner"], timeout_s=5.0) == 0  # a solve in progress does not hold it up
         procs["planner"] = start("planner", tmp_path, REDUCED_PARAMS)
         procs["platform_sim"] = start("platform_sim", tmp_path, REDUCED_PARAMS)
-        wait_for(lambda: "sub-aperture 3 formed" in (tmp_path / "ground_station.log").read_text(), 120.0,
-                 "the fourth sub-aperture")
+        wait_for(
+            lambda: "sub-aperture 3 formed" in (tmp_path / "ground_station.log").read_text(),
+            120.0,
+            "the fourth sub-aperture",
+        )
         assert interrupt(procs["ground_station"], signal.SIGTERM) == 0
         assert interrupt(procs["platform_sim"], signal.SIGINT) == 0
         assert interrupt(procs["planner"], signal.SIGINT) == 0

@@ -38,8 +38,7 @@ def test_a_drifted_yaml_is_reported_key_by_key():
 
 
 def test_model_dataclasses_and_schema_name_the_same_parameters():
-    names = {f"model.{section}.{f.name}" for section, cls in params._SECTIONS.items()
-             for f in dataclasses.fields(cls)}
+    names = {f"model.{section}.{f.name}" for section, cls in params._SECTIONS.items() for f in dataclasses.fields(cls)}
     assert names == {f.name for f in schema.fields("model")}
 
 
@@ -59,31 +58,55 @@ def _user_file(tmp_path: Path, text: str) -> dict:
     return load_document(path)
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("/**:\n  ros__parameters:\n    scene: {target_hight_m: [1.0]}\n",
-     "scene.target_hight_m: unknown parameter (value [1.0])"),
-    ("/**:\n  ros__parameters:\n    platform_sim: {stepsize_s: 2.0}\n",
-     "platform_sim.stepsize_s: unknown parameter (value 2.0)"),
-    ("/**:\n  ros__parameters:\n    ground_station: {windows: taylor}\n",
-     "ground_station.windows: unknown parameter (value 'taylor')"),
-    ("/**:\n  ros__parameters:\n    speed: 3\n", "speed: unknown parameter (value 3)"),
-    ("/**/recorder:\n  ros__parameters:\n    discovery_s: 1.0\n", "discovery_s: unknown parameter (value 1.0)"),
-    ("/**:\n  ros__parameters:\n    scene: {target_rcs_m2: [1.0, -2.0]}\n",
-     "scene.target_rcs_m2: every element must be positive, got [1.0, -2.0]"),
-    ("/**:\n  ros__parameters:\n    scene: {scene_diameter_m: -1.0}\n",
-     "scene.scene_diameter_m: must be positive, got -1.0"),
-    ("/**:\n  ros__parameters:\n    platform_sim: {flow_window_steps: 80}\n",
-     "platform_sim.flow_window_steps: must be in [1, 50], got 80"),
-    ("/**:\n  ros__parameters:\n    ground_station: {interpolation_taps: 9}\n",
-     "ground_station.interpolation_taps: must be >= 8, in steps of 2 from 8, got 9"),
-    ("/**:\n  ros__parameters:\n    planner: {method: fast}\n",
-     "planner.method: must be one of ('algorithm1', 'exact'), got 'fast'"),
-    ("/**:\n  ros__parameters:\n    planner: {n_max: 10.5}\n", "planner.n_max: expected an integer, got 10.5"),
-    ("/**/recorder:\n  ros__parameters:\n    discovery_period_s: 0.0\n",
-     "discovery_period_s: must be positive, got 0.0"),
-    ("/**:\n  ros__parameters:\n    platform_sim: {flow_consumers: [ground/station]}\n",
-     "platform_sim.flow_consumers: every element must be a node name (letters, digits, '_'), got ['ground/station']"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        (
+            "/**:\n  ros__parameters:\n    scene: {target_hight_m: [1.0]}\n",
+            "scene.target_hight_m: unknown parameter (value [1.0])",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    platform_sim: {stepsize_s: 2.0}\n",
+            "platform_sim.stepsize_s: unknown parameter (value 2.0)",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    ground_station: {windows: taylor}\n",
+            "ground_station.windows: unknown parameter (value 'taylor')",
+        ),
+        ("/**:\n  ros__parameters:\n    speed: 3\n", "speed: unknown parameter (value 3)"),
+        ("/**/recorder:\n  ros__parameters:\n    discovery_s: 1.0\n", "discovery_s: unknown parameter (value 1.0)"),
+        (
+            "/**:\n  ros__parameters:\n    scene: {target_rcs_m2: [1.0, -2.0]}\n",
+            "scene.target_rcs_m2: every element must be positive, got [1.0, -2.0]",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    scene: {scene_diameter_m: -1.0}\n",
+            "scene.scene_diameter_m: must be positive, got -1.0",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    platform_sim: {flow_window_steps: 80}\n",
+            "platform_sim.flow_window_steps: must be in [1, 50], got 80",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    ground_station: {interpolation_taps: 9}\n",
+            "ground_station.interpolation_taps: must be >= 8, in steps of 2 from 8, got 9",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    planner: {method: fast}\n",
+            "planner.method: must be one of ('algorithm1', 'exact'), got 'fast'",
+        ),
+        ("/**:\n  ros__parameters:\n    planner: {n_max: 10.5}\n", "planner.n_max: expected an integer, got 10.5"),
+        (
+            "/**/recorder:\n  ros__parameters:\n    discovery_period_s: 0.0\n",
+            "discovery_period_s: must be positive, got 0.0",
+        ),
+        (
+            "/**:\n  ros__parameters:\n    platform_sim: {flow_consumers: [ground/station]}\n",
+            "platform_sim.flow_consumers: every element must be a node name (letters, digits, '_'), "
+            "got ['ground/station']",
+        ),
+    ],
+)
 def test_every_section_of_a_user_file_is_checked(tmp_path, text, expected):
     with pytest.raises(ParameterError) as err:
         schema.validate_document(_user_file(tmp_path, text))
@@ -91,16 +114,19 @@ def test_every_section_of_a_user_file_is_checked(tmp_path, text, expected):
 
 
 def test_a_user_file_may_give_an_integer_for_a_double(tmp_path):
-    document = _user_file(tmp_path, "/**:\n  ros__parameters:\n    model:\n      radar: {prf_hz: 1000}\n"
-                                    "    platform_sim: {flow_consumers: []}\n")
+    document = _user_file(
+        tmp_path,
+        "/**:\n  ros__parameters:\n    model:\n      radar: {prf_hz: 1000}\n    platform_sim: {flow_consumers: []}\n",
+    )
     values = schema.node_values(document, "platform_sim")
     assert values["model.radar.prf_hz"] == 1000.0 and isinstance(values["model.radar.prf_hz"], float)
     assert values["platform_sim.flow_consumers"] == ()
 
 
 def test_a_node_section_is_checked_with_what_that_node_gets(tmp_path):
-    document = _user_file(tmp_path, "planner:\n  ros__parameters:\n    model:\n      energy: "
-                                    "{battery_initial_wh: 900}\n")
+    document = _user_file(
+        tmp_path, "planner:\n  ros__parameters:\n    model:\n      energy: {battery_initial_wh: 900}\n"
+    )
     assert schema.node_values(document, "planner")["model.energy.battery_initial_wh"] == 900.0
     assert schema.node_values(document, "platform_sim")["model.energy.battery_initial_wh"] == 1800.0
 
@@ -111,8 +137,10 @@ def test_ranges_and_descriptions_read_as_a_user_expects():
     assert "upper bound on E" in battery.description
     assert schema.field("model.link.base_station_m").dynamic == {"planner", "platform_sim"}
     assert str(schema.Range(0.0, 60.0, high_open=True)) == "in [0, 60)"
-    assert all(f.description and f.type in schema.ARRAY_TYPES + (schema.BOOL, schema.INTEGER, schema.DOUBLE,
-                                                                  schema.STRING) for f in schema.fields())
+    assert all(
+        f.description and f.type in schema.ARRAY_TYPES + (schema.BOOL, schema.INTEGER, schema.DOUBLE, schema.STRING)
+        for f in schema.fields()
+    )
 
 
 def test_python_api_defaults_are_the_schema_defaults():

@@ -96,9 +96,11 @@ def test_kinematic_range_against_direct_check(params):
     z_min = np.full(3, params.mission.altitude_min_m)
     for n, expect in ((lo - 1, False), (lo, True), (hi, True), (hi + 1, False)):
         kin = sweep_kinematics(params, z_min, n)
-        ok = (np.all(kin["speed_mps"] <= params.platform.speed_max_mps)
-              and np.all(kin["speed_mps"] >= kin["stall_speed_mps"])
-              and np.all(kin["bank_rad"] <= params.platform.bank_angle_max_rad))
+        ok = (
+            np.all(kin["speed_mps"] <= params.platform.speed_max_mps)
+            and np.all(kin["speed_mps"] >= kin["stall_speed_mps"])
+            and np.all(kin["bank_rad"] <= params.platform.bank_angle_max_rad)
+        )
         assert ok == expect, n
 
 
@@ -110,12 +112,14 @@ def _brute_force(params, n, step_m):
     least = least_powers(params, grid, n)
     surplus = least["p_har_w"] - least["p_mot_w"] - least["p_rad_w"] - least["p_com_w"]
     energy = energy_model.battery_trajectory_j(params.energy, surplus, params.mission.slot_duration_s)
-    ok = (np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1)
-          & np.all(kin["speed_mps"] <= params.platform.speed_max_mps, axis=1)
-          & np.all(kin["bank_rad"] <= params.platform.bank_angle_max_rad, axis=1)
-          & np.all(least["p_rad_w"] <= params.radar.power_max_w, axis=1)
-          & np.all(least["p_com_w"] <= params.link.power_max_w, axis=1)
-          & np.all(energy >= params.energy.battery_reserve_j, axis=1))
+    ok = (
+        np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1)
+        & np.all(kin["speed_mps"] <= params.platform.speed_max_mps, axis=1)
+        & np.all(kin["bank_rad"] <= params.platform.bank_angle_max_rad, axis=1)
+        & np.all(least["p_rad_w"] <= params.radar.power_max_w, axis=1)
+        & np.all(least["p_com_w"] <= params.link.power_max_w, axis=1)
+        & np.all(energy >= params.energy.battery_reserve_j, axis=1)
+    )
     cov = geometry.coverage_exact_m2(params.radar, grid) / 1e6
     return (float(np.max(cov[ok])), grid[ok][np.argmax(cov[ok])]) if np.any(ok) else (None, None)
 
@@ -126,7 +130,7 @@ def test_exact_agrees_with_brute_force(params, n):
     ex = solve_exact(params, n)
     assert ex.feasible and brute_cov is not None
     assert evaluate(params, build_schedule(params, ex.altitudes_m, n)).satisfied(1e-9)
-    assert ex.coverage_km2 >= brute_cov * (1 - 1e-12)       # no feasible grid point beats the optimum
+    assert ex.coverage_km2 >= brute_cov * (1 - 1e-12)  # no feasible grid point beats the optimum
     assert ex.coverage_upper_km2 >= ex.coverage_km2
     # the fast evaluator agrees with the per-slot haps_model check at the optimum
     ev = SweepEvaluator(params, n)
@@ -136,7 +140,7 @@ def test_exact_agrees_with_brute_force(params, n):
 
 
 def test_exact_infeasible_n_proved(params):
-    ex = solve_exact(params, 110)   # below the energy-feasible range
+    ex = solve_exact(params, 110)  # below the energy-feasible range
     brute_cov, _ = _brute_force(params, 110, 1000.0)
     assert not ex.feasible and brute_cov is None
     assert "C14" in ex.binding or any(b.startswith("C16") for b in ex.binding)
@@ -169,6 +173,7 @@ def test_benchmarks_cover_no_more_than_proposed(params, result):
 
 def test_settings_reject_bad_values():
     from haps_planner.settings import planner_settings_from_mapping
+
     with pytest.raises(ValueError, match="planner.method"):
         planner_settings_from_mapping({"planner": {"method": "magic"}})
     with pytest.raises(ValueError, match="planner.bogus"):
@@ -194,8 +199,12 @@ def test_margin_upper_bounds_hold_everywhere_in_the_box(params, n):
 
     rng = np.random.default_rng(n)
     moved = params.replace(link={"base_station_m": (2e4, 2e4, 0.0)})
-    for p, policy in ((params, PowerPolicy()), (moved, PowerPolicy()), (params, PowerPolicy(FIXED_RADAR, 10.0)),
-                      (params, PowerPolicy(FIXED_COMM, 2.0))):
+    for p, policy in (
+        (params, PowerPolicy()),
+        (moved, PowerPolicy()),
+        (params, PowerPolicy(FIXED_RADAR, 10.0)),
+        (params, PowerPolicy(FIXED_COMM, 2.0)),
+    ):
         ev = SweepEvaluator(p, n, policy)
         lo = rng.uniform(20_000.0, 31_000.0, (400, 3))
         hi = np.minimum(lo + rng.uniform(0.0, 3_000.0, (400, 3)), 32_000.0)

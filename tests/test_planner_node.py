@@ -66,8 +66,9 @@ def test_node_survives_infeasible_change_and_answers_trigger(ros):
     # a valid but infeasible value: accepted, re-planned, status ERROR naming C14
     ok = planner.set_parameters([Parameter("model.energy.battery_initial_wh", value=200.0)])[0]
     assert ok.successful
-    assert spin_until(executor, lambda: planner.last_status and planner.last_status[0] == "ERROR"
-                      and not planner.is_solving(), 60.0), planner.last_status
+    assert spin_until(
+        executor, lambda: planner.last_status and planner.last_status[0] == "ERROR" and not planner.is_solving(), 60.0
+    ), planner.last_status
     assert planner.last_status[1].startswith("C14")
     client_node = rclpy.create_node("replan_client", context=ctx)
     nodes.append(client_node)
@@ -78,8 +79,12 @@ def test_node_survives_infeasible_change_and_answers_trigger(ros):
     assert spin_until(executor, future.done, 10.0)
     assert future.result().success
     # the base station can be moved at run time and the node plans again
-    moved = planner.set_parameters([Parameter("model.energy.battery_initial_wh", value=1800.0),
-                                    Parameter("model.link.base_station_m", value=[2.0e4, 2.0e4, 0.0])])
+    moved = planner.set_parameters(
+        [
+            Parameter("model.energy.battery_initial_wh", value=1800.0),
+            Parameter("model.link.base_station_m", value=[2.0e4, 2.0e4, 0.0]),
+        ]
+    )
     assert all(r.successful for r in moved)
     done = planner.solves_completed
     assert spin_until(executor, lambda: planner.solves_completed > done and not planner.is_solving(), 60.0)

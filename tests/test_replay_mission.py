@@ -46,14 +46,16 @@ def replayed(run):
     from rclpy.executors import SingleThreadedExecutor
 
     context = Context()
-    rclpy.init(context=context, domain_id=domain_id(),
-               args=["replay-test", "--ros-args", "--params-file", str(run.params_file)])
+    rclpy.init(
+        context=context,
+        domain_id=domain_id(),
+        args=["replay-test", "--ros-args", "--params-file", str(run.params_file)],
+    )
     executor = SingleThreadedExecutor(context=context)
     nodes = []
     try:
         station = GroundStationNode(context=context)
-        replayer = Replayer(str(run.mcap), topics=REPLAYED_TOPICS, lockstep=True, startup_delay_s=0.5,
-                            context=context)
+        replayer = Replayer(str(run.mcap), topics=REPLAYED_TOPICS, lockstep=True, startup_delay_s=0.5, context=context)
         nodes = [station, replayer]
         for node in nodes:
             executor.add_node(node)
@@ -82,8 +84,17 @@ def assert_same_metrics(quality: dict, live: dict) -> None:
     assert quality["subapertures_passing"] == live["subapertures_passing"]
     for ours, theirs in zip(quality["subapertures"], live["subapertures"], strict=True):
         for a, b in zip(ours["targets"], theirs["targets"], strict=True):
-            for key in ("error_range_cells", "error_cross_cells", "width_range_m", "width_cross_m",
-                        "pslr_range_db", "pslr_cross_db", "islr_range_db", "islr_cross_db", "peak_db"):
+            for key in (
+                "error_range_cells",
+                "error_cross_cells",
+                "width_range_m",
+                "width_cross_m",
+                "pslr_range_db",
+                "pslr_cross_db",
+                "islr_range_db",
+                "islr_cross_db",
+                "peak_db",
+            ):
                 assert a[key] == pytest.approx(b[key], rel=1e-6, abs=1e-9), (ours["index"], a["index"], key)
     for a, b in zip(quality["combined"]["targets"], live["combined"]["targets"], strict=True):
         for key in ("error_east_m", "error_north_m", "width_east_m", "width_north_m", "peak_db"):

@@ -117,7 +117,7 @@ def test_capacity_forced_below_d_min_fills_the_buffer_and_drops_when_predicted()
     d_min = independent_raw_rate_bps(params, float(z))
     assert d_c < d_min
     predicted = params.mission.start_time_s + buffer / (d_min - d_c)
-    (seq, dropped_s), = report.drops
+    ((seq, dropped_s),) = report.drops
     assert dropped_s == pytest.approx(predicted, rel=1e-9)
     assert sim.queue.backlog_bits <= buffer * (1 + 1e-12)
     assert report.link["capacity_bps"] == pytest.approx(d_c, rel=1e-9)

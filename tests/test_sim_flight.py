@@ -69,15 +69,21 @@ def test_circles_counter_clockwise_from_plus_x_and_transitions_join_the_rings():
 def test_attitude_and_body_twist():
     params, schedule = default_plan()
     flight = FlightPlan(params, schedule, 1.0)
-    for phase, t in ((flight.sweep_phase(1), flight.sweep_start_s[1] + 333.0),
-                     (flight.phases[3], flight.phases[3].first_step + 17.0)):
+    for phase, t in (
+        (flight.sweep_phase(1), flight.sweep_start_s[1] + 333.0),
+        (flight.phases[3], flight.phases[3].first_step + 17.0),
+    ):
         state = flight.state_at(t, phase)
         roll, pitch, yaw = rpy_of_state(state)
         x, y, z, w = quaternion_xyzw(roll, pitch, yaw)
         # the quaternion's rotation matrix equals the ZYX one
-        q_matrix = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        q_matrix = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
         np.testing.assert_allclose(q_matrix, rotation_matrix(roll, pitch, yaw), atol=1e-12)
         linear, angular = body_twist(state)
         np.testing.assert_allclose(linear, [state.speed_mps, 0.0, 0.0], atol=1e-9)  # flying along body x
@@ -115,10 +121,12 @@ def test_energy_books_close_with_a_full_battery_curtailing_harvest():
     assert np.max(h["battery_j"]) <= capacity and np.sum(h["curtailed_j"]) > 0
     dt = h["t1_s"] - h["t0_s"]
     surplus = h["p_har_w"] - h["p_mot_w"] - h["p_climb_w"] - h["p_rad_w"] - h["p_com_w"]
-    booked = np.where(surplus > 0, sunny.energy.charge_efficiency * surplus * dt,
-                      surplus * dt / sunny.energy.discharge_efficiency)
+    booked = np.where(
+        surplus > 0, sunny.energy.charge_efficiency * surplus * dt, surplus * dt / sunny.energy.discharge_efficiency
+    )
     assert sim.battery_j - sunny.energy.battery_initial_j == pytest.approx(
-        float(np.sum(booked) - np.sum(h["curtailed_j"])), rel=1e-9, abs=1e-9 * capacity)
+        float(np.sum(booked) - np.sum(h["curtailed_j"])), rel=1e-9, abs=1e-9 * capacity
+    )
 
 
 def test_flown_battery_agrees_with_the_plan_up_to_the_transitions(flown):
@@ -144,8 +152,9 @@ def test_flown_battery_agrees_with_the_plan_up_to_the_transitions(flown):
         if i is None:  # after a brown-out
             break
         transitions = sum(books[f"transition_{k}_{k + 1}"]["battery_change_j"] for k in range(1, slot // n + 1))
-        assert h["battery_j"][i] == pytest.approx(schedule.energy_j[slot] + transitions,
-                                                  abs=1e-9 * params.energy.battery_initial_j)
+        assert h["battery_j"][i] == pytest.approx(
+            schedule.energy_j[slot] + transitions, abs=1e-9 * params.energy.battery_initial_j
+        )
         checked += 1
     assert checked >= 2 * n  # at least the first two sweeps
 

@@ -34,18 +34,31 @@ class FakeSynthesizer:
         assert ring_radius_m > 0 and altitude_m > 0 and revolution_s > 0
         return self.presum
 
-    def synthesize(self, t_s, apc_m, radar_power_w, presum, *, velocity_mps=None, acceleration_mps2=None,
-                   aim_m=None):
+    def synthesize(self, t_s, apc_m, radar_power_w, presum, *, velocity_mps=None, acceleration_mps2=None, aim_m=None):
         from haps_model.echo_block import EchoBlock
 
         t = np.asarray(t_s, dtype=float)
-        self.calls.append({"t_s": t.copy(), "apc_m": np.array(apc_m), "radar_power_w": radar_power_w,
-                           "presum": presum, "velocity_mps": velocity_mps, "aim_m": aim_m})
+        self.calls.append(
+            {
+                "t_s": t.copy(),
+                "apc_m": np.array(apc_m),
+                "radar_power_w": radar_power_w,
+                "presum": presum,
+                "velocity_mps": velocity_mps,
+                "aim_m": aim_m,
+            }
+        )
         rng = np.random.default_rng([self.seed, int(round(t[0] * 1e6))])
-        iq = (rng.standard_normal((t.size, self.samples)) + 1j * rng.standard_normal((t.size, self.samples)))
+        iq = rng.standard_normal((t.size, self.samples)) + 1j * rng.standard_normal((t.size, self.samples))
         slant = np.linalg.norm(apc_m, axis=-1)
-        return EchoBlock(t_s=t, apc_m=np.array(apc_m, dtype=float), range_start_m=slant - 100.0,
-                         sample_rate_hz=1.2e8, presum=int(presum), iq=iq.astype(np.complex64))
+        return EchoBlock(
+            t_s=t,
+            apc_m=np.array(apc_m, dtype=float),
+            range_start_m=slant - 100.0,
+            sample_rate_hz=1.2e8,
+            presum=int(presum),
+            iq=iq.astype(np.complex64),
+        )
 
 
 def independent_capacity_bps(params, p_com_w: float, distance_m: float) -> float:

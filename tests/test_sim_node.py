@@ -44,8 +44,13 @@ def test_yaml_defaults_match_the_dataclass_and_bad_values_are_named():
 def _overrides(**extra):
     from rclpy.parameter import Parameter
 
-    values = {"platform_sim.step_s": 10.0, "platform_sim.telemetry_period_s": 100.0,
-              "model.energy.transition_time_quantum_s": 10.0, "platform_sim.flow_consumers": [], **extra}
+    values = {
+        "platform_sim.step_s": 10.0,
+        "platform_sim.telemetry_period_s": 100.0,
+        "model.energy.transition_time_quantum_s": 10.0,
+        "platform_sim.flow_consumers": [],
+        **extra,
+    }
     return [Parameter(name, value=value) for name, value in values.items()]
 
 
@@ -65,11 +70,13 @@ class _Listener:
         self.got = {k: [] for k in ("clock", "odom", "battery", "link", "echo", "diag")}
         clock_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as rclpy's TimeSource
         for key, msg_type, topic, qos in (
-                ("clock", Clock, topics.CLOCK, clock_qos), ("odom", Odometry, topics.ODOM, topics.QOS[topics.ODOM]),
-                ("battery", BatteryState, topics.BATTERY, topics.QOS[topics.BATTERY]),
-                ("link", JointState, topics.DOWNLINK_STATE, topics.QOS[topics.DOWNLINK_STATE]),
-                ("echo", PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO]),
-                ("diag", DiagnosticArray, topics.DIAGNOSTICS, topics.QOS[topics.DIAGNOSTICS])):
+            ("clock", Clock, topics.CLOCK, clock_qos),
+            ("odom", Odometry, topics.ODOM, topics.QOS[topics.ODOM]),
+            ("battery", BatteryState, topics.BATTERY, topics.QOS[topics.BATTERY]),
+            ("link", JointState, topics.DOWNLINK_STATE, topics.QOS[topics.DOWNLINK_STATE]),
+            ("echo", PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO]),
+            ("diag", DiagnosticArray, topics.DIAGNOSTICS, topics.QOS[topics.DIAGNOSTICS]),
+        ):
             self.node.create_subscription(msg_type, topic, lambda m, k=key: self.got[k].append(m), qos)
 
 
@@ -105,9 +112,13 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
     params, schedule = default_plan(with_battery(default_plan()[0], 3000.0))  # enough for the transitions
     listener = _Listener(ros_context)
     planner, _ = _publish_plan(ros_context, schedule)
-    sim = PlatformSimNode(context=ros_context, synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
-                          parameter_overrides=_overrides(**{"model.energy.battery_initial_wh": 3000.0,
-                                                            "model.energy.battery_capacity_wh": 3000.0}))
+    sim = PlatformSimNode(
+        context=ros_context,
+        synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
+        parameter_overrides=_overrides(
+            **{"model.energy.battery_initial_wh": 3000.0, "model.energy.battery_capacity_wh": 3000.0}
+        ),
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     for node in (listener.node, planner, sim):
         executor.add_node(node)
@@ -117,12 +128,22 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
         generated = sim.summary()["link"]["generated_blocks"]
         got = listener.got
         published = sim.summary()["published"]
+
         def power_status():
             return [s for a in got["diag"] for s in a.status if s.name == "platform_sim: power"]
 
-        assert _spin(executor, lambda: len(got["echo"]) == generated and power_status() and got["clock"]
-                     and got["clock"][-1].clock.sec == int(end) and len(got["odom"]) == published["odom"]
-                     and len(got["link"]) == published["link"], turns=2000)
+        assert _spin(
+            executor,
+            lambda: (
+                len(got["echo"]) == generated
+                and power_status()
+                and got["clock"]
+                and got["clock"][-1].clock.sec == int(end)
+                and len(got["odom"]) == published["odom"]
+                and len(got["link"]) == published["link"]
+            ),
+            turns=2000,
+        )
         summary = sim.summary()
         assert summary["completed"] and summary["published"]["clock"] == round(end / 10.0)
         assert len(got["odom"]) == summary["published"]["odom"] > 0  # nothing lost between nodes
@@ -158,9 +179,13 @@ def test_node_rejects_a_bad_plan_then_reports_a_brown_out(ros_context):
     _, schedule = default_plan(params)
     listener = _Listener(ros_context)
     planner, pub = _publish_plan(ros_context, schedule, corrupt=True)
-    sim = PlatformSimNode(context=ros_context, synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
-                          parameter_overrides=_overrides(**{"model.energy.battery_initial_wh": 30.0,
-                                                            "model.energy.battery_capacity_wh": 30.0}))
+    sim = PlatformSimNode(
+        context=ros_context,
+        synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
+        parameter_overrides=_overrides(
+            **{"model.energy.battery_initial_wh": 30.0, "model.energy.battery_capacity_wh": 30.0}
+        ),
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     for node in (listener.node, planner, sim):
         executor.add_node(node)
@@ -175,8 +200,9 @@ def test_node_rejects_a_bad_plan_then_reports_a_brown_out(ros_context):
 
         pub.publish(schedule_to_msg(schedule, Time(sec=2)))
         assert _spin(executor, lambda: sim.finished, turns=20000)
-        assert _spin(executor, lambda: any(s.name == "platform_sim: power" for a in got["diag"] for s in a.status),
-                     turns=2000)
+        assert _spin(
+            executor, lambda: any(s.name == "platform_sim: power" for a in got["diag"] for s in a.status), turns=2000
+        )
         power = [s for a in got["diag"] for s in a.status if s.name == "platform_sim: power"][0]
         assert power.level == DiagnosticStatus.ERROR and "brown-out" in power.message
         summary = sim.summary()

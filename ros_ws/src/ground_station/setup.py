@@ -20,8 +20,6 @@ setup(
     description="Ground station",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-            'ground_station = ground_station.ground_station_node:main'
-        ],
+        "console_scripts": ["ground_station = ground_station.ground_station_node:main"],
     },
 )

@@ -21,9 +21,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            'recorder = haps_bringup.recorder_node:main',
-            'haps-mission = haps_bringup.mission:main',
-            'haps-replay = haps_bringup.replay:main'
+            "recorder = haps_bringup.recorder_node:main",
+            "haps-mission = haps_bringup.mission:main",
+            "haps-replay = haps_bringup.replay:main",
         ],
     },
 )

@@ -20,8 +20,6 @@ setup(
     description="The graph's conventions in one place",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

@@ -20,8 +20,6 @@ setup(
     description="The HAPs-SAR system model of the paper",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-
-        ],
+        "console_scripts": [],
     },
 )

@@ -20,9 +20,6 @@ setup(
     description="Algorithm 1 of the paper and the planner node",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-            'planner = haps_planner.planner_node:main',
-            'haps-plan = haps_planner.cli:main'
-        ],
+        "console_scripts": ["planner = haps_planner.planner_node:main", "haps-plan = haps_planner.cli:main"],
     },
 )

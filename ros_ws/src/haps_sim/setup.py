@@ -20,8 +20,6 @@ setup(
     description="Platform simulator",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-            'platform_sim = haps_sim.platform_sim_node:main'
-        ],
+        "console_scripts": ["platform_sim = haps_sim.platform_sim_node:main"],
     },
 )

@@ -44,8 +44,14 @@ class C8Monitor:
     def __init__(
         self, radar: RadarParams, slot_duration_s: float, warn_fraction: float = 0.1, backlog_growth_slots: int = 3
     ):
-        schema.validate({"ground_station.warn_fraction": warn_fraction,
-                         "ground_station.backlog_growth_slots": backlog_growth_slots}, "ground_station", partial=True)
+        schema.validate(
+            {
+                "ground_station.warn_fraction": warn_fraction,
+                "ground_station.backlog_growth_slots": backlog_growth_slots,
+            },
+            "ground_station",
+            partial=True,
+        )
         self.radar = radar
         self.slot_duration_s = float(slot_duration_s)
         self.warn_fraction = float(warn_fraction)

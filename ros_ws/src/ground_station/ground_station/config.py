@@ -16,8 +16,15 @@ from haps_model.params import ParameterError, load_document
 from .imaging import ImagingConfig
 
 NODE_SECTION = "ground_station"
-IMAGING_KEYS = ("subaperture_arc_deg", "image_size_px", "pixel_spacing_m", "window", "interpolation_taps",
-                "min_coverage", "guard_pulses")
+IMAGING_KEYS = (
+    "subaperture_arc_deg",
+    "image_size_px",
+    "pixel_spacing_m",
+    "window",
+    "interpolation_taps",
+    "min_coverage",
+    "guard_pulses",
+)
 
 
 @dataclass(frozen=True)

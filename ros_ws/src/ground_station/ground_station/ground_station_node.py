@@ -56,10 +56,20 @@ LOG_THROTTLE_S = 5.0
 
 
 class GroundStationNode(Node):
-    def __init__(self, *, context=None, parameter_overrides=None, node_name: str = "ground_station",
-                 cli_args: list[str] | None = None):
-        super().__init__(node_name, context=context, parameter_overrides=parameter_overrides or [],
-                         cli_args=[*topics.node_arguments()["cli_args"], *(cli_args or [])])
+    def __init__(
+        self,
+        *,
+        context=None,
+        parameter_overrides=None,
+        node_name: str = "ground_station",
+        cli_args: list[str] | None = None,
+    ):
+        super().__init__(
+            node_name,
+            context=context,
+            parameter_overrides=parameter_overrides or [],
+            cli_args=[*topics.node_arguments()["cli_args"], *(cli_args or [])],
+        )
         values = declare_parameters(self, NODE_SECTION)  # read-only but for the two applied in _apply_parameters
         params = from_flat(values, source="ros parameters")
         scene = scene_from_parameters(schema.subtree(values, "scene"))
@@ -82,12 +92,15 @@ class GroundStationNode(Node):
         )
         self.final_pub = self.ledger.publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
         self._subs = [
-            self.create_subscription(PointCloud2, topics.DOWNLINK_ECHO, self._on_echo,
-                                     topics.QOS[topics.DOWNLINK_ECHO]),
-            self.create_subscription(JointState, topics.DOWNLINK_STATE, self._on_state,
-                                     topics.QOS[topics.DOWNLINK_STATE]),
-            self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan,
-                                     topics.QOS[topics.PLAN_SCHEDULE]),
+            self.create_subscription(
+                PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO]
+            ),
+            self.create_subscription(
+                JointState, topics.DOWNLINK_STATE, self._on_state, topics.QOS[topics.DOWNLINK_STATE]
+            ),
+            self.create_subscription(
+                JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, topics.QOS[topics.PLAN_SCHEDULE]
+            ),
         ]
         self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
         self.flow = FlowAcknowledger(self, ready=self._ready)
@@ -119,8 +132,10 @@ class GroundStationNode(Node):
         """Read at every /downlink/state and /downlink/echo: the new values apply from the next message."""
         if any(p.name.startswith(NODE_SECTION + ".") for p in parameters):
             self.config = self._config()
-            self.get_logger().info(f"diagnostics every {self.config.diagnostics_period_s} s, echo messages up to "
-                                   f"{self.config.max_echo_bytes} bytes")
+            self.get_logger().info(
+                f"diagnostics every {self.config.diagnostics_period_s} s, echo messages up to "
+                f"{self.config.max_echo_bytes} bytes"
+            )
 
     # -------------------------------------------------------------- flow control
     def _ready(self) -> bool:
@@ -177,8 +192,9 @@ class GroundStationNode(Node):
         except EchoMessageError as exc:
             self.station.reject(str(exc))
             count = self.station.rejected
-            self.get_logger().error(f"downlink/echo block rejected ({count} so far): {exc}",
-                                    throttle_duration_sec=LOG_THROTTLE_S)
+            self.get_logger().error(
+                f"downlink/echo block rejected ({count} so far): {exc}", throttle_duration_sec=LOG_THROTTLE_S
+            )
             self._finalize_if_over()
             return
         stamp_s = _seconds(msg.header.stamp)
@@ -206,8 +222,9 @@ class GroundStationNode(Node):
                 else:
                     self._image(*job)
             except Exception as exc:  # noqa: BLE001 - one bad job must not end imaging; say what it was
-                self.get_logger().error(f"imaging failed: {type(exc).__name__}: {exc}",
-                                        throttle_duration_sec=LOG_THROTTLE_S)
+                self.get_logger().error(
+                    f"imaging failed: {type(exc).__name__}: {exc}", throttle_duration_sec=LOG_THROTTLE_S
+                )
             finally:
                 with self._lock:
                     self._outstanding.popleft()

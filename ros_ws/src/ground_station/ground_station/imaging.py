@@ -626,9 +626,7 @@ class ImageFormer:
         """A run of missing slots, with the azimuths predicted at its first and last slot."""
         track, t0_s = self._track, self._t0_s
         assert track is not None and t0_s is not None  # pulses were received
-        first, last = (
-            math.degrees(track.predict(t0_s + s * self.pulse_interval_s)) for s in (start, stop - 1)
-        )
+        first, last = (math.degrees(track.predict(t0_s + s * self.pulse_interval_s)) for s in (start, stop - 1))
         return {"pulses": stop - start, "from_azimuth_deg": first, "to_azimuth_deg": last}
 
     def report(self) -> dict[str, Any]:

@@ -81,7 +81,7 @@ def interpolate_rows(values: NDArray, position: NDArray, taps: int, scale: float
     table = kaiser_sinc(table_x, width) / scale
     pad = half + 1
     padded = np.zeros((rows, count + 2 * pad), dtype=values.dtype)
-    padded[:, pad:pad + count] = values
+    padded[:, pad : pad + count] = values
     base = np.clip(np.floor(position).astype(np.int64), -pad, count + pad - 2 * half - 1)
     offsets = np.arange(-half + 1, half + 1)
     weight = np.interp((position[..., None] - (base[..., None] + offsets)) / scale, table_x, table, left=0.0, right=0.0)
@@ -203,8 +203,9 @@ def resample_to_map(
     for part, target in ((image_uv.real, "real"), (image_uv.imag, "imag")):
         # float32 splines: half the memory traffic, rounding far below the image's dynamic range
         coefficients = ndimage.spline_filter(part.astype(np.float32), order=3, output=np.float32)
-        values = ndimage.map_coordinates(coefficients, coords, order=3, prefilter=False, output=np.float32,
-                                         mode="constant", cval=0.0)
+        values = ndimage.map_coordinates(
+            coefficients, coords, order=3, prefilter=False, output=np.float32, mode="constant", cval=0.0
+        )
         if target == "real":
             out.real = values
         else:

@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # rclpy is imported when the driver attaches
     from haps_interfaces.ledger import CountedPublisher
     from rclpy.node import Node
 
-SECTION = "mission"          # node-name section of the params file that holds ``faults``
+SECTION = "mission"  # node-name section of the params file that holds ``faults``
 PREFIX = "faults"
 BASE_STATION_PARAM = "model.link.base_station_m"
 
@@ -42,8 +42,8 @@ BASE_STATION_PARAM = "model.link.base_station_m"
 
 @dataclass(frozen=True)
 class DownlinkOutage:
-    start_slot: int = 0      # first plan slot (1-based) with no link
-    num_slots: int = 0       # 0 = no outage
+    start_slot: int = 0  # first plan slot (1-based) with no link
+    num_slots: int = 0  # 0 = no outage
 
     @property
     def active(self) -> bool:
@@ -52,7 +52,7 @@ class DownlinkOutage:
 
 @dataclass(frozen=True)
 class BaseStationMove:
-    time_s: float = 0.0      # 0 = the base station stays
+    time_s: float = 0.0  # 0 = the base station stays
     position_m: tuple[float, float, float] = (20000.0, 20000.0, 0.0)
 
     @property
@@ -62,7 +62,7 @@ class BaseStationMove:
 
 @dataclass(frozen=True)
 class GroundStationRestart:
-    stop_time_s: float = 0.0     # 0 = no restart
+    stop_time_s: float = 0.0  # 0 = no restart
     restart_time_s: float = 0.0
 
     @property
@@ -72,9 +72,9 @@ class GroundStationRestart:
 
 @dataclass(frozen=True)
 class BadEcho:
-    time_s: float = 0.0          # 0 = none injected
-    malformed: int = 0           # blocks whose field layout is wrong
-    oversized: int = 0           # blocks one byte above ground_station.max_echo_bytes
+    time_s: float = 0.0  # 0 = none injected
+    malformed: int = 0  # blocks whose field layout is wrong
+    oversized: int = 0  # blocks one byte above ground_station.max_echo_bytes
 
     @property
     def active(self) -> bool:
@@ -93,8 +93,11 @@ class FaultPlan:
     @property
     def active(self) -> list[str]:
         """Names of the faults this plan injects."""
-        names = [name for name in ("downlink_outage", "base_station_move", "ground_station_restart", "bad_echo")
-                 if getattr(self, name).active]
+        names = [
+            name
+            for name in ("downlink_outage", "base_station_move", "ground_station_restart", "bad_echo")
+            if getattr(self, name).active
+        ]
         if self.sim_battery_wh > 0:
             names.append("sim_battery_wh")
         if self.recorder_kill_time_s > 0:
@@ -102,8 +105,12 @@ class FaultPlan:
         return names
 
 
-_GROUPS = {"downlink_outage": DownlinkOutage, "base_station_move": BaseStationMove,
-           "ground_station_restart": GroundStationRestart, "bad_echo": BadEcho}
+_GROUPS = {
+    "downlink_outage": DownlinkOutage,
+    "base_station_move": BaseStationMove,
+    "ground_station_restart": GroundStationRestart,
+    "bad_echo": BadEcho,
+}
 _SCALARS = ("sim_battery_wh", "recorder_kill_time_s")
 
 
@@ -119,12 +126,16 @@ def parse_faults(tree: Mapping[str, Any] | None) -> FaultPlan:
     plan = FaultPlan(**kwargs)
     outage = plan.downlink_outage
     if outage.active and outage.start_slot < 1:
-        raise ParameterError(f"{PREFIX}.downlink_outage.start_slot: must be >= 1 (1-based slot) when num_slots > 0, "
-                             f"got {outage.start_slot!r}")
+        raise ParameterError(
+            f"{PREFIX}.downlink_outage.start_slot: must be >= 1 (1-based slot) when num_slots > 0, "
+            f"got {outage.start_slot!r}"
+        )
     restart = plan.ground_station_restart
     if restart.active and not restart.restart_time_s > restart.stop_time_s:
-        raise ParameterError(f"{PREFIX}.ground_station_restart.restart_time_s: must be after stop_time_s = "
-                             f"{restart.stop_time_s!r} s, got {restart.restart_time_s!r}")
+        raise ParameterError(
+            f"{PREFIX}.ground_station_restart.restart_time_s: must be after stop_time_s = "
+            f"{restart.stop_time_s!r} s, got {restart.restart_time_s!r}"
+        )
     return plan
 
 
@@ -216,8 +227,12 @@ class ChunkWatch:
     def abandon(self) -> dict[str, Any]:
         """Stop the writer as SIGKILL would: no summary, no footer, the chunk in progress is lost."""
         self.writer.abandon()  # the recorder node drops every later message (writer.closed)
-        return {"messages_written": len(self.log), "messages_in_complete_chunks": self.on_disk,
-                "messages_lost_in_open_chunk": len(self.log) - self.on_disk, "file_bytes": self._position}
+        return {
+            "messages_written": len(self.log),
+            "messages_in_complete_chunks": self.on_disk,
+            "messages_lost_in_open_chunk": len(self.log) - self.on_disk,
+            "file_bytes": self._position,
+        }
 
 
 # --------------------------------------------------------------------------- driver
@@ -246,8 +261,10 @@ class FaultDriver:
 
         if node_name == "platform_sim" and self.plan.sim_battery_wh > 0:
             wh = self.plan.sim_battery_wh
-            return [Parameter("model.energy.battery_initial_wh", value=wh),
-                    Parameter("model.energy.battery_capacity_wh", value=wh)]
+            return [
+                Parameter("model.energy.battery_initial_wh", value=wh),
+                Parameter("model.energy.battery_capacity_wh", value=wh),
+            ]
         return []
 
     def attach(self, mission) -> None:
@@ -313,8 +330,12 @@ class FaultDriver:
                 self._hold("base_station_move", False)
                 state["finished"] = True
         elif "started" in state and "finished" not in state:
-            failed = planner.last_status and planner.last_status[0] == "ERROR" and not planner.is_solving() \
+            failed = (
+                planner.last_status
+                and planner.last_status[0] == "ERROR"
+                and not planner.is_solving()
                 and planner.solves_completed == state["solves"]
+            )
             if sim.plans_received > state["plans"] or failed:
                 state["finished"] = True
                 self._hold("base_station_move", False)
@@ -346,9 +367,13 @@ class FaultDriver:
         monitor = station.station.monitor
         self._gs_state.update(stopped=t, subscribers=mission.sim.echo_subscribers())
         self.records["ground_station_restart"].update(
-            stop_time_s=t, killed_station={"blocks_received": station.blocks_received,
-                                           "last_block_seq": monitor.last_seq,
-                                           "echo_published_by_sim": mission.sim.published.get("echo", 0)})
+            stop_time_s=t,
+            killed_station={
+                "blocks_received": station.blocks_received,
+                "last_block_seq": monitor.last_seq,
+                "echo_published_by_sim": mission.sim.published.get("echo", 0),
+            },
+        )
         mission.executor.remove_node(station)
         station.destroy_node()
         # the platform flies on while the station is down: it is no flow consumer until it is back
@@ -359,8 +384,10 @@ class FaultDriver:
         from ground_station.ground_station_node import GroundStationNode
         from rclpy.parameter import Parameter
 
-        station = GroundStationNode(context=mission.context, parameter_overrides=[
-            Parameter("ground_station.output_dir", value=str(mission.out_dir))])
+        station = GroundStationNode(
+            context=mission.context,
+            parameter_overrides=[Parameter("ground_station.output_dir", value=str(mission.out_dir))],
+        )
         mission.ledgers.append(station.ledger)  # the dead station's ledger stays: it published too
         mission.nodes["ground_station"] = station
         mission.executor.add_node(station)
@@ -381,7 +408,8 @@ class FaultDriver:
         self.records["recorder_kill_time_s"] = record
         mission.nodes["recorder"].get_logger().error(
             f"recorder killed at t = {t:.1f} s (fault injection): {record['messages_in_complete_chunks']} of "
-            f"{record['messages_written']} messages are in complete chunks on disk")
+            f"{record['messages_written']} messages are in complete chunks on disk"
+        )
 
     def _inject_echo(self, mission, t: float) -> None:
         from haps_sim.platform_sim_node import time_msg
@@ -397,8 +425,9 @@ class FaultDriver:
         for _ in range(bad.oversized):
             self._publisher.publish(oversized_echo(stamp, limit + 1))
         self.injected_echo += bad.malformed + bad.oversized
-        self.records["bad_echo"].update(time_s=t, malformed=bad.malformed, oversized=bad.oversized,
-                                        oversized_bytes=limit + 1)
+        self.records["bad_echo"].update(
+            time_s=t, malformed=bad.malformed, oversized=bad.oversized, oversized_bytes=limit + 1
+        )
 
     # ---------------------------------------------------------------- end of the run
 
@@ -434,19 +463,25 @@ class FaultDriver:
                 "slots": list(range(outage.start_slot, last + 1)),
                 "time_window_s": [float(starts[outage.start_slot - 1]), float(starts[last - 1] + slot_s)],
                 "c8_slots_in_violation": c8.get("slots_in_violation"),
-                "dropped_blocks_on_board": link.get("dropped_blocks"), "dropped_bits": link.get("dropped_bits"),
-                "max_backlog_bits": link.get("max_backlog_bits"), "max_latency_s": link.get("max_latency_s"),
+                "dropped_blocks_on_board": link.get("dropped_blocks"),
+                "dropped_bits": link.get("dropped_bits"),
+                "max_backlog_bits": link.get("max_backlog_bits"),
+                "max_latency_s": link.get("max_latency_s"),
                 "missing_block_spans_at_station": c8.get("missing_spans"),
-                "image": _image_gaps(imaging)}
+                "image": _image_gaps(imaging),
+            }
         if self.plan.base_station_move.active:
             out["base_station_move"] = self.records["base_station_move"]
         if self.plan.sim_battery_wh > 0:
             battery = sim_summary.get("battery", {})
             planner_wh = mission.nodes["planner"].last_params.energy.battery_initial_wh
-            out["sim_battery_wh"] = {"sim_battery_wh": self.plan.sim_battery_wh,
-                                     "planner_battery_wh": planner_wh,
-                                     "brownout": sim_summary.get("brownout"), "battery_min_j": battery.get("min_j"),
-                                     "completed": sim_summary.get("completed")}
+            out["sim_battery_wh"] = {
+                "sim_battery_wh": self.plan.sim_battery_wh,
+                "planner_battery_wh": planner_wh,
+                "brownout": sim_summary.get("brownout"),
+                "battery_min_j": battery.get("min_j"),
+                "completed": sim_summary.get("completed"),
+            }
         if self.plan.ground_station_restart.active:
             record = self.records["ground_station_restart"]
             killed = record.get("killed_station", {})
@@ -456,18 +491,21 @@ class FaultDriver:
             if first is not None:
                 start = 0 if last_seen is None else last_seen + 1
                 never = [start, first - 1] if first > start else None
-            record.update(restarted_station_first_block_seq=first,
-                          restarted_station_missing_spans=c8.get("missing_spans"),
-                          blocks_never_processed_span=never,
-                          echo_published_while_down=self._gs_state.get("echo_at_resume", 0)
-                          - killed.get("echo_published_by_sim", 0),
-                          image=_image_gaps(imaging))
+            record.update(
+                restarted_station_first_block_seq=first,
+                restarted_station_missing_spans=c8.get("missing_spans"),
+                blocks_never_processed_span=never,
+                echo_published_while_down=self._gs_state.get("echo_at_resume", 0)
+                - killed.get("echo_published_by_sim", 0),
+                image=_image_gaps(imaging),
+            )
             out["ground_station_restart"] = record
         if self.plan.recorder_kill_time_s > 0:
             out["recorder_kill"] = self.records.get("recorder_kill_time_s") or {"error": "no recorder in this run"}
         if self.plan.bad_echo.active:
-            out["bad_echo"] = dict(self.records["bad_echo"],
-                                   rejected_by_station=station_result.rejected_blocks if station_result else None)
+            out["bad_echo"] = dict(
+                self.records["bad_echo"], rejected_by_station=station_result.rejected_blocks if station_result else None
+            )
         return out
 
 
@@ -475,6 +513,8 @@ def _image_gaps(imaging: Mapping[str, Any]) -> dict[str, Any]:
     """Sub-apertures formed / skipped and the zero-filled pulses, from the station's quality report."""
     subs = imaging.get("subapertures", [])
     skipped = imaging.get("subapertures_skipped", [])
-    return {"subapertures_formed": len(subs),
-            "subapertures_skipped": len(skipped) if isinstance(skipped, list) else skipped,
-            "missing_pulses_zero_filled": int(sum(s.get("missing_pulses", 0) for s in subs))}
+    return {
+        "subapertures_formed": len(subs),
+        "subapertures_skipped": len(skipped) if isinstance(skipped, list) else skipped,
+        "missing_pulses_zero_filled": int(sum(s.get("missing_pulses", 0) for s in subs)),
+    }

@@ -92,9 +92,7 @@ class McapBagWriter:
         self._synced_pos = 0
         # The file outlives this call (closed in close()), so no context manager here.
         self._fh: IO[bytes] = open(self.path, "wb")  # noqa: SIM115
-        self._writer = Writer(
-            self._fh, chunk_size=self._chunk_size, compression=CompressionType.ZSTD
-        )
+        self._writer = Writer(self._fh, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         # Like rosbag2: a metadata record at open marks the file as a rosbag2 bag even if the
         # process dies before close() writes the final one.
@@ -159,17 +157,15 @@ class McapBagWriter:
             profiles = list(qos_profiles or [])
             meta = channel_metadata(type_name, profiles)
             channel_id = self._writer.register_channel(
-                topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schema_id,
+                topic=topic,
+                message_encoding=MESSAGE_ENCODING,
+                schema_id=schema_id,
                 metadata=meta,
             )
-            self._stats.topics[topic] = _TopicStats(
-                type_name, channel_id, profiles, meta.get("topic_type_hash", "")
-            )
+            self._stats.topics[topic] = _TopicStats(type_name, channel_id, profiles, meta.get("topic_type_hash", ""))
             return channel_id
 
-    def write(
-        self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: int | None = None
-    ) -> None:
+    def write(self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one message of a registered topic.
 
         :param log_time_ns: receive time (ns, recorder clock).
@@ -184,8 +180,11 @@ class McapBagWriter:
             stats.count += 1
             self._count_message(int(log_time_ns))
             self._writer.add_message(
-                channel_id=stats.channel_id, log_time=int(log_time_ns), data=bytes(cdr_bytes),
-                publish_time=int(publish), sequence=stats.count,
+                channel_id=stats.channel_id,
+                log_time=int(log_time_ns),
+                data=bytes(cdr_bytes),
+                publish_time=int(publish),
+                sequence=stats.count,
             )
             self._after_message()
 
@@ -215,9 +214,7 @@ class McapBagWriter:
             self._closed = True
             try:
                 self._writer.flush()
-                self._writer.add_metadata(
-                    "rosbag2", {"serialized_metadata": self._bag_metadata_yaml(0)}
-                )
+                self._writer.add_metadata("rosbag2", {"serialized_metadata": self._bag_metadata_yaml(0)})
                 self._writer.finish()
                 self._sync_file()
             finally:
@@ -287,8 +284,10 @@ class McapBagWriter:
         lines = [
             f"version: {JAZZY_METADATA_VERSION}",
             "storage_identifier: mcap",
-            "duration:", f"  nanoseconds: {duration}",
-            "starting_time:", f"  nanoseconds_since_epoch: {start}",
+            "duration:",
+            f"  nanoseconds: {duration}",
+            "starting_time:",
+            f"  nanoseconds_since_epoch: {start}",
             f"message_count: {st.count}",
             "topics_with_message_count:",
         ]
@@ -296,10 +295,14 @@ class McapBagWriter:
         lines += [
             'compression_format: ""',
             'compression_mode: ""',
-            "relative_file_paths:", f"  - {name}",
-            "files:", f"  - path: {name}",
-            "    starting_time:", f"      nanoseconds_since_epoch: {start}",
-            "    duration:", f"      nanoseconds: {duration}",
+            "relative_file_paths:",
+            f"  - {name}",
+            "files:",
+            f"  - path: {name}",
+            "    starting_time:",
+            f"      nanoseconds_since_epoch: {start}",
+            "    duration:",
+            f"      nanoseconds: {duration}",
             f"    message_count: {st.count}",
             "custom_data: ~",
             f"ros_distro: {self._ros_distro}",

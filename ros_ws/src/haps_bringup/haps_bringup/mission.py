@@ -75,9 +75,11 @@ def validate_parameters(path: Path) -> None:
 
     document = load_document(path)
     schema.validate_document(document)  # every section, the scene included: unknown keys, types, ranges
-    own_section = {"planner": lambda v: settings_from_values(schema.subtree(v, "planner")),
-                   "platform_sim": split_parameters,
-                   "ground_station": lambda v: config_from_parameters(schema.subtree(v, "ground_station"))}
+    own_section = {
+        "planner": lambda v: settings_from_values(schema.subtree(v, "planner")),
+        "platform_sim": split_parameters,
+        "ground_station": lambda v: config_from_parameters(schema.subtree(v, "ground_station")),
+    }
     for node, check in own_section.items():  # what each node gets: /** with its own section merged over it
         values = schema.node_values(document, node)
         from_flat(values)  # model relations (altitudes, beam edges, battery)
@@ -105,8 +107,11 @@ class Mission:
         self.context = Context()
         init_kwargs = {} if options.domain_id is None else {"domain_id": options.domain_id}
         # Global arguments of the context: every node reads the one params file, as under ros2 run.
-        rclpy.init(context=self.context, args=["haps-mission", "--ros-args", "--params-file", str(self.params_file)],
-                   **init_kwargs)
+        rclpy.init(
+            context=self.context,
+            args=["haps-mission", "--ros-args", "--params-file", str(self.params_file)],
+            **init_kwargs,
+        )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes: dict[str, Any] = {}
         self.ledgers: list = []  # every node's PublicationLedger (haps_interfaces.ledger), a dead one's too
@@ -130,11 +135,15 @@ class Mission:
             from .recorder_node import Recorder
 
             self.nodes["recorder"] = Recorder(
-                output_path=str(self.out_dir / "mission.mcap"), discovery_period_s=0.2,
-                exclude_topics=["/parameter_events", "/rosout"], **kwargs,
-                parameter_overrides=[Parameter("use_sim_time", value=True)])
+                output_path=str(self.out_dir / "mission.mcap"),
+                discovery_period_s=0.2,
+                exclude_topics=["/parameter_events", "/rosout"],
+                **kwargs,
+                parameter_overrides=[Parameter("use_sim_time", value=True)],
+            )
         self.nodes["ground_station"] = GroundStationNode(
-            **kwargs, parameter_overrides=[Parameter("ground_station.output_dir", value=str(self.out_dir))])
+            **kwargs, parameter_overrides=[Parameter("ground_station.output_dir", value=str(self.out_dir))]
+        )
         sim_overrides = self.faults.overrides("platform_sim")  # e.g. a smaller battery than the plan assumes
         # the same flow control as across processes: the sim never outruns the station or the recorder
         consumers = ["ground_station", "recorder"] if self.options.record else ["ground_station"]
@@ -208,9 +217,11 @@ class Mission:
             state = "solving" if planner.is_solving() else (planner.last_status or ("", "waiting"))[1]
             return {"phase": "planning", "status": state[:60]}
         summary_battery = sim.battery_j / self.sim.params.energy.battery_capacity_j
-        fields = {"sim time": f"{sim.time_s:7.0f}/{sim.end_time_s:.0f} s",
-                  "phase": sim.flight.phase_of_step(min(sim.step_index, sim.flight.end_step - 1)).name,
-                  "battery": f"{100 * summary_battery:5.1f} %"}
+        fields = {
+            "sim time": f"{sim.time_s:7.0f}/{sim.end_time_s:.0f} s",
+            "phase": sim.flight.phase_of_step(min(sim.step_index, sim.flight.end_step - 1)).name,
+            "battery": f"{100 * summary_battery:5.1f} %",
+        }
         if math.isfinite(sim.min_margin_bps):
             fields["min link margin"] = f"{sim.min_margin_bps / 1e6:6.2f} Mbit/s"
         fields["echo blocks"] = f"{self.sim.published.get('echo', 0)}"
@@ -223,10 +234,17 @@ class Mission:
         planner = self.nodes["planner"]
         if "recorder" in self.nodes:
             self.nodes["recorder"].close()
-        return write_summary(self.out_dir, planner=planner, sim=self.sim, station=station, wall_s=wall_s,
-                             mcap_path=self.out_dir / "mission.mcap" if "recorder" in self.nodes else None,
-                             published_by_topic=self.published_by_topic(), faults=self.faults.report(self, station),
-                             plan_extras=self.options.plan_extras)
+        return write_summary(
+            self.out_dir,
+            planner=planner,
+            sim=self.sim,
+            station=station,
+            wall_s=wall_s,
+            mcap_path=self.out_dir / "mission.mcap" if "recorder" in self.nodes else None,
+            published_by_topic=self.published_by_topic(),
+            faults=self.faults.report(self, station),
+            plan_extras=self.options.plan_extras,
+        )
 
     def close(self) -> None:
         import rclpy
@@ -256,15 +274,21 @@ def run_mission(options: MissionOptions) -> dict[str, Any]:
 
 def parse_args(argv: list[str] | None) -> MissionOptions:
     parser = argparse.ArgumentParser(prog="haps-mission", description=__doc__.splitlines()[0])
-    parser.add_argument("--params", type=Path, default=None,
-                        help="mission YAML (ROS 2 params file); keys not given keep their defaults")
+    parser.add_argument(
+        "--params", type=Path, default=None, help="mission YAML (ROS 2 params file); keys not given keep their defaults"
+    )
     parser.add_argument("--out", type=Path, default=None, help="run folder (default outputs/run_<date>_<time>)")
     parser.add_argument("--no-record", action="store_true", help="do not record mission.mcap")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
     parser.add_argument("--timeout", type=float, default=1800.0, help="wall-time limit in seconds")
     args = parser.parse_args(argv)
-    return MissionOptions(params_path=args.params, out_dir=args.out, record=not args.no_record,
-                          progress=not args.quiet, timeout_s=args.timeout)
+    return MissionOptions(
+        params_path=args.params,
+        out_dir=args.out,
+        record=not args.no_record,
+        progress=not args.quiet,
+        timeout_s=args.timeout,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

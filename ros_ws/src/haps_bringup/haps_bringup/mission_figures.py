@@ -37,8 +37,11 @@ def read_series(mcap_path: Path, namespace: str = "/") -> dict[str, np.ndarray]:
             names = list(msg.name)
             link_t.append(_stamp_s(msg.header))
             link_rows.append(list(msg.position))
-    series = {"battery_t_s": np.array(battery_t), "battery_ratio": np.array(battery_ratio),
-              "link_t_s": np.array(link_t)}
+    series = {
+        "battery_t_s": np.array(battery_t),
+        "battery_ratio": np.array(battery_ratio),
+        "link_t_s": np.array(link_t),
+    }
     if names:
         table = np.array(link_rows)
         series.update({name: table[:, i] for i, name in enumerate(names)})
@@ -50,8 +53,9 @@ def recorded_counts(mcap_path: Path) -> dict[str, int]:
     return dict(Counter(m.topic for m in McapBagReader(mcap_path).messages(log_time_order=False)))
 
 
-def mission_figures(mcap_path: Path, schedule: Schedule, out_dir: Path, slot_starts_s: np.ndarray,
-                    namespace: str = "/") -> list[Path]:
+def mission_figures(
+    mcap_path: Path, schedule: Schedule, out_dir: Path, slot_starts_s: np.ndarray, namespace: str = "/"
+) -> list[Path]:
     series = read_series(mcap_path, namespace)
     paths = []
     fig, ax = plt.subplots(figsize=(8, 4))

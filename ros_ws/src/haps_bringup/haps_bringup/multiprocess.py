@@ -117,8 +117,9 @@ def process_environment(domain_id: int) -> dict[str, str]:
 
 def check_namespace(namespace: str) -> str:
     parts = namespace.strip("/").split("/") if namespace.strip("/") else []
-    if not namespace.startswith("/") or not all(p and (p[0].isalpha() or p[0] == "_") and
-                                                 all(c.isalnum() or c == "_" for c in p) for p in parts):
+    if not namespace.startswith("/") or not all(
+        p and (p[0].isalpha() or p[0] == "_") and all(c.isalnum() or c == "_" for c in p) for p in parts
+    ):
         raise ValueError(f"namespace: {namespace!r} is not an absolute ROS namespace (e.g. /haps1)")
     return "/" + "/".join(parts)
 
@@ -140,8 +141,9 @@ class PlanWatch:
         self.context = Context()
         rclpy.init(context=self.context, args=["haps-multiprocess"], domain_id=domain_id)
         self.node = rclpy.create_node("mission_watch", namespace=namespace, context=self.context)
-        self.node.create_subscription(DiagnosticArray, topics.PLAN_STATUS, self._on_status,
-                                      topics.QOS[topics.PLAN_STATUS])
+        self.node.create_subscription(
+            DiagnosticArray, topics.PLAN_STATUS, self._on_status, topics.QOS[topics.PLAN_STATUS]
+        )
         # for the progress line only: the newest sample is enough (best effort, depth 1; not a flow consumer)
         newest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, newest)
@@ -198,8 +200,9 @@ class ProcessMission:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / "logs").mkdir(exist_ok=True)
         extra = {"/**": {"ros__parameters": {"ground_station": {"output_dir": str(self.out_dir)}}}}
-        self.params_file = effective_parameters(MissionOptions(params_path=options.params_path, extra=extra),
-                                                self.out_dir)
+        self.params_file = effective_parameters(
+            MissionOptions(params_path=options.params_path, extra=extra), self.out_dir
+        )
         self.mcap_path = self.out_dir / "mission.mcap"
         self._lease: DomainLease | None = None
         if options.domain_id is None:
@@ -209,8 +212,10 @@ class ProcessMission:
             self.domain_id = int(options.domain_id)
         self.env = process_environment(self.domain_id)
         entries = {name: (pkg, exe) for name, pkg, exe in NODE_ENTRIES}
-        self.processes = [NodeProcess(name, node_command(*entries[name], self._ros_args(name)),
-                                      self.out_dir / "logs" / f"{name}.log") for name in options.start_order]
+        self.processes = [
+            NodeProcess(name, node_command(*entries[name], self._ros_args(name)), self.out_dir / "logs" / f"{name}.log")
+            for name in options.start_order
+        ]
 
     def _ros_args(self, name: str) -> list[str]:
         args = ["--params-file", str(self.params_file)]
@@ -226,8 +231,14 @@ class ProcessMission:
     def start(self) -> None:
         for proc in self.processes:
             with open(proc.log_path, "wb") as log:  # the child keeps its own descriptor
-                proc.popen = subprocess.Popen(proc.command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                              stdin=subprocess.DEVNULL, start_new_session=True)
+                proc.popen = subprocess.Popen(
+                    proc.command,
+                    env=self.env,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    stdin=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
 
     def wait_for_mission(self) -> None:
         """Until the sim exits and the ground station has written its outputs; errors name the process."""
@@ -272,8 +283,7 @@ class ProcessMission:
     def _stop_one(self, proc: NodeProcess) -> None:
         if proc.popen is None:
             return
-        for sig, grace in ((signal.SIGINT, self.options.stop_grace_s), (signal.SIGTERM, 5.0),
-                           (signal.SIGKILL, 5.0)):
+        for sig, grace in ((signal.SIGINT, self.options.stop_grace_s), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
             if proc.returncode is not None:
                 break
             proc.signal_group(sig)
@@ -293,8 +303,16 @@ class ProcessMission:
             proc.signal_group(signal.SIGKILL)
 
     def process_report(self) -> dict[str, Any]:
-        return {p.name: {"command": p.command, "returncode": p.returncode, "signals": p.signals_sent,
-                         "orphans_killed": p.orphans_killed, "log": str(p.log_path)} for p in self.processes}
+        return {
+            p.name: {
+                "command": p.command,
+                "returncode": p.returncode,
+                "signals": p.signals_sent,
+                "orphans_killed": p.orphans_killed,
+                "log": str(p.log_path),
+            }
+            for p in self.processes
+        }
 
     def published_counts(self) -> dict[str, int]:
         """Per topic, what the nodes say they published (the line each writes at exit)."""
@@ -319,8 +337,10 @@ def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
 
     from .recorder_node import message_class
 
-    name = {key: topics.absolute(key, namespace) for key in
-            (topics.DOWNLINK_STATE, topics.BATTERY, topics.PLAN_STATUS, topics.DIAGNOSTICS, topics.PLAN_SCHEDULE)}
+    name = {
+        key: topics.absolute(key, namespace)
+        for key in (topics.DOWNLINK_STATE, topics.BATTERY, topics.PLAN_STATUS, topics.DIAGNOSTICS, topics.PLAN_SCHEDULE)
+    }
     facts: dict[str, Any] = {"counts": Counter(), "min_margin_bps": math.inf}
     for m in McapBagReader(mcap_path).messages():
         facts["counts"][m.topic] += 1
@@ -339,19 +359,24 @@ def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
         else:
             for status in msg.status:
                 if status.name == "planner":
-                    facts["plan_status"] = {"level": int.from_bytes(status.level, "little"), "message": status.message,
-                                            **{kv.key: kv.value for kv in status.values}}
+                    facts["plan_status"] = {
+                        "level": int.from_bytes(status.level, "little"),
+                        "message": status.message,
+                        **{kv.key: kv.value for kv in status.values},
+                    }
                 elif status.name == "platform_sim: power":
-                    facts["power_status"] = {"level": int.from_bytes(status.level, "little"),
-                                             "message": status.message}
+                    facts["power_status"] = {"level": int.from_bytes(status.level, "little"), "message": status.message}
     facts["counts"] = dict(facts["counts"])
     return facts
 
 
 def count_mismatches(published: dict[str, int], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
     """Topics whose recorded count differs from the published one (either side missing counts as 0)."""
-    return {topic: {"published": published.get(topic, 0), "recorded": recorded.get(topic, 0)}
-            for topic in sorted(set(published) | set(recorded)) if published.get(topic, 0) != recorded.get(topic, 0)}
+    return {
+        topic: {"published": published.get(topic, 0), "recorded": recorded.get(topic, 0)}
+        for topic in sorted(set(published) | set(recorded))
+        if published.get(topic, 0) != recorded.get(topic, 0)
+    }
 
 
 def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
@@ -373,15 +398,21 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     if "schedule_msg" in facts:
         params = load_params(mission.params_file)
         p = params
-        schedule = msg_to_schedule(facts["schedule_msg"], p.mission.num_sweeps, p.mission.slot_duration_s,
-                                   p.energy.battery_initial_j)
-        plan_doc = {"source": "recorded plan/schedule and plan/status", "status": status,
-                    "N_star": schedule.slots_per_sweep, "altitudes_m": schedule.sweep_altitudes_m.tolist(),
-                    "energy_final_j": float(schedule.energy_j[-1])}
+        schedule = msg_to_schedule(
+            facts["schedule_msg"], p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j
+        )
+        plan_doc = {
+            "source": "recorded plan/schedule and plan/status",
+            "status": status,
+            "N_star": schedule.slots_per_sweep,
+            "altitudes_m": schedule.sweep_altitudes_m.tolist(),
+            "energy_final_j": float(schedule.energy_j[-1]),
+        }
         write_json(out_dir / "plan.json", plan_doc)
         starts = slot_start_times_s(params, schedule)
-        figures = [path.name for path in mission_figures(mission.mcap_path, schedule, out_dir, starts,
-                                                         mission.namespace)]
+        figures = [
+            path.name for path in mission_figures(mission.mcap_path, schedule, out_dir, starts, mission.namespace)
+        ]
     power = facts.get("power_status", {})
     published = mission.published_counts()
     mismatches = count_mismatches(published, facts["counts"])
@@ -399,15 +430,25 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         "coverage_km2": float(status["coverage_km2"]) if "coverage_km2" in status else None,
         "energy_Wh": {"planned": float(status["energy_used_wh"]) if "energy_used_wh" in status else None},
         "battery_final_ratio": facts.get("battery_ratio"),
-        "link": {"min_margin_bps": facts.get("min_margin_bps"), "dropped_blocks": int(state.get("dropped_blocks", 0)),
-                 "c8_violations": c8.get("violations"), "c8": {k: (len(v) if isinstance(v, list) else v)
-                                                               for k, v in c8.items()}},
+        "link": {
+            "min_margin_bps": facts.get("min_margin_bps"),
+            "dropped_blocks": int(state.get("dropped_blocks", 0)),
+            "c8_violations": c8.get("violations"),
+            "c8": {k: (len(v) if isinstance(v, list) else v) for k, v in c8.items()},
+        },
         "image": image_summary(quality),
-        "outputs": {name: str(out_dir / name) for name in ("quality.json", "final_image.png", "subaperture.png")
-                    if (out_dir / name).exists()},
-        "messages": {"recorded": facts["counts"], "published": published, "mismatches": mismatches,
-                     "echo_generated": int(state.get("generated_blocks", 0)),
-                     "echo_received_by_ground_station": c8.get("blocks_received")},
+        "outputs": {
+            name: str(out_dir / name)
+            for name in ("quality.json", "final_image.png", "subaperture.png")
+            if (out_dir / name).exists()
+        },
+        "messages": {
+            "recorded": facts["counts"],
+            "published": published,
+            "mismatches": mismatches,
+            "echo_generated": int(state.get("generated_blocks", 0)),
+            "echo_received_by_ground_station": c8.get("blocks_received"),
+        },
         "figures": figures,
         "processes": processes,
         "wall_s": wall_s,
@@ -434,13 +475,23 @@ def parse_args(argv: list[str] | None) -> ProcessOptions:
     parser.add_argument("--params", type=Path, default=None, help="mission YAML merged over the defaults")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default outputs/run_<date>_<time>)")
     parser.add_argument("--namespace", default="/", help="namespace of the whole graph (default /)")
-    parser.add_argument("--domain-id", type=int, default=None,
-                        help="ROS domain id (default: ROS_DOMAIN_ID if set, else a free private one)")
+    parser.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="ROS domain id (default: ROS_DOMAIN_ID if set, else a free private one)",
+    )
     parser.add_argument("--timeout", type=float, default=1800.0, help="wall-time limit in seconds")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
     args = parser.parse_args(argv)
-    return ProcessOptions(params_path=args.params, out_dir=args.out, namespace=args.namespace,
-                          domain_id=args.domain_id, timeout_s=args.timeout, progress=not args.quiet)
+    return ProcessOptions(
+        params_path=args.params,
+        out_dir=args.out,
+        namespace=args.namespace,
+        domain_id=args.domain_id,
+        timeout_s=args.timeout,
+        progress=not args.quiet,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

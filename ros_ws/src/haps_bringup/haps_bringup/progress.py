@@ -12,8 +12,13 @@ Fields = Callable[[], dict[str, str]]
 
 
 class ProgressLine:
-    def __init__(self, enabled: bool = True, stream: TextIO | None = None, log_period_s: float = 10.0,
-                 redraw_period_s: float = 0.25):
+    def __init__(
+        self,
+        enabled: bool = True,
+        stream: TextIO | None = None,
+        log_period_s: float = 10.0,
+        redraw_period_s: float = 0.25,
+    ):
         self.enabled = enabled
         self.stream = stream or sys.stderr
         self.interactive = bool(getattr(self.stream, "isatty", lambda: False)())

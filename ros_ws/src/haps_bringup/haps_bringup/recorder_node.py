@@ -93,6 +93,7 @@ def adapted_subscription_qos(offers: Sequence[QosSpec], depth: int = RECORD_DEPT
 
 def topic_selected(topic: str, include: Sequence[str], exclude: Sequence[str]) -> bool:
     """Include/exclude filter; entries are exact names or fnmatch patterns ('/plan/*')."""
+
     def hit(patterns: Sequence[str]) -> bool:
         return any(topic == p or fnmatch.fnmatchcase(topic, p) for p in patterns)
 
@@ -122,9 +123,14 @@ class Recorder(Node):
         """Create the node, open the output file and start discovery."""
         cli_args = [*graph_topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
         super().__init__(node_name, cli_args=cli_args, **node_kwargs)
-        given = {"output_path": output_path, "topics": topics, "exclude_topics": exclude_topics,
-                 "discovery_period_s": discovery_period_s, "chunk_size_bytes": chunk_size_bytes,
-                 "max_chunk_interval_s": max_chunk_interval_s}
+        given = {
+            "output_path": output_path,
+            "topics": topics,
+            "exclude_topics": exclude_topics,
+            "discovery_period_s": discovery_period_s,
+            "chunk_size_bytes": chunk_size_bytes,
+            "max_chunk_interval_s": max_chunk_interval_s,
+        }
         p = declare_parameters(self, ROLE, {k: v for k, v in given.items() if v is not None})
         self._include: list[str] = list(p["topics"])
         self._exclude: list[str] = list(p["exclude_topics"])
@@ -135,7 +141,8 @@ class Recorder(Node):
         self._clock_topic = self.resolve_topic_name(graph_topics.CLOCK)
         self._never = {self.resolve_topic_name(FLOW_ACK)}
         self.writer = McapBagWriter(
-            p["output_path"], chunk_size_bytes=p["chunk_size_bytes"],
+            p["output_path"],
+            chunk_size_bytes=p["chunk_size_bytes"],
             max_chunk_interval_s=p["max_chunk_interval_s"] or None,
         )
         # Close the file at interpreter exit even if nobody calls destroy_node (weakref: the
@@ -205,7 +212,11 @@ class Recorder(Node):
 
         # The ignore: rclpy's annotation omits the (message, MessageInfo) callback form it accepts.
         self._subscriptions_by_topic[topic] = self.create_subscription(
-            msg_type, topic, on_message, adapted_subscription_qos(offers), raw=True  # type: ignore[arg-type]
+            msg_type,
+            topic,
+            on_message,  # type: ignore[arg-type]
+            adapted_subscription_qos(offers),
+            raw=True,
         )
         self.get_logger().info(f"recording {topic} [{type_name}]")
 

@@ -48,7 +48,9 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
     for index, rows in sorted(per_target.items()):
         error = max(math.hypot(r["error_range_cells"], r["error_cross_cells"]) for r in rows)
         entry = {
-            "index": index, "true_east_m": rows[0]["true_east_m"], "true_north_m": rows[0]["true_north_m"],
+            "index": index,
+            "true_east_m": rows[0]["true_east_m"],
+            "true_north_m": rows[0]["true_north_m"],
             "position_error_cells_max": error,
             "width_range_m_mean": _mean([r["width_range_m"] for r in rows]),
             "width_cross_m_mean": _mean([r["width_cross_m"] for r in rows]),
@@ -62,15 +64,27 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
             entry["combined_width_m"] = [c["width_east_m"], c["width_north_m"]]
         targets.append(entry)
     theory = subapertures[0].get("theory", {})
-    return {"subapertures_formed": imaging.get("subapertures_formed"),
-            "subapertures_passing": imaging.get("subapertures_passing"),
-            "theory": theory, "combined_theory_width_m": imaging.get("combined", {}).get("theory_width_east_m"),
-            "targets": targets}
+    return {
+        "subapertures_formed": imaging.get("subapertures_formed"),
+        "subapertures_passing": imaging.get("subapertures_passing"),
+        "theory": theory,
+        "combined_theory_width_m": imaging.get("combined", {}).get("theory_width_east_m"),
+        "targets": targets,
+    }
 
 
-def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_path: Path | None,
-                  published_by_topic: dict[str, int] | None = None,
-                  faults: dict[str, Any] | None = None, plan_extras: bool = True) -> dict[str, Any]:
+def write_summary(
+    out_dir: Path,
+    *,
+    planner,
+    sim,
+    station,
+    wall_s: float,
+    mcap_path: Path | None,
+    published_by_topic: dict[str, int] | None = None,
+    faults: dict[str, Any] | None = None,
+    plan_extras: bool = True,
+) -> dict[str, Any]:
     """plan.json + figures, mission figures, summary.json; returns the summary. ``published_by_topic``:
     messages every node sent, per topic (the nodes' publication ledgers, haps_interfaces.ledger), stored next
     to the recorded counts."""
@@ -106,10 +120,14 @@ def write_summary(out_dir: Path, *, planner, sim, station, wall_s: float, mcap_p
         "image": image_summary(station.quality if station is not None else {}),
         "outputs": dict(station.outputs) if station is not None else {},
         # /downlink/echo messages the ground station refused (malformed, oversized), with the reasons
-        "echo_rejected": {"count": station.rejected_blocks if station is not None else 0,
-                          "reasons": list(station.rejections[:20]) if station is not None else []},
-        "messages": {"published": sim_summary.get("published", {}),
-                     "published_by_topic": dict(sorted((published_by_topic or {}).items()))},
+        "echo_rejected": {
+            "count": station.rejected_blocks if station is not None else 0,
+            "reasons": list(station.rejections[:20]) if station is not None else [],
+        },
+        "messages": {
+            "published": sim_summary.get("published", {}),
+            "published_by_topic": dict(sorted((published_by_topic or {}).items())),
+        },
         "wall_s": wall_s,
     }
     if faults is not None:

@@ -32,8 +32,12 @@ from sensor_msgs.msg import TimeReference
 FLOW_ACK = "flow/ack"
 #: Reliable keep_last 100 both ways: a consumer sends at most one acknowledgement per /clock sample, and the
 #: producer never gets more than a window (<= 100 samples, checked by the producer) ahead of any consumer.
-FLOW_ACK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
+FLOW_ACK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 HELLO_PERIOD_S = 0.25
 
 
@@ -100,8 +104,14 @@ class FlowGate:
     every acknowledgement that may release the producer, so it can re-arm its stepping timer at once.
     """
 
-    def __init__(self, node: Node, consumers: Iterable[str], window_s: float, settle_s: float,
-                 on_change: Callable[[], None] | None = None):
+    def __init__(
+        self,
+        node: Node,
+        consumers: Iterable[str],
+        window_s: float,
+        settle_s: float,
+        on_change: Callable[[], None] | None = None,
+    ):
         self.consumers = tuple(dict.fromkeys(consumers))
         if not (window_s > 0 and math.isfinite(window_s)):
             raise ValueError(f"flow window: must be a positive number of sim seconds, got {window_s!r}")

@@ -63,7 +63,7 @@ def parse_log_line(text: str) -> dict[str, int] | None:
         at = line.find(LOG_PREFIX)
         if at >= 0:
             try:
-                found = {str(k): int(v) for k, v in json.loads(line[at + len(LOG_PREFIX):]).items()}
+                found = {str(k): int(v) for k, v in json.loads(line[at + len(LOG_PREFIX) :]).items()}
             except (ValueError, AttributeError):
                 continue
     return found

@@ -13,8 +13,17 @@ from collections.abc import Mapping
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import JointState
 
-LINK_STATE_NAMES = ("slot", "capacity_bps", "required_bps", "distance_m", "p_com_w", "buffer_bits",
-                    "delivered_bits", "dropped_blocks", "generated_blocks")
+LINK_STATE_NAMES = (
+    "slot",
+    "capacity_bps",
+    "required_bps",
+    "distance_m",
+    "p_com_w",
+    "buffer_bits",
+    "delivered_bits",
+    "dropped_blocks",
+    "generated_blocks",
+)
 """The scalars of /downlink/state, in publication order (units in the names; counts are plain)."""
 
 

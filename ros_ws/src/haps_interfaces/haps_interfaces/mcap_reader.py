@@ -90,17 +90,14 @@ def _check_magic(path: Path) -> int:
         head = fh.read(len(MCAP_MAGIC))
     if head != MCAP_MAGIC:
         raise McapFormatError(
-            f"{path}: not an MCAP file (starts with {head[:8]!r}, expected the MCAP magic "
-            f"{MCAP_MAGIC!r})"
+            f"{path}: not an MCAP file (starts with {head[:8]!r}, expected the MCAP magic {MCAP_MAGIC!r})"
         )
     return size
 
 
 def _check_header(path: Path, header: Header) -> None:
     if header.profile != PROFILE:
-        raise McapFormatError(
-            f"{path}: MCAP profile is {header.profile!r}, expected {PROFILE!r} (a ROS 2 bag)"
-        )
+        raise McapFormatError(f"{path}: MCAP profile is {header.profile!r}, expected {PROFILE!r} (a ROS 2 bag)")
 
 
 def _channel_info(path: Path, channel: Channel, schema: Schema | None) -> ChannelInfo:
@@ -114,15 +111,13 @@ def _channel_info(path: Path, channel: Channel, schema: Schema | None) -> Channe
         raise McapFormatError(f"{path}: channel {channel.topic!r} has no schema (type unknown)")
     if schema.encoding not in _SCHEMA_ENCODINGS:
         raise McapFormatError(
-            f"{path}: schema {schema.name!r} has encoding {schema.encoding!r}, "
-            "expected ros2msg or ros2idl"
+            f"{path}: schema {schema.name!r} has encoding {schema.encoding!r}, expected ros2msg or ros2idl"
         )
     try:
         profiles = qos_profiles_from_yaml(channel.metadata.get("offered_qos_profiles", ""))
     except (ValueError, TypeError) as err:
         # Bad QoS metadata only costs the replay its QoS: warn, do not refuse the file.
-        _log.warning("%s: channel %s: unreadable offered_qos_profiles (%s)",
-                     path, channel.topic, err)
+        _log.warning("%s: channel %s: unreadable offered_qos_profiles (%s)", path, channel.topic, err)
         profiles = []
     return ChannelInfo(
         topic=channel.topic,
@@ -160,9 +155,7 @@ class McapBagReader:
             pass
         return found
 
-    def messages(
-        self, topics: Iterable[str] | None = None, log_time_order: bool = True
-    ) -> Iterator[BagMessage]:
+    def messages(self, topics: Iterable[str] | None = None, log_time_order: bool = True) -> Iterator[BagMessage]:
         """Yield the messages (optionally of ``topics`` only).
 
         Intact files come in log-time order (``log_time_order``); truncated files in file
@@ -189,14 +182,11 @@ class McapBagReader:
         except (McapError, struct.error, EOFError, ValueError, OSError) as err:
             _log.debug("%s: no usable summary (%s), reading linearly", self.path, err)
             return None
-        if summary is None or (summary.statistics and summary.statistics.message_count
-                               and not summary.chunk_indexes):
+        if summary is None or (summary.statistics and summary.statistics.message_count and not summary.chunk_indexes):
             return None
         return summary
 
-    def _indexed_messages(
-        self, wanted: set[str] | None, log_time_order: bool
-    ) -> Iterator[BagMessage]:
+    def _indexed_messages(self, wanted: set[str] | None, log_time_order: bool) -> Iterator[BagMessage]:
         infos: dict[int, ChannelInfo] = {}
         with open(self.path, "rb") as fh:
             reader = make_reader(fh)
@@ -210,9 +200,7 @@ class McapBagReader:
                     self.report.channels[info.topic] = info
                 yield _bag_message(info, message)
 
-    def _stream_messages(
-        self, wanted: set[str] | None, found: dict[str, ChannelInfo]
-    ) -> Iterator[BagMessage]:
+    def _stream_messages(self, wanted: set[str] | None, found: dict[str, ChannelInfo]) -> Iterator[BagMessage]:
         schemas: dict[int, Schema] = {}
         infos: dict[int, ChannelInfo] = {}
         with open(self.path, "rb") as fh:

@@ -34,8 +34,22 @@ DURATION_INFINITE_NS = 9223372036854775807
 # Comment lines start with '#', so they never match; constants ("uint8 X=1") match a primitive.
 _FIELD_TYPE_RE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 _PRIMITIVES = frozenset(
-    ["bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
-     "int64", "uint64", "string"]
+    [
+        "bool",
+        "byte",
+        "char",
+        "float32",
+        "float64",
+        "int8",
+        "uint8",
+        "int16",
+        "uint16",
+        "int32",
+        "uint32",
+        "int64",
+        "uint64",
+        "string",
+    ]
 )
 _TYPE_NAME_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:(msg)/)?([A-Za-z][A-Za-z0-9_]*)$")
 _MAX_DEPTH = 50
@@ -73,9 +87,7 @@ def find_interface_file(package: str, type_short: str, suffix: str) -> Path:
         candidate = share / package / "msg" / f"{type_short}{suffix}"
         if candidate.is_file():
             return candidate
-    raise SchemaError(
-        f"{package}/msg/{type_short}{suffix} not found under AMENT_PREFIX_PATH/VIRTUAL_ENV share"
-    )
+    raise SchemaError(f"{package}/msg/{type_short}{suffix} not found under AMENT_PREFIX_PATH/VIRTUAL_ENV share")
 
 
 def installed_msg_text(package: str, type_short: str) -> str:
@@ -159,12 +171,9 @@ def split_schema_text(schema_text: str) -> tuple[str, dict[str, str]]:
 # --------------------------------------------------------------------------- QoS
 
 _HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown",
-                4: "best_available"}
-_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown",
-               4: "best_available"}
-_LIVELINESS = {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown",
-               5: "best_available"}
+_RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown", 4: "best_available"}
+_DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown", 4: "best_available"}
+_LIVELINESS = {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown", 5: "best_available"}
 # Infinite durations as older RMWs (Foxy/Humble era) reported them; read back as infinite.
 _LEGACY_INFINITE = {(0x7FFFFFFF, 0xFFFFFFFF), (0x7FFFFFFF, 0x7FFFFFFF)}
 
@@ -220,15 +229,11 @@ def qos_to_yaml_lines(qos: QosSpec, version: int = JAZZY_METADATA_VERSION) -> li
     lines += _duration_lines("lifespan", qos.lifespan_ns)
     lines.append(f"  liveliness: {_policy(qos.liveliness, _LIVELINESS, version)}")
     lines += _duration_lines("liveliness_lease_duration", qos.liveliness_lease_duration_ns)
-    lines.append(
-        f"  avoid_ros_namespace_conventions: {str(qos.avoid_ros_namespace_conventions).lower()}"
-    )
+    lines.append(f"  avoid_ros_namespace_conventions: {str(qos.avoid_ros_namespace_conventions).lower()}")
     return lines
 
 
-def qos_profiles_to_yaml(
-    profiles: Iterable[QosSpec], version: int = JAZZY_METADATA_VERSION
-) -> str:
+def qos_profiles_to_yaml(profiles: Iterable[QosSpec], version: int = JAZZY_METADATA_VERSION) -> str:
     """The ``offered_qos_profiles`` text (no trailing newline, as rosbag2 stores it)."""
     lines: list[str] = []
     for qos in profiles:

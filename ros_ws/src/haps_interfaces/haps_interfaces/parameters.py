@@ -25,9 +25,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 ROS_TYPES = {
-    schema.BOOL: Parameter.Type.BOOL, schema.INTEGER: Parameter.Type.INTEGER,
-    schema.DOUBLE: Parameter.Type.DOUBLE, schema.STRING: Parameter.Type.STRING,
-    schema.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY, schema.STRING_ARRAY: Parameter.Type.STRING_ARRAY,
+    schema.BOOL: Parameter.Type.BOOL,
+    schema.INTEGER: Parameter.Type.INTEGER,
+    schema.DOUBLE: Parameter.Type.DOUBLE,
+    schema.STRING: Parameter.Type.STRING,
+    schema.DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
+    schema.STRING_ARRAY: Parameter.Type.STRING_ARRAY,
 }
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 
@@ -35,9 +38,13 @@ INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
 def descriptor(field: Field, role: str) -> ParameterDescriptor:
     """The ROS descriptor of a field on the node ``role`` (read-only unless that node applies a change)."""
     unit = f" (unit: {field.unit})" if field.unit else ""
-    desc = ParameterDescriptor(name=field.name, type=ROS_TYPES[field.type].value,
-                               description=f"{field.description}{unit}",
-                               additional_constraints=field.constraints(), read_only=not field.is_dynamic(role))
+    desc = ParameterDescriptor(
+        name=field.name,
+        type=ROS_TYPES[field.type].value,
+        description=f"{field.description}{unit}",
+        additional_constraints=field.constraints(),
+        read_only=not field.is_dynamic(role),
+    )
     bounds = field.range
     if bounds is not None and field.type == schema.DOUBLE:
         desc.floating_point_range = [FloatingPointRange(from_value=float(bounds.low), to_value=float(bounds.high))]
@@ -53,8 +60,10 @@ def declare_parameters(node: Node, role: str, defaults: Mapping[str, Any] | None
     over the schema's); return the checked values. A bad override raises ParameterError naming it."""
     fields = {f.name: f for f in schema.node_fields(role)}
     given = dict(defaults or {})
-    values = {name: _declare(node, f, role, f.check(given[name]) if name in given else f.default)
-              for name, f in fields.items()}
+    values = {
+        name: _declare(node, f, role, f.check(given[name]) if name in given else f.default)
+        for name, f in fields.items()
+    }
     node.add_pre_set_parameters_callback(lambda parameters: [_typed(fields.get(p.name), p) for p in parameters])
     node.add_on_set_parameters_callback(lambda parameters: _check(fields, parameters))
     return values
@@ -78,8 +87,9 @@ def _declare(node: Node, field: Field, role: str, value: Any) -> Any:
         # The override is of another ROS type (1000 for a double, [] for a string array) or out of range:
         # read it as given, check and coerce it (ParameterError naming it), declare the coerced value.
         checked = field.check(_raw_override(node, field.name))
-        declared = node.declare_parameter(field.name, _initial(field, checked), descriptor(field, role),
-                                          ignore_override=True)
+        declared = node.declare_parameter(
+            field.name, _initial(field, checked), descriptor(field, role), ignore_override=True
+        )
     return field.check(declared.value)
 
 

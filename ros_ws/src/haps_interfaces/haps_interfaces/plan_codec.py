@@ -31,8 +31,9 @@ def schedule_to_msg(schedule: Schedule, stamp: Time) -> JointTrajectory:
     msg.joint_names = list(Schedule.COLUMNS)
     table = schedule.columns()
     for n, row in enumerate(table):
-        msg.points.append(JointTrajectoryPoint(positions=row.tolist(),
-                                               time_from_start=_duration(n * schedule.slot_duration_s)))
+        msg.points.append(
+            JointTrajectoryPoint(positions=row.tolist(), time_from_start=_duration(n * schedule.slot_duration_s))
+        )
     return msg
 
 
@@ -43,13 +44,13 @@ def setpoint_to_msg(schedule: Schedule, slot_index: int, stamp: Time) -> JointTr
     msg.header.frame_id = MAP_FRAME
     msg.joint_names = list(Schedule.COLUMNS)
     row = schedule.columns()[slot_index]
-    msg.points.append(JointTrajectoryPoint(positions=row.tolist(),
-                                           time_from_start=_duration(slot_index * schedule.slot_duration_s)))
+    msg.points.append(
+        JointTrajectoryPoint(positions=row.tolist(), time_from_start=_duration(slot_index * schedule.slot_duration_s))
+    )
     return msg
 
 
-def msg_to_schedule(msg: JointTrajectory, num_sweeps: int, slot_duration_s: float,
-                    energy_initial_j: float) -> Schedule:
+def msg_to_schedule(msg: JointTrajectory, num_sweeps: int, slot_duration_s: float, energy_initial_j: float) -> Schedule:
     """Decode a received plan; raises ValueError naming the defect of a malformed message."""
     if list(msg.joint_names) != list(Schedule.COLUMNS):
         raise ValueError(f"plan columns {list(msg.joint_names)} are not {list(Schedule.COLUMNS)}")
@@ -58,8 +59,9 @@ def msg_to_schedule(msg: JointTrajectory, num_sweeps: int, slot_duration_s: floa
         raise ValueError(f"plan has {count} slots, not a positive multiple of num_sweeps={num_sweeps}")
     table = np.array([list(p.positions) for p in msg.points], dtype=float)
     if table.shape != (count, len(Schedule.COLUMNS)):
-        raise ValueError(f"plan points have {table.shape[1] if table.ndim == 2 else '?'} values, "
-                         f"expected {len(Schedule.COLUMNS)}")
+        raise ValueError(
+            f"plan points have {table.shape[1] if table.ndim == 2 else '?'} values, expected {len(Schedule.COLUMNS)}"
+        )
     if not np.all(np.isfinite(table)):
         row = int(np.argwhere(~np.isfinite(table))[0][0])
         raise ValueError(f"plan slot {row + 1} holds a non-finite value")

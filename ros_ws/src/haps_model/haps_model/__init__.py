@@ -10,5 +10,14 @@ wire: ``echo_block`` (``EchoBlock``) and ``scene`` (``Scene``, ``scene_from_para
 from .params import ModelParams, ParameterError, load_params
 from .schedule import ConstraintReport, Schedule, build_schedule, evaluate, least_powers, sweep_kinematics
 
-__all__ = ["ModelParams", "ParameterError", "load_params", "Schedule", "ConstraintReport", "build_schedule",
-           "evaluate", "least_powers", "sweep_kinematics"]
+__all__ = [
+    "ModelParams",
+    "ParameterError",
+    "load_params",
+    "Schedule",
+    "ConstraintReport",
+    "build_schedule",
+    "evaluate",
+    "least_powers",
+    "sweep_kinematics",
+]

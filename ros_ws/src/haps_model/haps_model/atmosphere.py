@@ -26,7 +26,8 @@ def check_altitude(atmosphere: AtmosphereParams, altitude_m: ArrayLike, name: st
         value = z[bad].flat[0]
         raise AltitudeRangeError(
             f"{name}: {value!r} m is outside the atmosphere model's range "
-            f"{atmosphere.base_altitude_m:.0f}-{atmosphere.top_altitude_m:.0f} m")
+            f"{atmosphere.base_altitude_m:.0f}-{atmosphere.top_altitude_m:.0f} m"
+        )
     return z
 
 
@@ -46,7 +47,8 @@ def pressure_pa(atmosphere: AtmosphereParams, altitude_m: ArrayLike, gravity_mps
     dz = z - a.base_altitude_m
     if a.lapse_rate_k_per_m == 0.0:
         return a.base_pressure_pa * np.exp(
-            -gravity_mps2 * a.molar_mass_kg_per_mol * dz / (a.gas_constant_j_per_mol_k * a.base_temperature_k))
+            -gravity_mps2 * a.molar_mass_kg_per_mol * dz / (a.gas_constant_j_per_mol_k * a.base_temperature_k)
+        )
     exponent = gravity_mps2 * a.molar_mass_kg_per_mol / (a.gas_constant_j_per_mol_k * a.lapse_rate_k_per_m)
     return a.base_pressure_pa * (a.base_temperature_k / (a.base_temperature_k + a.lapse_rate_k_per_m * dz)) ** exponent
 
@@ -54,4 +56,5 @@ def pressure_pa(atmosphere: AtmosphereParams, altitude_m: ArrayLike, gravity_mps
 def density_kg_per_m3(atmosphere: AtmosphereParams, altitude_m: ArrayLike, gravity_mps2: float) -> NDArray:
     """rho(z) = p_h(z) / (R_s T_p(z)), eq. (30)."""
     return pressure_pa(atmosphere, altitude_m, gravity_mps2) / (
-        atmosphere.specific_gas_constant_j_per_kg_k * temperature_k(atmosphere, altitude_m))
+        atmosphere.specific_gas_constant_j_per_kg_k * temperature_k(atmosphere, altitude_m)
+    )

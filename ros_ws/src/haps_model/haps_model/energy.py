@@ -9,8 +9,13 @@ from .atmosphere import density_kg_per_m3, pressure_pa
 from .params import AtmosphereParams, EnergyParams, PlatformParams
 
 
-def propulsion_power_w(platform: PlatformParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike,
-                       speed_mps: ArrayLike, bank_rad: ArrayLike) -> NDArray:
+def propulsion_power_w(
+    platform: PlatformParams,
+    atmosphere: AtmosphereParams,
+    altitude_m: ArrayLike,
+    speed_mps: ArrayLike,
+    bank_rad: ArrayLike,
+) -> NDArray:
     """P_Mot = [rho V^3 S C / 2 + eps 2 W^2 / (rho S V)] / (cos^2(zeta) eta_p eta_e), eq. (29).
 
     The paper divides both drag terms by cos^2(zeta); that form is kept (for the shallow banks of
@@ -39,15 +44,17 @@ def stall_speed_mps(platform: PlatformParams, atmosphere: AtmosphereParams, alti
     return np.sqrt(2.0 * platform.weight_n / (rho * platform.wing_area_m2 * platform.lift_coefficient_max))
 
 
-def solar_irradiance_w_per_m2(energy: EnergyParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike,
-                              gravity_mps2: float) -> NDArray:
+def solar_irradiance_w_per_m2(
+    energy: EnergyParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike, gravity_mps2: float
+) -> NDArray:
     """I(z) = I_0 exp(-p_R(z) alpha_int), p_R = p_h(z) / p_0, eq. (35)."""
     p_ratio = pressure_pa(atmosphere, altitude_m, gravity_mps2) / atmosphere.sea_level_pressure_pa
     return energy.solar_constant_w_per_m2 * np.exp(-p_ratio * energy.extinction_coefficient)
 
 
-def harvest_power_w(energy: EnergyParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike,
-                    gravity_mps2: float) -> NDArray:
+def harvest_power_w(
+    energy: EnergyParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike, gravity_mps2: float
+) -> NDArray:
     """P_Har = eta_h A I(z), eq. (34)."""
     return energy.solar_efficiency_area_m2 * solar_irradiance_w_per_m2(energy, atmosphere, altitude_m, gravity_mps2)
 
@@ -63,8 +70,9 @@ def battery_step_j(energy: EnergyParams, surplus_power_w: ArrayLike, duration_s:
     return np.where(p > 0.0, energy.charge_efficiency * p * dt, p * dt / energy.discharge_efficiency)
 
 
-def battery_update_j(energy: EnergyParams, previous_j: ArrayLike, surplus_power_w: ArrayLike,
-                     duration_s: ArrayLike) -> NDArray:
+def battery_update_j(
+    energy: EnergyParams, previous_j: ArrayLike, surplus_power_w: ArrayLike, duration_s: ArrayLike
+) -> NDArray:
     """E(n) = min(E_cap, E(n-1) + step(P_Re(n))), C9 (eq. 37-38) with a full battery curtailing harvest.
 
     The paper has no capacity; without one a surplus on a full battery would be stored beyond it.

@@ -387,27 +387,33 @@ def _check_relations(params: ModelParams) -> None:
         if not lo <= value <= hi:
             raise ParameterError(
                 f"model.mission.{key}: {value!r} m is outside the atmosphere model's "
-                f"range {lo:.0f}-{hi:.0f} m (eq. 30-32 hold only in that layer)")
+                f"range {lo:.0f}-{hi:.0f} m (eq. 30-32 hold only in that layer)"
+            )
     if mission.altitude_min_m >= mission.altitude_max_m:
         raise ParameterError(
             f"model.mission.altitude_min_m: {mission.altitude_min_m!r} must be below "
-            f"altitude_max_m {mission.altitude_max_m!r}")
+            f"altitude_max_m {mission.altitude_max_m!r}"
+        )
     if radar.look_angle_deg - radar.beamwidth_deg / 2.0 <= 0.0:
         raise ParameterError(
             f"model.radar.beamwidth_deg: {radar.beamwidth_deg!r} puts the near beam edge at or "
-            f"past nadir for look_angle_deg {radar.look_angle_deg!r}")
+            f"past nadir for look_angle_deg {radar.look_angle_deg!r}"
+        )
     if radar.look_angle_deg + radar.beamwidth_deg / 2.0 >= 90.0:
         raise ParameterError(
             f"model.radar.beamwidth_deg: {radar.beamwidth_deg!r} puts the far beam edge at or "
-            f"past the horizon for look_angle_deg {radar.look_angle_deg!r}")
+            f"past the horizon for look_angle_deg {radar.look_angle_deg!r}"
+        )
     if energy.battery_initial_wh > energy.battery_capacity_wh:
         raise ParameterError(
             f"model.energy.battery_initial_wh: {energy.battery_initial_wh!r} exceeds "
-            f"battery_capacity_wh {energy.battery_capacity_wh!r}")
+            f"battery_capacity_wh {energy.battery_capacity_wh!r}"
+        )
     if energy.battery_reserve_wh >= energy.battery_initial_wh:
         raise ParameterError(
             f"model.energy.battery_reserve_wh: {energy.battery_reserve_wh!r} is not below "
-            f"battery_initial_wh {energy.battery_initial_wh!r}")
+            f"battery_initial_wh {energy.battery_initial_wh!r}"
+        )
 
 
 def db_to_linear(value_db: float) -> float:

@@ -33,8 +33,12 @@ def raw_data_rate_bps(radar: RadarParams, altitude_m: ArrayLike) -> NDArray:
 
 def receiver_noise_power_w(radar: RadarParams) -> float:
     """K T F_n B_w: the receiver noise power of eq. (19)/(23), per complex sample at the pulse bandwidth."""
-    return (BOLTZMANN_J_PER_K * radar.receiver_temperature_k * db_to_linear(radar.noise_figure_db)
-            * radar.pulse_bandwidth_hz)
+    return (
+        BOLTZMANN_J_PER_K
+        * radar.receiver_temperature_k
+        * db_to_linear(radar.noise_figure_db)
+        * radar.pulse_bandwidth_hz
+    )
 
 
 def snr_coefficient(radar: RadarParams) -> float:
@@ -43,9 +47,15 @@ def snr_coefficient(radar: RadarParams) -> float:
     k = G_t G_r lambda^3 sigma_0 c T_p PRF cos^2(beta) / (256 pi^3 K T F_n B_w L_s). With SNR_min it
     gives the paper's 'con.' = k / SNR_min.
     """
-    numerator = (db_to_linear(radar.tx_gain_db + radar.rx_gain_db) * radar.wavelength_m**3
-                 * db_to_linear(radar.sigma0_db) * SPEED_OF_LIGHT_MPS * radar.pulse_duration_s
-                 * radar.prf_hz * math.cos(radar.look_angle_rad) ** 2)
+    numerator = (
+        db_to_linear(radar.tx_gain_db + radar.rx_gain_db)
+        * radar.wavelength_m**3
+        * db_to_linear(radar.sigma0_db)
+        * SPEED_OF_LIGHT_MPS
+        * radar.pulse_duration_s
+        * radar.prf_hz
+        * math.cos(radar.look_angle_rad) ** 2
+    )
     denominator = 256.0 * math.pi**3 * receiver_noise_power_w(radar) * db_to_linear(radar.system_loss_db)
     return numerator / denominator
 

@@ -41,8 +41,7 @@ class Schedule:
     energy_j: NDArray
     energy_initial_j: float
 
-    COLUMNS = ("x_m", "y_m", "z_m", "speed_mps", "bank_rad", "p_mot_w", "p_rad_w", "p_com_w",
-               "p_har_w", "energy_j")
+    COLUMNS = ("x_m", "y_m", "z_m", "speed_mps", "bank_rad", "p_mot_w", "p_rad_w", "p_com_w", "p_har_w", "energy_j")
 
     @property
     def num_slots(self) -> int:
@@ -64,13 +63,15 @@ class Schedule:
         return {name: getattr(self, name).tolist() for name in self.COLUMNS}
 
     @classmethod
-    def from_columns(cls, values: ArrayLike, slots_per_sweep: int, num_sweeps: int, slot_duration_s: float,
-                     energy_initial_j: float) -> Schedule:
+    def from_columns(
+        cls, values: ArrayLike, slots_per_sweep: int, num_sweeps: int, slot_duration_s: float, energy_initial_j: float
+    ) -> Schedule:
         """Inverse of ``columns`` (used to decode a received plan)."""
         table = np.asarray(values, dtype=float)
         if table.shape != (slots_per_sweep * num_sweeps, len(cls.COLUMNS)):
-            raise ValueError(f"schedule table has shape {table.shape}, expected "
-                             f"({slots_per_sweep * num_sweeps}, {len(cls.COLUMNS)})")
+            raise ValueError(
+                f"schedule table has shape {table.shape}, expected ({slots_per_sweep * num_sweeps}, {len(cls.COLUMNS)})"
+            )
         arrays = {name: table[:, i].copy() for i, name in enumerate(cls.COLUMNS)}
         return cls(slots_per_sweep, num_sweeps, slot_duration_s, energy_initial_j=energy_initial_j, **arrays)
 
@@ -126,8 +127,13 @@ def least_powers(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sw
     }
 
 
-def build_schedule(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int,
-                   radar_power_w: ArrayLike | None = None, comm_power_w: ArrayLike | None = None) -> Schedule:
+def build_schedule(
+    params: ModelParams,
+    sweep_altitudes_m: ArrayLike,
+    slots_per_sweep: int,
+    radar_power_w: ArrayLike | None = None,
+    comm_power_w: ArrayLike | None = None,
+) -> Schedule:
     """The schedule implied by sweep altitudes and powers, every model equation applied exactly.
 
     ``radar_power_w`` is per sweep (M,) and ``comm_power_w`` per slot (MN,); None takes the least
@@ -145,10 +151,21 @@ def build_schedule(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_
     surplus = kin["p_har_w"][m] - kin["p_mot_w"][m] - p_rad - p_com
     energy_j = energy_model.battery_trajectory_j(params.energy, surplus, params.mission.slot_duration_s)
     return Schedule(
-        slots_per_sweep=slots_per_sweep, num_sweeps=z.size, slot_duration_s=params.mission.slot_duration_s,
-        x_m=positions[:, 0], y_m=positions[:, 1], z_m=positions[:, 2], speed_mps=kin["speed_mps"][m],
-        bank_rad=kin["bank_rad"][m], p_mot_w=kin["p_mot_w"][m], p_rad_w=p_rad, p_com_w=p_com,
-        p_har_w=kin["p_har_w"][m], energy_j=energy_j, energy_initial_j=params.energy.battery_initial_j)
+        slots_per_sweep=slots_per_sweep,
+        num_sweeps=z.size,
+        slot_duration_s=params.mission.slot_duration_s,
+        x_m=positions[:, 0],
+        y_m=positions[:, 1],
+        z_m=positions[:, 2],
+        speed_mps=kin["speed_mps"][m],
+        bank_rad=kin["bank_rad"][m],
+        p_mot_w=kin["p_mot_w"][m],
+        p_rad_w=p_rad,
+        p_com_w=p_com,
+        p_har_w=kin["p_har_w"][m],
+        energy_j=energy_j,
+        energy_initial_j=params.energy.battery_initial_j,
+    )
 
 
 @dataclass
@@ -187,8 +204,9 @@ class ConstraintReport:
         name = max(violations, key=violations.__getitem__)
         if violations[name] > 0.0:
             return name, violations[name]
-        inequalities = {n: float(np.min(self.relative(n))) for n in self.slack
-                        if n not in self.equality and self.slack[n].size}
+        inequalities = {
+            n: float(np.min(self.relative(n))) for n in self.slack if n not in self.equality and self.slack[n].size
+        }
         name = min(inequalities, key=inequalities.__getitem__)
         return name, -inequalities[name]
 
@@ -201,8 +219,11 @@ class ConstraintReport:
                 value = float(np.max(np.abs(rel)))
             else:
                 value = float(np.min(rel)) if rel.size else math.inf
-            out[name] = {"kind": "eq" if name in self.equality else "ineq", "worst_relative": value,
-                         "ok": self.violation(name) <= 1e-9}
+            out[name] = {
+                "kind": "eq" if name in self.equality else "ineq",
+                "worst_relative": value,
+                "ok": self.violation(name) <= 1e-9,
+            }
         return out
 
 

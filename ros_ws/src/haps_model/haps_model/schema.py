@@ -58,8 +58,10 @@ class Range:
         elif self.high == math.inf:
             text = f"{'>' if self.low_open else '>='} {_number(self.low)}"
         else:
-            text = (f"in {'(' if self.low_open else '['}{_number(self.low)}, "
-                    f"{_number(self.high)}{')' if self.high_open else ']'}")
+            text = (
+                f"in {'(' if self.low_open else '['}{_number(self.low)}, "
+                f"{_number(self.high)}{')' if self.high_open else ']'}"
+            )
         return f"{text}, in steps of {self.step} from {_number(self.low)}" if self.step else text
 
 
@@ -152,8 +154,7 @@ class Field:
             return value
         if kind == INTEGER and not isinstance(value, bool) and isinstance(value, numbers.Integral):
             return int(value)
-        if kind == DOUBLE and not isinstance(value, bool) and isinstance(value, numbers.Real) \
-                and math.isfinite(value):
+        if kind == DOUBLE and not isinstance(value, bool) and isinstance(value, numbers.Real) and math.isfinite(value):
             return float(value)
         raise self._type_error(given)
 
@@ -168,10 +169,12 @@ class Field:
     def _type_error(self, value: Any) -> ParameterError:
         if self.type not in ARRAY_TYPES:
             finite = self.type == DOUBLE and isinstance(value, numbers.Real) and not isinstance(value, bool)
-            return ParameterError(f"{self.name}: expected {'a finite number' if finite else _TYPE_TEXT[self.type]}, "
-                                  f"got {value!r}")
-        size = f"list of {self.length}" if self.length is not None else "non-empty list of" if self.nonempty \
-            else "list of"
+            return ParameterError(
+                f"{self.name}: expected {'a finite number' if finite else _TYPE_TEXT[self.type]}, got {value!r}"
+            )
+        size = (
+            f"list of {self.length}" if self.length is not None else "non-empty list of" if self.nonempty else "list of"
+        )
         what = "strings" if self.type == STRING_ARRAY else "finite numbers"
         return ParameterError(f"{self.name}: expected a {size} {what}, got {value!r}")
 
@@ -179,12 +182,12 @@ class Field:
 # --------------------------------------------------------------------------- the parameters
 
 
-def _f(name: str, kind: str, unit: str, rule: Range | tuple[str, ...] | None, description: str,
-       **extra: Any) -> Field:
+def _f(name: str, kind: str, unit: str, rule: Range | tuple[str, ...] | None, description: str, **extra: Any) -> Field:
     """Field with its range or choices given positionally (schema tables stay one line per parameter)."""
     choices = rule if isinstance(rule, tuple) else ()
-    return Field(name, kind, unit, description, range=rule if isinstance(rule, Range) else None, choices=choices,
-                 **extra)
+    return Field(
+        name, kind, unit, description, range=rule if isinstance(rule, Range) else None, choices=choices, **extra
+    )
 
 
 def _model(section: str, rows: Iterable[tuple]) -> list[Field]:
@@ -204,207 +207,513 @@ def _prefixed(prefix: str, rows: Iterable[tuple], **common: Any) -> list[Field]:
 
 
 D, I, S, B = DOUBLE, INTEGER, STRING, BOOL  # noqa: E741 - the tables below stay readable
-PLANNER, SIM, STATION, RECORDER = frozenset({"planner"}), frozenset({"platform_sim"}), frozenset(
-    {"ground_station"}), frozenset({"recorder"})
+PLANNER, SIM, STATION, RECORDER = (
+    frozenset({"planner"}),
+    frozenset({"platform_sim"}),
+    frozenset({"ground_station"}),
+    frozenset({"recorder"}),
+)
 NODE_NAME_PATTERN = r"[A-Za-z_][A-Za-z0-9_]*"
 
 _FIELDS: tuple[Field, ...] = (
     _f("use_sim_time", B, "", None, "node clock from /clock (the simulator's sim time); declared by rclpy itself"),
-    *_model("mission", [
-        ("num_sweeps", I, "", AT_LEAST_ONE, "M, number of sweeps (rings) [P Table II]"),
-        ("slot_duration_s", D, "s", POSITIVE, "Delta, fixed slot length [N res. 3]"),
-        ("altitude_min_m", D, "m", POSITIVE, "z_min, C15 [P Table I H1]; within the atmosphere layer 20-32 km"),
-        ("altitude_max_m", D, "m", POSITIVE, "z_max, C15 [P Table I H2]; within the atmosphere layer 20-32 km"),
-        ("start_time_s", D, "s", POSITIVE, "sim time at the start of slot 1; /clock starts at 0 (rclpy treats 0 "
-                                           "as unset)"),
-        ("coverage_form", S, "", ("exact", "paper"), "exact: pi (x_M - z_M tan a2)^2 [N res. 4]; paper: eq. "
-                                                     "(13)-(16) sum"),
-    ]),
-    *_model("platform", [
-        ("mass_kg", D, "kg", POSITIVE, "platform mass, Zephyr-class [N]"),
-        ("wing_area_m2", D, "m^2", POSITIVE, "S~, wing area [N default set]"),
-        ("aspect_ratio", D, "", POSITIVE, "R_w, wing aspect ratio [N: 25-30]"),
-        ("zero_lift_drag", D, "", POSITIVE, "C (C_D0), zero-lift drag coefficient [N: 0.012-0.015]"),
-        ("oswald_efficiency", D, "", EFFICIENCY, "e, Oswald efficiency [N]"),
-        ("propeller_efficiency", D, "", EFFICIENCY, "eta_p, propeller efficiency [N]"),
-        ("motor_efficiency", D, "", EFFICIENCY, "eta_e, motor efficiency [N]"),
-        ("lift_coefficient_max", D, "", POSITIVE, "C_L^max, sets the stall speed of C16 [N: 1.2-1.5]"),
-        ("speed_max_mps", D, "m/s", POSITIVE, "V_max, C16 [N default set]"),
-        ("bank_angle_max_deg", D, "deg", OPEN_ANGLE, "zeta_max, limits C6 [N res. 3]"),
-        ("gravity_mps2", D, "m/s^2", POSITIVE, "g; the paper's Table I uses 9.8 [USSA g0]"),
-    ]),
-    *_model("atmosphere", [
-        ("base_pressure_pa", D, "Pa", POSITIVE, "p_b1, pressure at H1 [P Table I, USSA]"),
-        ("base_temperature_k", D, "K", POSITIVE, "T_b, temperature at H1 [P Table I, USSA]"),
-        ("lapse_rate_k_per_m", D, "K/m", None, "L_b: the USSA 20-32 km layer is +1.0 K/km; the paper's 6.7 K/km "
-                                               "is tropospheric [N res. 1]"),
-        ("base_altitude_m", D, "m", POSITIVE, "H1, bottom of the layer [P Table I]"),
-        ("top_altitude_m", D, "m", POSITIVE, "H2, top of the layer [P Table I]"),
-        ("molar_mass_kg_per_mol", D, "kg/mol", POSITIVE, "M-bar, molar mass of air [P Table I]"),
-        ("gas_constant_j_per_mol_k", D, "J/(mol K)", POSITIVE, "R, universal gas constant [P Table I]"),
-        ("specific_gas_constant_j_per_kg_k", D, "J/(kg K)", POSITIVE, "R_s, specific gas constant of air "
-                                                                      "[P Table I]"),
-        ("sea_level_pressure_pa", D, "Pa", POSITIVE, "p_0, for p_R in eq. (35) [P]"),
-    ]),
-    *_model("radar", [
-        ("carrier_frequency_hz", D, "Hz", POSITIVE, "f, radar carrier [P Table II]"),
-        ("tx_gain_db", D, "dB", None, "G_t, transmit antenna gain [P Table II]"),
-        ("rx_gain_db", D, "dB", None, "G_r, receive antenna gain [P Table II]"),
-        ("pulse_duration_s", D, "s", POSITIVE, "T_p [P Table II]"),
-        ("prf_hz", D, "Hz", POSITIVE, "PRF, pulse repetition frequency [P Table II]"),
-        ("pulse_bandwidth_hz", D, "Hz", POSITIVE, "B_w, chirp bandwidth [P Table II]"),
-        ("beamwidth_deg", D, "deg", OPEN_ANGLE, "alpha, -3 dB beamwidth [P Table II]"),
-        ("look_angle_deg", D, "deg", OPEN_ANGLE, "beta, beam centre off nadir [P Table II]"),
-        ("power_max_w", D, "W", POSITIVE, "P_Rad^max = 46 dBm [P Table II]"),
-        ("snr_min_db", D, "dB", None, "SNR_min [P Table II]"),
-        ("sigma0_db", D, "dB", None, "sigma_0, backscatter coefficient [N]"),
-        ("noise_figure_db", D, "dB", None, "F_n, receiver noise figure [N: 5-6 dB]"),
-        ("system_loss_db", D, "dB", None, "L_s [assumed, typical]"),
-        ("receiver_temperature_k", D, "K", POSITIVE, "T, reference noise temperature [IEEE std]"),
-        ("bits_per_complex_sample", D, "bit", POSITIVE, "8-bit I + 8-bit Q; 1 reproduces eq. (17) literally "
-                                                        "[N res. 5]"),
-    ]),
-    *_model("link", [
-        ("bandwidth_hz", D, "Hz", POSITIVE, "B_c, downlink bandwidth [P Table II]"),
-        ("power_max_w", D, "W", POSITIVE, "P_Com^max = 40 dBm [P Table II]"),
-        ("carrier_frequency_hz", D, "Hz", POSITIVE, "downlink carrier, for the free-space gain rho_0 [assumed: "
-                                                    "same band]"),
-        ("tx_gain_db", D, "dB", None, "downlink transmit antenna gain in rho_0 [assumed]"),
-        ("rx_gain_db", D, "dB", None, "downlink receive antenna gain in rho_0 [assumed]"),
-        ("noise_psd_dbm_per_hz", D, "dBm/Hz", None, "kT0, noise power spectral density [N]"),
-        ("noise_figure_db", D, "dB", None, "base-station receiver noise figure [N]"),
-        ("base_station_m", DOUBLE_ARRAY, "m", None, "(x_s, y_s, z_s) [P Table II]; Fig. 6 also uses (20 km, 20 km, "
-                                                    "0)", {"length": 3, "dynamic": PLANNER | SIM}),
-        ("rate_margin", D, "", NON_NEGATIVE, "C8 is strict (D_c > D_min): plans keep D_c >= (1 + margin) D_min"),
-    ]),
-    *_model("energy", [
-        ("solar_constant_w_per_m2", D, "W/m^2", POSITIVE, "I_0, solar constant [P]"),
-        ("extinction_coefficient", D, "", NON_NEGATIVE, "alpha_int, atmospheric extinction [P]"),
-        ("solar_efficiency_area_m2", D, "m^2", POSITIVE, "eta_h A, effective harvesting area, low sun [N, lowered: "
-                                                         "docs/planner.md]"),
-        ("battery_initial_wh", D, "Wh", POSITIVE, "E_Ini, C13 [N, lowered so the battery ends nearly empty: "
-                                                  "docs/planner.md]"),
-        ("battery_capacity_wh", D, "Wh", POSITIVE, "battery capacity, upper bound on E (battery starts full) "
-                                                   "[assumed]"),
-        ("battery_reserve_wh", D, "Wh", NON_NEGATIVE, "C14 lower bound on E; the paper uses 0"),
-        ("charge_efficiency", D, "", EFFICIENCY, "eta_b, battery charge efficiency [N]"),
-        ("discharge_efficiency", D, "", EFFICIENCY, "eta_c, battery discharge efficiency [N]"),
-        ("transition_time_quantum_s", D, "s", POSITIVE, "ring transfers last a whole number of these [N res. 11, "
-                                                        "haps_model.transitions]"),
-    ]),
-    *_prefixed("scene.", [
-        ("target_east_m", DOUBLE_ARRAY, "m", None, "east of each point target, map frame (9-target lattice [S])",
-         {"nonempty": True}),
-        ("target_north_m", DOUBLE_ARRAY, "m", None, "north of each point target, map frame", {"nonempty": True}),
-        ("target_rcs_m2", DOUBLE_ARRAY, "m^2", POSITIVE, "radar cross-section of each target (2.5 m trihedral "
-                                                         "~1e4 m^2 at 2 GHz)", {"nonempty": True}),
-        ("scene_diameter_m", D, "m", POSITIVE, "imaged scene diameter D: range gate and presum [S]"),
-    ]),
-    *_prefixed("platform_sim.", [
-        ("step_s", D, "s", POSITIVE, "fixed sim step; slot length, start time and transition duration are whole "
-                                     "multiples"),
-        ("real_time_factor", D, "", NON_NEGATIVE, "sim seconds per wall second; 0 = as fast as possible"),
-        ("autostep", B, "", None, "step on a steady-clock executor timer; false: the mission runner calls step()"),
-        ("telemetry_period_s", D, "s", POSITIVE, "sim-time period of /odom, /battery, /downlink/state; a whole "
-                                                 "number of steps"),
-        ("echo_sweeps", S, "", None, "sweeps with synthesised echoes: '1' (CSAR sweep), 'all', 'none' or a "
-                                     "list '1,3'",
-         {"pattern": r"(?i)\s*(all|none|\d+(\s*,\s*\d+)*)?\s*", "pattern_text": "'all', 'none' or a list like '1,3'"}),
-        ("pulses_per_block", I, "", AT_LEAST_ONE, "presummed pulses per /downlink/echo message"),
-        ("buffer_capacity_bits", D, "bit", POSITIVE, "on-board raw-data buffer; 8e9 (1 GB) is about 200 s of D_min"),
-        ("seed", I, "", NON_NEGATIVE, "seed of the echo thermal noise"),
-        ("transition_climb_power", B, "", None, "add W dz/dt / (eta_p eta_e) to eq. (29) during ring transitions"),
-        ("battery_nominal_voltage_v", D, "V", NON_NEGATIVE, "fixed pack voltage for current and Ah in /battery; "
-                                                            "0 = not modelled (NaN)"),
-        ("max_echo_per_step", I, "", AT_LEAST_ONE, "echo messages published per step at most; the rest wait"),
-        ("max_echo_rate_hz", D, "Hz", NON_NEGATIVE, "echo messages per wall second at most (for viewers); 0 = no "
-                                                    "bound"),
-        ("flow_consumers", STRING_ARRAY, "", None, "node names the sim never outruns (flow/ack, "
-                                                   "docs/integration.md); [] = none",
-         {"pattern": NODE_NAME_PATTERN, "pattern_text": "a node name (letters, digits, '_')", "dynamic": SIM}),
-        ("flow_window_steps", I, "", Range(1, 50), "steps the sim may run ahead of the slowest consumer's "
-                                                   "acknowledgement"),
-        ("flow_settle_s", D, "s", Range(0.0, 60.0, high_open=True), "wall time with every consumer present before "
-                                                                    "the first step (discovery settles)"),
-    ]),
-    *_prefixed("planner.", [
-        ("method", S, "", ("algorithm1", "exact"), "algorithm1: the paper's SCA (P5) over N; exact: the certified "
-                                                   "reference solver"),
-        ("coverage_rtol", D, "", NON_NEGATIVE, "N* = least N whose coverage is within this relative tolerance of "
-                                               "the best"),
-        ("n_max", I, "", AT_LEAST_ONE, "cap on the N search when Proposition 1 gives no bound"),
-        ("n_limit", I, "", NON_NEGATIVE, "extra cap on the last N searched, for quick runs; 0 = none"),
-        ("reserve_transitions", B, "", None, "hold back the ring transitions' energy in C14 (the paper's plan "
-                                             "omits them)"),
-        ("transition_iterations", I, "", AT_LEAST_ONE, "re-plans at most until that reserve covers the "
-                                                       "transitions"),
-        ("sca_max_iterations", I, "", AT_LEAST_ONE, "iteration cap of one (P5) SCA run"),
-        ("sca_rel_tol", D, "", POSITIVE, "(P5) stops at relative coverage change <= this (paper's delta_2)"),
-        ("sca_margin_rel", D, "", POSITIVE, "relative safety margin on C6/C11/C14/C16 against solver round-off"),
-        ("exact_tol_radius_rel", D, "", POSITIVE, "exact solver stops at certified relative radius gap <= this"),
-        ("setpoint_check_period_s", D, "s", POSITIVE, "sim-time period at which the node checks for a new slot "
-                                                      "to publish"),
-    ], dynamic=PLANNER),
-    *_prefixed("ground_station.", [
-        ("subaperture_arc_deg", D, "deg", Range(0.5, 90.0), "azimuth arc of one PFA sub-aperture; 10 deg: 0.92 m "
-                                                            "cross-range [S]"),
-        ("image_size_px", I, "px", Range(8), "the map-grid image is image_size_px x image_size_px pixels"),
-        ("pixel_spacing_m", D, "m", POSITIVE, "map-grid pixel spacing; rows north to south, columns west to east"),
-        ("window", S, "", ("rect", "taylor"), "k-space window: rect, or taylor (nbar 4, -35 dB) [S]"),
-        ("interpolation_taps", I, "", Range(8, step=2), "Kaiser-windowed sinc taps of each PFA interpolation "
-                                                        "stage [S]"),
-        ("guard_pulses", I, "", NON_NEGATIVE, "pulses kept beyond each end of a sub-aperture arc (>= taps / 2 "
-                                              "+ 1)"),
-        ("min_coverage", D, "", EFFICIENCY, "least fraction of a sub-aperture's pulses present to form it (gaps "
-                                            "zero-filled)"),
-        ("warn_fraction", D, "", Range(0.0, 10.0, high_open=True), "C8 WARN when the margin (D_c - D_min) / "
-                                                                   "D_min is below this"),
-        ("backlog_growth_slots", I, "", AT_LEAST_ONE, "C8 WARN when the on-board backlog has grown over this many "
-                                                      "consecutive slots"),
-        ("max_echo_bytes", I, "byte", Range(1024), "a /downlink/echo message above this size is rejected",
-         {"dynamic": STATION}),
-        ("output_dir", S, "", None, "write final_image.png, subaperture.png, quality.json here ('' = do not "
-                                    "write)"),
-        ("csar_sweep", I, "", AT_LEAST_ONE, "sweep (1-based) imaged as the CSAR circle; its end triggers the "
-                                            "final image"),
-        ("diagnostics_period_s", D, "s", NON_NEGATIVE, "sim-time period of /diagnostics publication",
-         {"dynamic": STATION}),
-    ]),
-    *_prefixed("faults.", [
-        ("downlink_outage.start_slot", I, "", NON_NEGATIVE, "first plan slot (1-based, over all sweeps) with link "
-                                                            "capacity 0"),
-        ("downlink_outage.num_slots", I, "", NON_NEGATIVE, "slots without link (P_Com still drawn); 0 = no outage"),
-        ("base_station_move.time_s", D, "s", NON_NEGATIVE, "sim time the base station moves (planner re-plans); "
-                                                           "0 = never"),
-        ("base_station_move.position_m", DOUBLE_ARRAY, "m", None, "new (x_s, y_s, z_s) of the base station",
-         {"length": 3}),
-        ("sim_battery_wh", D, "Wh", NON_NEGATIVE, "simulator battery (initial = capacity) unlike the planner's "
-                                                  "E_Ini; 0 = same"),
-        ("ground_station_restart.stop_time_s", D, "s", NON_NEGATIVE, "sim time the ground station node is "
-                                                                     "destroyed; 0 = never"),
-        ("ground_station_restart.restart_time_s", D, "s", NON_NEGATIVE, "sim time a new ground station node "
-                                                                        "starts (> stop_time_s)"),
-        ("recorder_kill_time_s", D, "s", NON_NEGATIVE, "sim time the MCAP writer is abandoned unclosed (as "
-                                                       "SIGKILL); 0 = never"),
-        ("bad_echo.time_s", D, "s", NON_NEGATIVE, "sim time bad blocks are published on /downlink/echo; 0 = never"),
-        ("bad_echo.malformed", I, "", NON_NEGATIVE, "blocks with a wrong field layout"),
-        ("bad_echo.oversized", I, "", NON_NEGATIVE, "blocks one byte above ground_station.max_echo_bytes"),
-    ]),
-    *_prefixed("", [
-        ("output_path", S, "", None, "MCAP file written (its folder is created)",
-         {"in_yaml": False, "default": "recording.mcap"}),
-        ("topics", STRING_ARRAY, "", None, "topics (names or fnmatch patterns) to record; [] = every topic of the "
-                                           "recorder's namespace", {"in_yaml": False, "default": ()}),
-        ("exclude_topics", STRING_ARRAY, "", None, "topics (names or patterns) never recorded; logs and parameter "
-                                                   "events are not mission data"),
-        ("discovery_period_s", D, "s", POSITIVE, "wall time between graph scans; well under "
-                                                 "platform_sim.flow_settle_s", {"dynamic": RECORDER}),
-        ("chunk_size_bytes", I, "byte", AT_LEAST_ONE, "uncompressed MCAP chunk size that triggers a write",
-         {"in_yaml": False, "default": 1024 * 1024}),
-        ("max_chunk_interval_s", D, "s", NON_NEGATIVE, "a chunk is also written once its oldest message is this "
-                                                       "old (wall time); 0 = by size only",
-         {"in_yaml": False, "default": 5.0}),
-    ], node="/**/recorder"),
+    *_model(
+        "mission",
+        [
+            ("num_sweeps", I, "", AT_LEAST_ONE, "M, number of sweeps (rings) [P Table II]"),
+            ("slot_duration_s", D, "s", POSITIVE, "Delta, fixed slot length [N res. 3]"),
+            ("altitude_min_m", D, "m", POSITIVE, "z_min, C15 [P Table I H1]; within the atmosphere layer 20-32 km"),
+            ("altitude_max_m", D, "m", POSITIVE, "z_max, C15 [P Table I H2]; within the atmosphere layer 20-32 km"),
+            (
+                "start_time_s",
+                D,
+                "s",
+                POSITIVE,
+                "sim time at the start of slot 1; /clock starts at 0 (rclpy treats 0 as unset)",
+            ),
+            (
+                "coverage_form",
+                S,
+                "",
+                ("exact", "paper"),
+                "exact: pi (x_M - z_M tan a2)^2 [N res. 4]; paper: eq. (13)-(16) sum",
+            ),
+        ],
+    ),
+    *_model(
+        "platform",
+        [
+            ("mass_kg", D, "kg", POSITIVE, "platform mass, Zephyr-class [N]"),
+            ("wing_area_m2", D, "m^2", POSITIVE, "S~, wing area [N default set]"),
+            ("aspect_ratio", D, "", POSITIVE, "R_w, wing aspect ratio [N: 25-30]"),
+            ("zero_lift_drag", D, "", POSITIVE, "C (C_D0), zero-lift drag coefficient [N: 0.012-0.015]"),
+            ("oswald_efficiency", D, "", EFFICIENCY, "e, Oswald efficiency [N]"),
+            ("propeller_efficiency", D, "", EFFICIENCY, "eta_p, propeller efficiency [N]"),
+            ("motor_efficiency", D, "", EFFICIENCY, "eta_e, motor efficiency [N]"),
+            ("lift_coefficient_max", D, "", POSITIVE, "C_L^max, sets the stall speed of C16 [N: 1.2-1.5]"),
+            ("speed_max_mps", D, "m/s", POSITIVE, "V_max, C16 [N default set]"),
+            ("bank_angle_max_deg", D, "deg", OPEN_ANGLE, "zeta_max, limits C6 [N res. 3]"),
+            ("gravity_mps2", D, "m/s^2", POSITIVE, "g; the paper's Table I uses 9.8 [USSA g0]"),
+        ],
+    ),
+    *_model(
+        "atmosphere",
+        [
+            ("base_pressure_pa", D, "Pa", POSITIVE, "p_b1, pressure at H1 [P Table I, USSA]"),
+            ("base_temperature_k", D, "K", POSITIVE, "T_b, temperature at H1 [P Table I, USSA]"),
+            (
+                "lapse_rate_k_per_m",
+                D,
+                "K/m",
+                None,
+                "L_b: the USSA 20-32 km layer is +1.0 K/km; the paper's 6.7 K/km is tropospheric [N res. 1]",
+            ),
+            ("base_altitude_m", D, "m", POSITIVE, "H1, bottom of the layer [P Table I]"),
+            ("top_altitude_m", D, "m", POSITIVE, "H2, top of the layer [P Table I]"),
+            ("molar_mass_kg_per_mol", D, "kg/mol", POSITIVE, "M-bar, molar mass of air [P Table I]"),
+            ("gas_constant_j_per_mol_k", D, "J/(mol K)", POSITIVE, "R, universal gas constant [P Table I]"),
+            (
+                "specific_gas_constant_j_per_kg_k",
+                D,
+                "J/(kg K)",
+                POSITIVE,
+                "R_s, specific gas constant of air [P Table I]",
+            ),
+            ("sea_level_pressure_pa", D, "Pa", POSITIVE, "p_0, for p_R in eq. (35) [P]"),
+        ],
+    ),
+    *_model(
+        "radar",
+        [
+            ("carrier_frequency_hz", D, "Hz", POSITIVE, "f, radar carrier [P Table II]"),
+            ("tx_gain_db", D, "dB", None, "G_t, transmit antenna gain [P Table II]"),
+            ("rx_gain_db", D, "dB", None, "G_r, receive antenna gain [P Table II]"),
+            ("pulse_duration_s", D, "s", POSITIVE, "T_p [P Table II]"),
+            ("prf_hz", D, "Hz", POSITIVE, "PRF, pulse repetition frequency [P Table II]"),
+            ("pulse_bandwidth_hz", D, "Hz", POSITIVE, "B_w, chirp bandwidth [P Table II]"),
+            ("beamwidth_deg", D, "deg", OPEN_ANGLE, "alpha, -3 dB beamwidth [P Table II]"),
+            ("look_angle_deg", D, "deg", OPEN_ANGLE, "beta, beam centre off nadir [P Table II]"),
+            ("power_max_w", D, "W", POSITIVE, "P_Rad^max = 46 dBm [P Table II]"),
+            ("snr_min_db", D, "dB", None, "SNR_min [P Table II]"),
+            ("sigma0_db", D, "dB", None, "sigma_0, backscatter coefficient [N]"),
+            ("noise_figure_db", D, "dB", None, "F_n, receiver noise figure [N: 5-6 dB]"),
+            ("system_loss_db", D, "dB", None, "L_s [assumed, typical]"),
+            ("receiver_temperature_k", D, "K", POSITIVE, "T, reference noise temperature [IEEE std]"),
+            (
+                "bits_per_complex_sample",
+                D,
+                "bit",
+                POSITIVE,
+                "8-bit I + 8-bit Q; 1 reproduces eq. (17) literally [N res. 5]",
+            ),
+        ],
+    ),
+    *_model(
+        "link",
+        [
+            ("bandwidth_hz", D, "Hz", POSITIVE, "B_c, downlink bandwidth [P Table II]"),
+            ("power_max_w", D, "W", POSITIVE, "P_Com^max = 40 dBm [P Table II]"),
+            (
+                "carrier_frequency_hz",
+                D,
+                "Hz",
+                POSITIVE,
+                "downlink carrier, for the free-space gain rho_0 [assumed: same band]",
+            ),
+            ("tx_gain_db", D, "dB", None, "downlink transmit antenna gain in rho_0 [assumed]"),
+            ("rx_gain_db", D, "dB", None, "downlink receive antenna gain in rho_0 [assumed]"),
+            ("noise_psd_dbm_per_hz", D, "dBm/Hz", None, "kT0, noise power spectral density [N]"),
+            ("noise_figure_db", D, "dB", None, "base-station receiver noise figure [N]"),
+            (
+                "base_station_m",
+                DOUBLE_ARRAY,
+                "m",
+                None,
+                "(x_s, y_s, z_s) [P Table II]; Fig. 6 also uses (20 km, 20 km, 0)",
+                {"length": 3, "dynamic": PLANNER | SIM},
+            ),
+            ("rate_margin", D, "", NON_NEGATIVE, "C8 is strict (D_c > D_min): plans keep D_c >= (1 + margin) D_min"),
+        ],
+    ),
+    *_model(
+        "energy",
+        [
+            ("solar_constant_w_per_m2", D, "W/m^2", POSITIVE, "I_0, solar constant [P]"),
+            ("extinction_coefficient", D, "", NON_NEGATIVE, "alpha_int, atmospheric extinction [P]"),
+            (
+                "solar_efficiency_area_m2",
+                D,
+                "m^2",
+                POSITIVE,
+                "eta_h A, effective harvesting area, low sun [N, lowered: docs/planner.md]",
+            ),
+            (
+                "battery_initial_wh",
+                D,
+                "Wh",
+                POSITIVE,
+                "E_Ini, C13 [N, lowered so the battery ends nearly empty: docs/planner.md]",
+            ),
+            (
+                "battery_capacity_wh",
+                D,
+                "Wh",
+                POSITIVE,
+                "battery capacity, upper bound on E (battery starts full) [assumed]",
+            ),
+            ("battery_reserve_wh", D, "Wh", NON_NEGATIVE, "C14 lower bound on E; the paper uses 0"),
+            ("charge_efficiency", D, "", EFFICIENCY, "eta_b, battery charge efficiency [N]"),
+            ("discharge_efficiency", D, "", EFFICIENCY, "eta_c, battery discharge efficiency [N]"),
+            (
+                "transition_time_quantum_s",
+                D,
+                "s",
+                POSITIVE,
+                "ring transfers last a whole number of these [N res. 11, haps_model.transitions]",
+            ),
+        ],
+    ),
+    *_prefixed(
+        "scene.",
+        [
+            (
+                "target_east_m",
+                DOUBLE_ARRAY,
+                "m",
+                None,
+                "east of each point target, map frame (9-target lattice [S])",
+                {"nonempty": True},
+            ),
+            ("target_north_m", DOUBLE_ARRAY, "m", None, "north of each point target, map frame", {"nonempty": True}),
+            (
+                "target_rcs_m2",
+                DOUBLE_ARRAY,
+                "m^2",
+                POSITIVE,
+                "radar cross-section of each target (2.5 m trihedral ~1e4 m^2 at 2 GHz)",
+                {"nonempty": True},
+            ),
+            ("scene_diameter_m", D, "m", POSITIVE, "imaged scene diameter D: range gate and presum [S]"),
+        ],
+    ),
+    *_prefixed(
+        "platform_sim.",
+        [
+            (
+                "step_s",
+                D,
+                "s",
+                POSITIVE,
+                "fixed sim step; slot length, start time and transition duration are whole multiples",
+            ),
+            ("real_time_factor", D, "", NON_NEGATIVE, "sim seconds per wall second; 0 = as fast as possible"),
+            ("autostep", B, "", None, "step on a steady-clock executor timer; false: the mission runner calls step()"),
+            (
+                "telemetry_period_s",
+                D,
+                "s",
+                POSITIVE,
+                "sim-time period of /odom, /battery, /downlink/state; a whole number of steps",
+            ),
+            (
+                "echo_sweeps",
+                S,
+                "",
+                None,
+                "sweeps with synthesised echoes: '1' (CSAR sweep), 'all', 'none' or a list '1,3'",
+                {
+                    "pattern": r"(?i)\s*(all|none|\d+(\s*,\s*\d+)*)?\s*",
+                    "pattern_text": "'all', 'none' or a list like '1,3'",
+                },
+            ),
+            ("pulses_per_block", I, "", AT_LEAST_ONE, "presummed pulses per /downlink/echo message"),
+            (
+                "buffer_capacity_bits",
+                D,
+                "bit",
+                POSITIVE,
+                "on-board raw-data buffer; 8e9 (1 GB) is about 200 s of D_min",
+            ),
+            ("seed", I, "", NON_NEGATIVE, "seed of the echo thermal noise"),
+            ("transition_climb_power", B, "", None, "add W dz/dt / (eta_p eta_e) to eq. (29) during ring transitions"),
+            (
+                "battery_nominal_voltage_v",
+                D,
+                "V",
+                NON_NEGATIVE,
+                "fixed pack voltage for current and Ah in /battery; 0 = not modelled (NaN)",
+            ),
+            ("max_echo_per_step", I, "", AT_LEAST_ONE, "echo messages published per step at most; the rest wait"),
+            (
+                "max_echo_rate_hz",
+                D,
+                "Hz",
+                NON_NEGATIVE,
+                "echo messages per wall second at most (for viewers); 0 = no bound",
+            ),
+            (
+                "flow_consumers",
+                STRING_ARRAY,
+                "",
+                None,
+                "node names the sim never outruns (flow/ack, docs/integration.md); [] = none",
+                {"pattern": NODE_NAME_PATTERN, "pattern_text": "a node name (letters, digits, '_')", "dynamic": SIM},
+            ),
+            (
+                "flow_window_steps",
+                I,
+                "",
+                Range(1, 50),
+                "steps the sim may run ahead of the slowest consumer's acknowledgement",
+            ),
+            (
+                "flow_settle_s",
+                D,
+                "s",
+                Range(0.0, 60.0, high_open=True),
+                "wall time with every consumer present before the first step (discovery settles)",
+            ),
+        ],
+    ),
+    *_prefixed(
+        "planner.",
+        [
+            (
+                "method",
+                S,
+                "",
+                ("algorithm1", "exact"),
+                "algorithm1: the paper's SCA (P5) over N; exact: the certified reference solver",
+            ),
+            (
+                "coverage_rtol",
+                D,
+                "",
+                NON_NEGATIVE,
+                "N* = least N whose coverage is within this relative tolerance of the best",
+            ),
+            ("n_max", I, "", AT_LEAST_ONE, "cap on the N search when Proposition 1 gives no bound"),
+            ("n_limit", I, "", NON_NEGATIVE, "extra cap on the last N searched, for quick runs; 0 = none"),
+            (
+                "reserve_transitions",
+                B,
+                "",
+                None,
+                "hold back the ring transitions' energy in C14 (the paper's plan omits them)",
+            ),
+            (
+                "transition_iterations",
+                I,
+                "",
+                AT_LEAST_ONE,
+                "re-plans at most until that reserve covers the transitions",
+            ),
+            ("sca_max_iterations", I, "", AT_LEAST_ONE, "iteration cap of one (P5) SCA run"),
+            ("sca_rel_tol", D, "", POSITIVE, "(P5) stops at relative coverage change <= this (paper's delta_2)"),
+            ("sca_margin_rel", D, "", POSITIVE, "relative safety margin on C6/C11/C14/C16 against solver round-off"),
+            ("exact_tol_radius_rel", D, "", POSITIVE, "exact solver stops at certified relative radius gap <= this"),
+            (
+                "setpoint_check_period_s",
+                D,
+                "s",
+                POSITIVE,
+                "sim-time period at which the node checks for a new slot to publish",
+            ),
+        ],
+        dynamic=PLANNER,
+    ),
+    *_prefixed(
+        "ground_station.",
+        [
+            (
+                "subaperture_arc_deg",
+                D,
+                "deg",
+                Range(0.5, 90.0),
+                "azimuth arc of one PFA sub-aperture; 10 deg: 0.92 m cross-range [S]",
+            ),
+            ("image_size_px", I, "px", Range(8), "the map-grid image is image_size_px x image_size_px pixels"),
+            ("pixel_spacing_m", D, "m", POSITIVE, "map-grid pixel spacing; rows north to south, columns west to east"),
+            ("window", S, "", ("rect", "taylor"), "k-space window: rect, or taylor (nbar 4, -35 dB) [S]"),
+            (
+                "interpolation_taps",
+                I,
+                "",
+                Range(8, step=2),
+                "Kaiser-windowed sinc taps of each PFA interpolation stage [S]",
+            ),
+            (
+                "guard_pulses",
+                I,
+                "",
+                NON_NEGATIVE,
+                "pulses kept beyond each end of a sub-aperture arc (>= taps / 2 + 1)",
+            ),
+            (
+                "min_coverage",
+                D,
+                "",
+                EFFICIENCY,
+                "least fraction of a sub-aperture's pulses present to form it (gaps zero-filled)",
+            ),
+            (
+                "warn_fraction",
+                D,
+                "",
+                Range(0.0, 10.0, high_open=True),
+                "C8 WARN when the margin (D_c - D_min) / D_min is below this",
+            ),
+            (
+                "backlog_growth_slots",
+                I,
+                "",
+                AT_LEAST_ONE,
+                "C8 WARN when the on-board backlog has grown over this many consecutive slots",
+            ),
+            (
+                "max_echo_bytes",
+                I,
+                "byte",
+                Range(1024),
+                "a /downlink/echo message above this size is rejected",
+                {"dynamic": STATION},
+            ),
+            (
+                "output_dir",
+                S,
+                "",
+                None,
+                "write final_image.png, subaperture.png, quality.json here ('' = do not write)",
+            ),
+            (
+                "csar_sweep",
+                I,
+                "",
+                AT_LEAST_ONE,
+                "sweep (1-based) imaged as the CSAR circle; its end triggers the final image",
+            ),
+            (
+                "diagnostics_period_s",
+                D,
+                "s",
+                NON_NEGATIVE,
+                "sim-time period of /diagnostics publication",
+                {"dynamic": STATION},
+            ),
+        ],
+    ),
+    *_prefixed(
+        "faults.",
+        [
+            (
+                "downlink_outage.start_slot",
+                I,
+                "",
+                NON_NEGATIVE,
+                "first plan slot (1-based, over all sweeps) with link capacity 0",
+            ),
+            ("downlink_outage.num_slots", I, "", NON_NEGATIVE, "slots without link (P_Com still drawn); 0 = no outage"),
+            (
+                "base_station_move.time_s",
+                D,
+                "s",
+                NON_NEGATIVE,
+                "sim time the base station moves (planner re-plans); 0 = never",
+            ),
+            (
+                "base_station_move.position_m",
+                DOUBLE_ARRAY,
+                "m",
+                None,
+                "new (x_s, y_s, z_s) of the base station",
+                {"length": 3},
+            ),
+            (
+                "sim_battery_wh",
+                D,
+                "Wh",
+                NON_NEGATIVE,
+                "simulator battery (initial = capacity) unlike the planner's E_Ini; 0 = same",
+            ),
+            (
+                "ground_station_restart.stop_time_s",
+                D,
+                "s",
+                NON_NEGATIVE,
+                "sim time the ground station node is destroyed; 0 = never",
+            ),
+            (
+                "ground_station_restart.restart_time_s",
+                D,
+                "s",
+                NON_NEGATIVE,
+                "sim time a new ground station node starts (> stop_time_s)",
+            ),
+            (
+                "recorder_kill_time_s",
+                D,
+                "s",
+                NON_NEGATIVE,
+                "sim time the MCAP writer is abandoned unclosed (as SIGKILL); 0 = never",
+            ),
+            ("bad_echo.time_s", D, "s", NON_NEGATIVE, "sim time bad blocks are published on /downlink/echo; 0 = never"),
+            ("bad_echo.malformed", I, "", NON_NEGATIVE, "blocks with a wrong field layout"),
+            ("bad_echo.oversized", I, "", NON_NEGATIVE, "blocks one byte above ground_station.max_echo_bytes"),
+        ],
+    ),
+    *_prefixed(
+        "",
+        [
+            (
+                "output_path",
+                S,
+                "",
+                None,
+                "MCAP file written (its folder is created)",
+                {"in_yaml": False, "default": "recording.mcap"},
+            ),
+            (
+                "topics",
+                STRING_ARRAY,
+                "",
+                None,
+                "topics (names or fnmatch patterns) to record; [] = every topic of the recorder's namespace",
+                {"in_yaml": False, "default": ()},
+            ),
+            (
+                "exclude_topics",
+                STRING_ARRAY,
+                "",
+                None,
+                "topics (names or patterns) never recorded; logs and parameter events are not mission data",
+            ),
+            (
+                "discovery_period_s",
+                D,
+                "s",
+                POSITIVE,
+                "wall time between graph scans; well under platform_sim.flow_settle_s",
+                {"dynamic": RECORDER},
+            ),
+            (
+                "chunk_size_bytes",
+                I,
+                "byte",
+                AT_LEAST_ONE,
+                "uncompressed MCAP chunk size that triggers a write",
+                {"in_yaml": False, "default": 1024 * 1024},
+            ),
+            (
+                "max_chunk_interval_s",
+                D,
+                "s",
+                NON_NEGATIVE,
+                "a chunk is also written once its oldest message is this old (wall time); 0 = by size only",
+                {"in_yaml": False, "default": 5.0},
+            ),
+        ],
+        node="/**/recorder",
+    ),
 )
 
 #: The sections each node declares (keyed by the node's role, its default name).
@@ -431,8 +740,12 @@ def _schema() -> dict[str, Field]:
     if problems:
         raise ParameterError(f"{default_params_path()} does not match haps_model.schema: " + "; ".join(problems))
     values = _yaml_leaves(document)
-    return {f.name: dataclasses.replace(f, default=f.check(values[f.node][f.name])) if f.in_yaml
-            else dataclasses.replace(f, default=f.check(f.default)) for f in _FIELDS}
+    return {
+        f.name: dataclasses.replace(f, default=f.check(values[f.node][f.name]))
+        if f.in_yaml
+        else dataclasses.replace(f, default=f.check(f.default))
+        for f in _FIELDS
+    }
 
 
 def field(name: str) -> Field:
@@ -548,8 +861,12 @@ def yaml_mismatches(document: Mapping[str, Any]) -> list[str]:
         if not _same_type(f, value):
             problems.append(f"{f.node} {f.name}: YAML value {value!r} is not of type {f.type}")
     names = {(f.node, f.name) for f in _FIELDS}
-    problems += [f"{node} {key}: not in the schema" for node, values in leaves.items() for key in values
-                 if (node, key) not in names]
+    problems += [
+        f"{node} {key}: not in the schema"
+        for node, values in leaves.items()
+        for key in values
+        if (node, key) not in names
+    ]
     return problems
 
 
@@ -579,9 +896,13 @@ def _same_type(f: Field, value: Any) -> bool:
 
 REGENERATE = "python scripts/parameters_doc.py"
 _SECTION_TITLES = {
-    "ros": "rclpy (every node)", "model": "model (haps_model.params, every node but the recorder)",
-    "scene": "scene (targets; platform_sim and ground_station)", "platform_sim": "platform_sim",
-    "planner": "planner", "ground_station": "ground_station", "faults": "faults (the haps-mission node `mission`)",
+    "ros": "rclpy (every node)",
+    "model": "model (haps_model.params, every node but the recorder)",
+    "scene": "scene (targets; platform_sim and ground_station)",
+    "platform_sim": "platform_sim",
+    "planner": "planner",
+    "ground_station": "ground_station",
+    "faults": "faults (the haps-mission node `mission`)",
     "recorder": "recorder (section `/**/recorder`, unprefixed names)",
 }
 
@@ -604,14 +925,20 @@ def markdown() -> str:
         *[f"| `{node}` | {', '.join(sections)} |" for node, sections in NODE_SECTIONS.items()],
     ]
     for section, title in _SECTION_TITLES.items():
-        lines += ["", f"## {title}", "",
-                  "| name | type | default | unit | range / choices | dynamic on | description |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"## {title}",
+            "",
+            "| name | type | default | unit | range / choices | dynamic on | description |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for f in fields(section):
             dynamic = ", ".join(sorted(f.dynamic)) or "-"
             default = _yaml_text(f.default) + ("" if f.in_yaml else " (not in the YAML)")
-            lines.append(f"| `{f.name}` | {f.type} | {default} | {f.unit or '-'} | "
-                         f"{f.constraints().replace('|', '/') or '-'} | {dynamic} | {f.description} |")
+            lines.append(
+                f"| `{f.name}` | {f.type} | {default} | {f.unit or '-'} | "
+                f"{f.constraints().replace('|', '/') or '-'} | {dynamic} | {f.description} |"
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -72,8 +72,9 @@ def slot_start_times_s(params: ModelParams, schedule: Schedule) -> NDArray:
     return params.mission.start_time_s + n * params.mission.slot_duration_s + shifts[n // n_slots]
 
 
-def transition_powers_w(params: ModelParams, schedule: Schedule, leg: TransitionLeg,
-                        t_from_start_s: NDArray) -> dict[str, NDArray]:
+def transition_powers_w(
+    params: ModelParams, schedule: Schedule, leg: TransitionLeg, t_from_start_s: NDArray
+) -> dict[str, NDArray]:
     """P_Mot (eq. 29, level flight, bank 0), P_Com (last slot of the sweep) and P_Har along a leg."""
     z = leg.position_m(t_from_start_s)[..., 2]
     p = params

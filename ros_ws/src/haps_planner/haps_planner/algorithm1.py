@@ -42,13 +42,13 @@ class PlanInfeasibleError(ValueError):
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    method: str = "algorithm1"         # algorithm1 (the paper's SCA) or exact (certified reference)
-    coverage_rtol: float = 1.0e-4      # N* = least N whose coverage is within this of the best (SCA stops at 1e-4)
-    n_max: int = 2000                  # search cap when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
-    n_min: int = 1                     # lower end of the search, raised to the kinematic N_lo
-    n_limit: int | None = None         # optional extra cap on the search (tests, quick runs)
-    reserve_transitions: bool = True   # keep the ring transitions' energy in reserve (C14), haps_model.transitions
-    transition_iterations: int = 6     # re-plans at most until that reserve covers the transitions
+    method: str = "algorithm1"  # algorithm1 (the paper's SCA) or exact (certified reference)
+    coverage_rtol: float = 1.0e-4  # N* = least N whose coverage is within this of the best (SCA stops at 1e-4)
+    n_max: int = 2000  # search cap when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
+    n_min: int = 1  # lower end of the search, raised to the kinematic N_lo
+    n_limit: int | None = None  # optional extra cap on the search (tests, quick runs)
+    reserve_transitions: bool = True  # keep the ring transitions' energy in reserve (C14), haps_model.transitions
+    transition_iterations: int = 6  # re-plans at most until that reserve covers the transitions
     sca: ScaSettings = ScaSettings()
     exact: ExactSettings = ExactSettings()
 
@@ -89,7 +89,7 @@ class PlanResult:
     sca_per_n: dict[int, ScaResult] = field(default_factory=dict)
     exact_per_n: dict[int, ExactResult] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
-    transition_energy_wh: float = 0.0   # battery drawn by the ring transfers the plan implies
+    transition_energy_wh: float = 0.0  # battery drawn by the ring transfers the plan implies
     transition_reserve_wh: float = 0.0  # energy held back for them in C14 (>= transition_energy_wh)
     transition_iterations: int = 0
     planning_params: ModelParams | None = None  # the parameters solved (reserve raised for the transitions)
@@ -112,8 +112,9 @@ def search_range(params: ModelParams, settings: PlannerSettings, terms: ModelTer
     n_lo, n_hi = kinematic_n_range(params, cap)
     p6 = p6_exact(params)
     p7 = run_p7(params, terms=terms)
-    rng = SearchRange(n_lo=max(n_lo, settings.n_min), n_hi_kinematic=n_hi, n_up_sca=p7.n_upper,
-                      n_up_exact=p6.n_upper, p6=p6, p7=p7)
+    rng = SearchRange(
+        n_lo=max(n_lo, settings.n_min), n_hi_kinematic=n_hi, n_up_sca=p7.n_upper, n_up_exact=p6.n_upper, p6=p6, p7=p7
+    )
     # P7 is a restriction (its optimum can only overestimate min P_Mot - P_Har), so the exact P6 bound
     # is the safe one; search to the larger of the two so no N the paper would try is skipped.
     bounds = [b for b in (p7.n_upper, p6.n_upper) if b is not None]
@@ -130,9 +131,14 @@ def _select(coverages: dict[int, float], rtol: float) -> int:
     return min(n for n, c in coverages.items() if c >= (1.0 - rtol) * best)
 
 
-def run_algorithm1(params: ModelParams, settings: PlannerSettings, rng: SearchRange,
-                   policy: PowerPolicy | None = None, progress: Progress | None = None,
-                   terms: ModelTerms | None = None) -> dict[int, ScaResult]:
+def run_algorithm1(
+    params: ModelParams,
+    settings: PlannerSettings,
+    rng: SearchRange,
+    policy: PowerPolicy | None = None,
+    progress: Progress | None = None,
+    terms: ModelTerms | None = None,
+) -> dict[int, ScaResult]:
     """(P5) by SCA for every N of the range, each warm-started from its neighbour's solution."""
     policy = policy or PowerPolicy()
     terms = terms or ModelTerms(params)
@@ -142,16 +148,22 @@ def run_algorithm1(params: ModelParams, settings: PlannerSettings, rng: SearchRa
         res = run_p5(params, n, policy, settings.sca, start_m=warm, terms=terms)
         results[n] = res
         if progress:
-            detail = (f"coverage {res.coverage_km2:.3f} km2 in {res.iterations} iterations" if res.feasible
-                      else res.status)
+            detail = (
+                f"coverage {res.coverage_km2:.3f} km2 in {res.iterations} iterations" if res.feasible else res.status
+            )
             progress(f"N={n} ({n - rng.n_lo + 1}/{rng.n_last - rng.n_lo + 1}): {detail}")
         if res.feasible:
             warm = res.altitudes_m
     return results
 
 
-def run_exact(params: ModelParams, settings: PlannerSettings, rng: SearchRange,
-              policy: PowerPolicy | None = None, progress: Progress | None = None) -> dict[int, ExactResult]:
+def run_exact(
+    params: ModelParams,
+    settings: PlannerSettings,
+    rng: SearchRange,
+    policy: PowerPolicy | None = None,
+    progress: Progress | None = None,
+) -> dict[int, ExactResult]:
     """The certified optimum for every N of the range (neighbour's optimum seeds the lower bound)."""
     policy = policy or PowerPolicy()
     results: dict[int, ExactResult] = {}
@@ -174,7 +186,8 @@ def explain_infeasible(params: ModelParams, rng: SearchRange) -> PlanInfeasibleE
             f"C16/C6: no N meets the speed limits: the outer ring needs N >= {rng.n_lo} for "
             f"speed_max_mps={pl.speed_max_mps:g} and bank_angle_max_deg={pl.bank_angle_max_deg:g}, but ring 1 "
             f"stalls (lift_coefficient_max={pl.lift_coefficient_max:g}) for N > {rng.n_hi_kinematic}"
-            + (f" (search capped at {rng.n_last})" if rng.n_last < rng.n_hi_kinematic else ""))
+            + (f" (search capped at {rng.n_last})" if rng.n_last < rng.n_hi_kinematic else "")
+        )
     best_energy, best_n = math.inf, None
     for n in range(rng.n_lo, rng.n_last + 1):
         used, _ = least_energy_j(params, n, samples=9)
@@ -184,11 +197,17 @@ def explain_infeasible(params: ModelParams, rng: SearchRange) -> PlanInfeasibleE
     return PlanInfeasibleError(
         f"C14: battery_initial_wh={e.battery_initial_wh:g} too small (usable {budget_wh:.1f} Wh above the "
         f"reserve {e.battery_reserve_wh:g} Wh): the least energy any N in {rng.n_lo}..{rng.n_last} needs is "
-        f"{best_energy / 3600.0:.1f} Wh at N={best_n}")
+        f"{best_energy / 3600.0:.1f} Wh at N={best_n}"
+    )
 
 
-def plan(params: ModelParams, settings: PlannerSettings = PlannerSettings(), progress: Progress | None = None,
-         policy: PowerPolicy | None = None, with_exact: bool = False) -> PlanResult:
+def plan(
+    params: ModelParams,
+    settings: PlannerSettings = PlannerSettings(),
+    progress: Progress | None = None,
+    policy: PowerPolicy | None = None,
+    with_exact: bool = False,
+) -> PlanResult:
     """Solve (P1) and keep the ring transitions' energy in reserve.
 
     The paper's plan jumps between rings for free; the platform flies the transfers of
@@ -213,19 +232,26 @@ def plan(params: ModelParams, settings: PlannerSettings = PlannerSettings(), pro
     assert result is not None  # the loop ran at least once
     raise PlanInfeasibleError(
         f"C14: the ring transitions' reserve did not settle after {iterations} plans "
-        f"(last need {result.transition_energy_wh:.2f} Wh, reserve {result.transition_reserve_wh:.2f} Wh)")
+        f"(last need {result.transition_energy_wh:.2f} Wh, reserve {result.transition_reserve_wh:.2f} Wh)"
+    )
 
 
 def _with_reserve(params: ModelParams, reserve_wh: float) -> ModelParams:
     if reserve_wh >= params.energy.battery_initial_wh:
         raise PlanInfeasibleError(
             f"C14: battery_initial_wh={params.energy.battery_initial_wh:g} cannot pay for the ring transitions "
-            f"({reserve_wh - params.energy.battery_reserve_wh:.1f} Wh) on top of the reserve")
+            f"({reserve_wh - params.energy.battery_reserve_wh:.1f} Wh) on top of the reserve"
+        )
     return params.replace(energy={"battery_reserve_wh": reserve_wh})
 
 
-def _plan_once(params: ModelParams, settings: PlannerSettings, progress: Progress | None,
-               policy: PowerPolicy | None, with_exact: bool) -> PlanResult:
+def _plan_once(
+    params: ModelParams,
+    settings: PlannerSettings,
+    progress: Progress | None,
+    policy: PowerPolicy | None,
+    with_exact: bool,
+) -> PlanResult:
     """Algorithm 1 (or the exact search) for one parameter set: pick N*, build and check the schedule.
 
     ``with_exact`` also runs the exact search when the method is algorithm1 (for the gap report).
@@ -236,8 +262,10 @@ def _plan_once(params: ModelParams, settings: PlannerSettings, progress: Progres
     rng = search_range(params, settings, terms)
     timings = {"n_bound": time.perf_counter() - t0}
     if progress:
-        progress(f"N range {rng.n_lo}..{rng.n_last} (kinematic N_hi={rng.n_hi_kinematic}, "
-                 f"N_up P7={rng.n_up_sca}, P6 exact={rng.n_up_exact})")
+        progress(
+            f"N range {rng.n_lo}..{rng.n_last} (kinematic N_hi={rng.n_hi_kinematic}, "
+            f"N_up P7={rng.n_up_sca}, P6 exact={rng.n_up_exact})"
+        )
     sca_results: dict[int, ScaResult] = {}
     exact_results: dict[int, ExactResult] = {}
     if rng.n_lo <= rng.n_last:
@@ -265,12 +293,22 @@ def _plan_once(params: ModelParams, settings: PlannerSettings, progress: Progres
     violated = report.violated(1e-9)
     if violated:
         name = max(violated, key=violated.__getitem__)
-        raise PlanInfeasibleError(f"{name}: the plan at N={n_star} violates it by {violated[name]:.3e} (relative); "
-                                  "refusing to return it")
-    return PlanResult(method=settings.method, n_star=n_star, altitudes_m=z_star, schedule=schedule, report=report,
-                      coverage_km2=coverage_km2(params, z_star),
-                      coverage_paper_km2=coverage_paper_km2(params, z_star, n_star), search=rng,
-                      sca_per_n=sca_results, exact_per_n=exact_results, timings_s=timings)
+        raise PlanInfeasibleError(
+            f"{name}: the plan at N={n_star} violates it by {violated[name]:.3e} (relative); refusing to return it"
+        )
+    return PlanResult(
+        method=settings.method,
+        n_star=n_star,
+        altitudes_m=z_star,
+        schedule=schedule,
+        report=report,
+        coverage_km2=coverage_km2(params, z_star),
+        coverage_paper_km2=coverage_paper_km2(params, z_star, n_star),
+        search=rng,
+        sca_per_n=sca_results,
+        exact_per_n=exact_results,
+        timings_s=timings,
+    )
 
 
 @dataclass
@@ -286,16 +324,19 @@ class BenchmarkResult:
     sca: ScaResult | None = None
 
 
-def run_benchmarks(params: ModelParams, result: PlanResult, settings: PlannerSettings = PlannerSettings()
-                   ) -> dict[str, BenchmarkResult]:
+def run_benchmarks(
+    params: ModelParams, result: PlanResult, settings: PlannerSettings = PlannerSettings()
+) -> dict[str, BenchmarkResult]:
     """Benchmarks 1 and 2 (MODEL_NOTES 10) at the proposed method's N*, by the same SCA machinery.
 
     Benchmark 1 holds P_Rad at the peak of the proposed profile in every slot; Benchmark 2 holds
     P_Com at its peak. Neither adapts per slot, so both spend more energy for the same altitudes.
     """
     s = result.schedule
-    cases = {"benchmark1_constant_radar": PowerPolicy(FIXED_RADAR, float(np.max(s.p_rad_w))),
-             "benchmark2_constant_comm": PowerPolicy(FIXED_COMM, float(np.max(s.p_com_w)))}
+    cases = {
+        "benchmark1_constant_radar": PowerPolicy(FIXED_RADAR, float(np.max(s.p_rad_w))),
+        "benchmark2_constant_comm": PowerPolicy(FIXED_COMM, float(np.max(s.p_com_w))),
+    }
     out = {}
     for name, policy in cases.items():
         res = run_p5(params, result.n_star, policy, settings.sca)

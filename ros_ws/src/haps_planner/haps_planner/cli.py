@@ -31,8 +31,9 @@ def plan_to_json(result, benchmarks: dict, moved=None) -> dict[str, Any]:
     """The plan.json document (see docs/planner.md for every key)."""
     exact = result.exact_per_n.get(result.n_star)
     gap = None if exact is None or not exact.feasible else max(0.0, 1.0 - result.coverage_km2 / exact.coverage_km2)
-    gap_upper = (None if exact is None or not exact.feasible
-                 else max(0.0, 1.0 - result.coverage_km2 / exact.coverage_upper_km2))
+    gap_upper = (
+        None if exact is None or not exact.feasible else max(0.0, 1.0 - result.coverage_km2 / exact.coverage_upper_km2)
+    )
     rng = result.search
     doc = {
         "method": result.method,
@@ -64,17 +65,27 @@ def plan_to_json(result, benchmarks: dict, moved=None) -> dict[str, Any]:
             "gap_rel_to_upper_bound": gap_upper,
             "coverage_per_n": {str(n): r.coverage_km2 for n, r in result.exact_per_n.items() if r.feasible},
         },
-        "benchmarks": {name: {"constant_power_w": b.policy.value_w, "mode": b.policy.mode, "feasible": b.feasible,
-                              "coverage_km2": b.coverage_km2, "energy_used_wh": b.energy_used_wh,
-                              "altitudes_m": None if b.altitudes_m is None else b.altitudes_m.tolist()}
-                       for name, b in benchmarks.items()},
+        "benchmarks": {
+            name: {
+                "constant_power_w": b.policy.value_w,
+                "mode": b.policy.mode,
+                "feasible": b.feasible,
+                "coverage_km2": b.coverage_km2,
+                "energy_used_wh": b.energy_used_wh,
+                "altitudes_m": None if b.altitudes_m is None else b.altitudes_m.tolist(),
+            }
+            for name, b in benchmarks.items()
+        },
         "timings_s": result.timings_s,
         "constraints": result.report.summary(),
     }
     if moved is not None:
-        doc["base_station_20km_20km"] = {"N_star": moved.n_star, "coverage_km2": moved.coverage_km2,
-                                         "altitudes_m": moved.altitudes_m.tolist(),
-                                         "p_com_w": moved.schedule.p_com_w.tolist()}
+        doc["base_station_20km_20km"] = {
+            "N_star": moved.n_star,
+            "coverage_km2": moved.coverage_km2,
+            "altitudes_m": moved.altitudes_m.tolist(),
+            "p_com_w": moved.schedule.p_com_w.tolist(),
+        }
     return doc
 
 

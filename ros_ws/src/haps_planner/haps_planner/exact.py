@@ -66,14 +66,19 @@ class ExactResult:
 
 @dataclass(frozen=True)
 class ExactSettings:
-    initial_cells_per_axis: int = 8      # first subdivision of the altitude box
-    tol_radius_rel: float = 2.0e-4       # stop when (UB - LB) / UB <= tol on the radius
+    initial_cells_per_axis: int = 8  # first subdivision of the altitude box
+    tol_radius_rel: float = 2.0e-4  # stop when (UB - LB) / UB <= tol on the radius
     max_levels: int = 24
-    max_boxes: int = 400_000             # beyond this the search stops with the bound reached so far
+    max_boxes: int = 400_000  # beyond this the search stops with the bound reached so far
 
 
-def solve_exact(params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None,
-                settings: ExactSettings = ExactSettings(), start_m: NDArray | None = None) -> ExactResult:
+def solve_exact(
+    params: ModelParams,
+    slots_per_sweep: int,
+    policy: PowerPolicy | None = None,
+    settings: ExactSettings = ExactSettings(),
+    start_m: NDArray | None = None,
+) -> ExactResult:
     """Certified maximum of the outer radius at one N (see module docstring).
 
     ``start_m`` (e.g. the optimum of a neighbouring N) seeds LB if it is feasible here.
@@ -148,10 +153,15 @@ def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDAr
 
     u0 = (start - lo) / scale
     try:
-        res = minimize(lambda u: -float(c @ to_z(u)) / 1e4, u0, jac=lambda u: -(c * scale) / 1e4,
-                       bounds=[(0.0, 1.0)] * lo.size, method="SLSQP",
-                       constraints=[{"type": "ineq", "fun": lambda u: ev.margins(to_z(u))[0]}],
-                       options={"maxiter": 100, "ftol": 1e-12})
+        res = minimize(
+            lambda u: -float(c @ to_z(u)) / 1e4,
+            u0,
+            jac=lambda u: -(c * scale) / 1e4,
+            bounds=[(0.0, 1.0)] * lo.size,
+            method="SLSQP",
+            constraints=[{"type": "ineq", "fun": lambda u: ev.margins(to_z(u))[0]}],
+            options={"maxiter": 100, "ftol": 1e-12},
+        )
     except (ValueError, FloatingPointError):
         return None
     candidate = np.clip(to_z(res.x), lo, hi)
@@ -197,10 +207,14 @@ def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13)
     used = ev.energy_used_j(grid[ok])
     z0 = grid[ok][int(np.argmin(used))]
     scale = hi - lo
-    res = minimize(lambda u: float(ev.energy_used_j(lo + u * scale)[0]) / params.energy.battery_initial_j,
-                   (z0 - lo) / scale, bounds=[(0.0, 1.0)] * m, method="SLSQP",
-                   constraints=[{"type": "ineq", "fun": lambda u: ev.margins(lo + u * scale)[0][:-1]}],
-                   options={"maxiter": 100, "ftol": 1e-12})
+    res = minimize(
+        lambda u: float(ev.energy_used_j(lo + u * scale)[0]) / params.energy.battery_initial_j,
+        (z0 - lo) / scale,
+        bounds=[(0.0, 1.0)] * m,
+        method="SLSQP",
+        constraints=[{"type": "ineq", "fun": lambda u: ev.margins(lo + u * scale)[0][:-1]}],
+        options={"maxiter": 100, "ftol": 1e-12},
+    )
     z1 = np.clip(lo + res.x * scale, lo, hi)
     if np.all(ev.margins(z1)[0][:-1] >= 0.0) and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
         z0 = z1
@@ -209,14 +223,15 @@ def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13)
 
 # ---- (P6) exactly: the paper's N upper bound -------------------------------------------------------
 
+
 @dataclass
 class BoundResult:
     """N upper bound of Proposition 1: N <= eta (E_Ini - E_res) / (Delta sum_m min [P_Mot - P_Har])."""
 
-    min_net_power_w: float          # min over (z, V) of P_Mot - P_Har for one sweep
+    min_net_power_w: float  # min over (z, V) of P_Mot - P_Har for one sweep
     altitude_m: float
     speed_mps: float
-    n_upper: int | None             # None: P_Mot <= P_Har is reachable, no bound exists
+    n_upper: int | None  # None: P_Mot <= P_Har is reachable, no bound exists
     history: list[float] = field(default_factory=list)  # (P7) only: objective per iteration
 
 
@@ -274,5 +289,9 @@ def p6_exact(params: ModelParams, samples: int = 2001) -> BoundResult:
     v_best, (val_best,) = net(np.array([z_best]))[1][0], net(np.array([z_best]))[0]
     if val_best > values[i]:
         z_best, v_best, val_best = zs[i], speeds[i], values[i]
-    return BoundResult(min_net_power_w=float(val_best), altitude_m=float(z_best), speed_mps=float(v_best),
-                       n_upper=n_bound_from_net_power(params, float(val_best) * 1.0))
+    return BoundResult(
+        min_net_power_w=float(val_best),
+        altitude_m=float(z_best),
+        speed_mps=float(v_best),
+        n_upper=n_bound_from_net_power(params, float(val_best) * 1.0),
+    )

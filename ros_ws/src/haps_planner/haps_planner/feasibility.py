@@ -200,8 +200,11 @@ class SweepEvaluator:
         com_col = (com_max - (com_max_lo if self.policy.mode != FIXED_COMM else self.policy.value_w)) / com_max
         if self.policy.mode == FIXED_COMM:
             com_col = np.minimum(com_col, (self.policy.value_w - com_max_lo) / com_max)
-        c12 = ((self.policy.value_w - kin_lo["p_rad_min_w"]) / rad_max if self.policy.mode == FIXED_RADAR
-               else np.zeros_like(lo))
+        c12 = (
+            (self.policy.value_w - kin_lo["p_rad_min_w"]) / rad_max
+            if self.policy.mode == FIXED_RADAR
+            else np.zeros_like(lo)
+        )
         cols = [
             (v_hi - stall_lo) / v_max,
             (v_max - v_lo) / v_max,
@@ -212,8 +215,10 @@ class SweepEvaluator:
         ]
         rho_min = atmosphere.density_kg_per_m3(p.atmosphere, hi, g)
         rho_max = atmosphere.density_kg_per_m3(p.atmosphere, lo, g)
-        p_mot_lo = (energy_model.parasitic_power_w(p.platform, rho_min, v_lo)
-                    + energy_model.induced_power_w(p.platform, rho_max, v_hi)) / p.platform.propulsive_efficiency
+        p_mot_lo = (
+            energy_model.parasitic_power_w(p.platform, rho_min, v_lo)
+            + energy_model.induced_power_w(p.platform, rho_max, v_hi)
+        ) / p.platform.propulsive_efficiency
         p_har_hi = energy_model.harvest_power_w(p.energy, p.atmosphere, hi, g)
         surplus_hi = np.sum(self.n * (p_har_hi - p_mot_lo - p_rad_lo) - com_sum_lo, axis=-1)
         e_hi = p.energy.battery_initial_j + surplus_hi * p.mission.slot_duration_s / p.energy.discharge_efficiency
@@ -226,6 +231,7 @@ class SweepEvaluator:
         z = np.atleast_2d(np.asarray(sweep_altitudes_m, dtype=float))
         return self.params.energy.battery_initial_j - self.energy_min_j(z, self.sweep_terms(z))
 
+
 def coverage_km2(params: ModelParams, sweep_altitudes_m: ArrayLike) -> float:
     """Exact covered area pi (x_M - z_M tan a2)^2 in km^2."""
     return float(geometry.coverage_exact_m2(params.radar, np.asarray(sweep_altitudes_m, dtype=float))) / 1e6
@@ -233,8 +239,10 @@ def coverage_km2(params: ModelParams, sweep_altitudes_m: ArrayLike) -> float:
 
 def coverage_paper_km2(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> float:
     """The paper's area sum, eq. (13)-(16), in km^2 (reported, not optimised)."""
-    return float(geometry.coverage_paper_m2(params.radar, np.asarray(sweep_altitudes_m, dtype=float),
-                                            slots_per_sweep)) / 1e6
+    return (
+        float(geometry.coverage_paper_m2(params.radar, np.asarray(sweep_altitudes_m, dtype=float), slots_per_sweep))
+        / 1e6
+    )
 
 
 def kinematic_n_range(params: ModelParams, n_cap: int) -> tuple[int, int]:
@@ -252,7 +260,7 @@ def kinematic_n_range(params: ModelParams, n_cap: int) -> tuple[int, int]:
     def fast_ok(n: int) -> bool:  # speed, bank and power limits that loosen as N grows
         margins = SweepEvaluator(params, n).margins(z_min)[0]
         m = params.mission.num_sweeps
-        return bool(np.all(margins[m:5 * m] >= 0.0))
+        return bool(np.all(margins[m : 5 * m] >= 0.0))
 
     def slow_ok(n: int) -> bool:  # the stall limit, which tightens as N grows
         margins = SweepEvaluator(params, n).margins(z_min)[0]
@@ -289,7 +297,6 @@ def _last_true(pred, lo: int, hi: int) -> int:
         else:
             hi = mid
     return lo
-
 
 
 def _quadratic_min(lo: NDArray, hi: NDArray, centre: float) -> NDArray:

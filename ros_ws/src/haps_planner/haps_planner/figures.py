@@ -22,8 +22,9 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def convergence(p7_history_w: list[float], p7_n_history: list[float], p5_history_km2: list[float], n_star: int,
-                path: Path) -> Path:
+def convergence(
+    p7_history_w: list[float], p7_n_history: list[float], p5_history_km2: list[float], n_star: int, path: Path
+) -> Path:
     """Fig. 4: (a) (P7) objective and N bound per iteration, (b) (P5) coverage per iteration at N*."""
     fig, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(10, 4))
     it = np.arange(1, len(p7_history_w) + 1)
@@ -56,8 +57,9 @@ def trajectory_3d(schedule: Schedule, base_station_m, path: Path, arrows_per_rin
         dx, dy = -y[idx], x[idx]  # counter-clockwise tangent
         norm = np.hypot(dx, dy)
         length = 0.15 * np.max(np.hypot(x, y))
-        ax.quiver(x[idx], y[idx], z[idx], dx / norm * length, dy / norm * length, 0 * dx, color="red",
-                  arrow_length_ratio=0.4)
+        ax.quiver(
+            x[idx], y[idx], z[idx], dx / norm * length, dy / norm * length, 0 * dx, color="red", arrow_length_ratio=0.4
+        )
     bs = np.asarray(base_station_m) / 1e3
     ax.scatter([bs[0]], [bs[1]], [bs[2]], color="magenta", s=60, marker="^", label="base station")
     ax.set_xlabel("x [km]")
@@ -68,8 +70,9 @@ def trajectory_3d(schedule: Schedule, base_station_m, path: Path, arrows_per_rin
     return _save(fig, path)
 
 
-def per_slot(series: dict[str, np.ndarray], ylabel: str, title: str, path: Path, styles: dict[str, str] | None = None
-             ) -> Path:
+def per_slot(
+    series: dict[str, np.ndarray], ylabel: str, title: str, path: Path, styles: dict[str, str] | None = None
+) -> Path:
     """One per-slot curve per entry (Figs. 6-9)."""
     fig, ax = plt.subplots(figsize=(7, 4))
     for label, values in series.items():
@@ -89,9 +92,10 @@ def all_figures(out_dir: Path, result, moved_bs_result, benchmarks: dict, base_s
     s = result.schedule
     p7 = result.search.p7
     p5_hist = result.sca_per_n[result.n_star].history_km2 if result.sca_per_n else [result.coverage_km2]
-    paths = [convergence(p7.history, getattr(p7, "n_history", []), p5_hist, result.n_star,
-                         out_dir / "fig4_convergence.png"),
-             trajectory_3d(s, base_station_m, out_dir / "fig5_trajectory_3d.png")]
+    paths = [
+        convergence(p7.history, getattr(p7, "n_history", []), p5_hist, result.n_star, out_dir / "fig4_convergence.png"),
+        trajectory_3d(s, base_station_m, out_dir / "fig5_trajectory_3d.png"),
+    ]
     b1 = benchmarks.get("benchmark1_constant_radar")
     b2 = benchmarks.get("benchmark2_constant_comm")
     com = {"proposed, BS (0, 0, 0)": s.p_com_w}
@@ -106,8 +110,14 @@ def all_figures(out_dir: Path, result, moved_bs_result, benchmarks: dict, base_s
     if b2 is not None and b2.schedule is not None:
         rad["Benchmark 2 (constant P_Com)"] = b2.schedule.p_rad_w
     paths.append(per_slot(rad, "P_Rad [W]", "SAR power per slot", out_dir / "fig7_sar_power.png"))
-    paths.append(per_slot({"P_Mot": s.p_mot_w, "P_Har": s.p_har_w}, "power [W]", "Motion and harvested power",
-                          out_dir / "fig8_motion_harvest.png"))
+    paths.append(
+        per_slot(
+            {"P_Mot": s.p_mot_w, "P_Har": s.p_har_w},
+            "power [W]",
+            "Motion and harvested power",
+            out_dir / "fig8_motion_harvest.png",
+        )
+    )
     ratio = {"proposed": s.energy_j / s.energy_initial_j}
     for name, b in (("Benchmark 1", b1), ("Benchmark 2", b2)):
         if b is not None and b.schedule is not None:

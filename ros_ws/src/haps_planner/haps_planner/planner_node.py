@@ -64,10 +64,12 @@ class PlannerNode(Node):
         self.last_status: tuple[str, str] | None = None
         self.ledger = PublicationLedger(self)
         self._pub_path = self.ledger.publisher(Path, topics.PLAN_PATH, topics.QOS[topics.PLAN_PATH])
-        self._pub_schedule = self.ledger.publisher(JointTrajectory, topics.PLAN_SCHEDULE,
-                                                   topics.QOS[topics.PLAN_SCHEDULE])
-        self._pub_setpoint = self.ledger.publisher(JointTrajectory, topics.PLAN_SETPOINT,
-                                                   topics.QOS[topics.PLAN_SETPOINT])
+        self._pub_schedule = self.ledger.publisher(
+            JointTrajectory, topics.PLAN_SCHEDULE, topics.QOS[topics.PLAN_SCHEDULE]
+        )
+        self._pub_setpoint = self.ledger.publisher(
+            JointTrajectory, topics.PLAN_SETPOINT, topics.QOS[topics.PLAN_SETPOINT]
+        )
         self._pub_status = self.ledger.publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
         self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -176,16 +178,28 @@ class PlannerNode(Node):
             self._pub_path.publish(plan_codec.schedule_to_path(result.schedule, stamp))
         self.solves_completed += 1
         summary = f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2"
-        self._publish_status(DiagnosticStatus.OK, summary,
-                             {"N_star": str(result.n_star), "coverage_km2": f"{result.coverage_km2:.6f}",
-                              "coverage_paper_km2": f"{result.coverage_paper_km2:.6f}", "method": result.method,
-                              "energy_used_wh": f"{result.energy_used_wh:.3f}",
-                              "altitudes_m": ", ".join(f"{z:.2f}" for z in result.altitudes_m)})
+        self._publish_status(
+            DiagnosticStatus.OK,
+            summary,
+            {
+                "N_star": str(result.n_star),
+                "coverage_km2": f"{result.coverage_km2:.6f}",
+                "coverage_paper_km2": f"{result.coverage_paper_km2:.6f}",
+                "method": result.method,
+                "energy_used_wh": f"{result.energy_used_wh:.3f}",
+                "altitudes_m": ", ".join(f"{z:.2f}" for z in result.altitudes_m),
+            },
+        )
         log.info(f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2")
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
-        status = DiagnosticStatus(level=level, name="planner", message=message, hardware_id="haps",
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        status = DiagnosticStatus(
+            level=level,
+            name="planner",
+            message=message,
+            hardware_id="haps",
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
         msg = DiagnosticArray(status=[status])
         with self._lock:
             if self._closing:

@@ -44,9 +44,9 @@ from numpy.typing import NDArray
 
 from .feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator, coverage_km2
 
-ZU = 1.0e4   # length unit of the convex programs (10 km): keeps z^3, z^6 and the slacks near 1
+ZU = 1.0e4  # length unit of the convex programs (10 km): keeps z^3, z^6 and the slacks near 1
 KPA = 1.0e3  # pressure unit (kPa)
-MJ = 1.0e6   # energy unit
+MJ = 1.0e6  # energy unit
 
 
 class ModelTerms:
@@ -91,7 +91,7 @@ class ModelTerms:
         d1 = float(radar.raw_data_rate_bps(p.radar, np.array([0.0]))[0])
         d2 = float(radar.raw_data_rate_bps(p.radar, np.array([ZU]))[0])
         factor = (1.0 + p.link.rate_margin) / p.link.bandwidth_hz
-        self.rate_intercept = factor * d1           # (1+mu) D_min / B_c at z = 0
+        self.rate_intercept = factor * d1  # (1+mu) D_min / B_c at z = 0
         self.rate_slope = factor * (d2 - d1)  # per length unit ZU
         # sigma^2 / rho_0: least P_Com at spectral efficiency 1 and d = 1 m (eq. 27 inverted)
         self.com_coeff = float(link.min_comm_power_w(p.link, np.array([p.link.bandwidth_hz]), np.array([1.0]))[0])
@@ -145,11 +145,15 @@ class ModelTerms:
         pairs = {
             "density": (np.exp(self.ln_rho(z)), atm.density_kg_per_m3(a, z, g)),
             "pressure": (self.pressure(z), atm.pressure_pa(a, z, g)),
-            "P_Mot": (np.exp(self.ln_rho(z)) * self.mot_cubic * v**3 + self.mot_inverse / (np.exp(self.ln_rho(z)) * v),
-                      em.propulsion_power_w(pl, a, z, v, 0.0)),
+            "P_Mot": (
+                np.exp(self.ln_rho(z)) * self.mot_cubic * v**3 + self.mot_inverse / (np.exp(self.ln_rho(z)) * v),
+                em.propulsion_power_w(pl, a, z, v, 0.0),
+            ),
             "P_Har": (self.har_c * np.exp(-self.har_k * self.pressure(z)), em.harvest_power_w(p.energy, a, z, g)),
-            "V_min": (self.stall_b * np.exp(0.5 * (math.log(self.rho_b) - self.ln_rho(z))),
-                      em.stall_speed_mps(pl, a, z)),
+            "V_min": (
+                self.stall_b * np.exp(0.5 * (math.log(self.rho_b) - self.ln_rho(z))),
+                em.stall_speed_mps(pl, a, z),
+            ),
         }
         for name, (mine, ref) in pairs.items():
             err = float(np.max(np.abs(mine / ref - 1.0)))
@@ -160,10 +164,10 @@ class ModelTerms:
 @dataclass(frozen=True)
 class ScaSettings:
     max_iterations: int = 40
-    rel_tol: float = 1.0e-4          # stop at relative objective change <= rel_tol (paper's delta_2)
-    margin_rel: float = 1.0e-6       # conservative margin on C14/C16/C6/C11 against solver round-off
+    rel_tol: float = 1.0e-4  # stop at relative objective change <= rel_tol (paper's delta_2)
+    margin_rel: float = 1.0e-6  # conservative margin on C14/C16/C6/C11 against solver round-off
     solver: str = "CLARABEL"
-    canon_backend: str = "SCIPY"     # cvxpy 1.9's default COO backend fails on this problem's parameter products
+    canon_backend: str = "SCIPY"  # cvxpy 1.9's default COO backend fails on this problem's parameter products
 
 
 @dataclass
@@ -210,8 +214,14 @@ class P5Problem:
     exact check of every iterate is the guard.
     """
 
-    def __init__(self, params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None,
-                 settings: ScaSettings = ScaSettings(), terms: ModelTerms | None = None):
+    def __init__(
+        self,
+        params: ModelParams,
+        slots_per_sweep: int,
+        policy: PowerPolicy | None = None,
+        settings: ScaSettings = ScaSettings(),
+        terms: ModelTerms | None = None,
+    ):
         self.params, self.n, self.settings = params, int(slots_per_sweep), settings
         self.policy = policy or PowerPolicy()
         self.terms = terms or ModelTerms(params)
@@ -273,11 +283,21 @@ class P5Problem:
         g6 = T.mot_cubic * vs**3 * (cp.power(nu, 3) + bank2 * vs**2 * cp.power(nu, 5))
         g8 = T.mot_inverse / vs * (cp.inv_pos(nu) + bank2 * vs**2 * nu)
         g7_0, g7_1 = param("g7_0"), param("g7_1")  # s5 * exp(tangent of ln(1/rho))
-        cons += [t >= cp.multiply(s4, T.rho_expr(z)) + cp.multiply(s4i, g6),
-                 u >= cp.exp(g7_0 + cp.multiply(g7_1, z)) + cp.multiply(s5i, g8)]
+        cons += [
+            t >= cp.multiply(s4, T.rho_expr(z)) + cp.multiply(s4i, g6),
+            u >= cp.exp(g7_0 + cp.multiply(g7_1, z)) + cp.multiply(s5i, g8),
+        ]
         lin = {k: (param(k + "_a"), param(k + "_b")) for k in ("l5", "l6", "l7", "l8")}
-        linear_parts = (lin["l5"][0] + cp.multiply(lin["l5"][1], z) + lin["l6"][0] + cp.multiply(lin["l6"][1], nu)
-                        + lin["l7"][0] + cp.multiply(lin["l7"][1], z) + lin["l8"][0] + cp.multiply(lin["l8"][1], nu))
+        linear_parts = (
+            lin["l5"][0]
+            + cp.multiply(lin["l5"][1], z)
+            + lin["l6"][0]
+            + cp.multiply(lin["l6"][1], nu)
+            + lin["l7"][0]
+            + cp.multiply(lin["l7"][1], z)
+            + lin["l8"][0]
+            + cp.multiply(lin["l8"][1], nu)
+        )
         cons.append(p_mot >= 0.5 * cp.square(t) + 0.5 * cp.square(u) - 0.5 * linear_parts)
         # P_Har <= tangent of C exp(-k w) at w^k, w >= p(z) (kPa)
         har0, har1 = param("har0"), param("har1", True)
@@ -285,11 +305,18 @@ class P5Problem:
         # C12: phi >= z^2, psi >= phi^2 / z (valid SOC forms), AM-GM on psi nu
         lam, lam_inv = param("lam", True), param("lam_inv", True)
         rad_k = T.rad_coeff * ZU**3 * vs
-        cons += [phi_s >= cp.square(z), cp.hstack([cp.quad_over_lin(phi_s[i], z[i]) for i in range(mc)]) <= psi,
-                 0.5 * rad_k * (cp.multiply(lam, cp.square(psi)) + cp.multiply(lam_inv, cp.square(nu))) <= p_rad]
+        cons += [
+            phi_s >= cp.square(z),
+            cp.hstack([cp.quad_over_lin(phi_s[i], z[i]) for i in range(mc)]) <= psi,
+            0.5 * rad_k * (cp.multiply(lam, cp.square(psi)) + cp.multiply(lam_inv, cp.square(nu))) <= p_rad,
+        ]
         # C11 and the benchmarks' constant powers
-        cons += [p_rad >= 0.0, p_rad <= p.radar.power_max_w * (1.0 - eps), com_sum >= 0.0,
-                 com_max <= p.link.power_max_w * (1.0 - eps)]
+        cons += [
+            p_rad >= 0.0,
+            p_rad <= p.radar.power_max_w * (1.0 - eps),
+            com_sum >= 0.0,
+            com_max <= p.link.power_max_w * (1.0 - eps),
+        ]
         if self.policy.mode == FIXED_RADAR:
             cons.append(p_rad == self.policy.value_w)
         if self.policy.mode == FIXED_COMM:
@@ -302,8 +329,8 @@ class P5Problem:
             slack = cp.Variable(mc, name=f"pqr_{key}")
             s, si = param(f"s_{key}", True), param(f"s_{key}_inv", True)
             cons.append(slack >= cp.multiply(s, g1) + cp.multiply(si, quad.expr(args[arg])))
-            ga, gb = param(f"g1_{key}_a"), param(f"g1_{key}_b")   # tangent of (s G1)^2
-            oa, ob = param(f"o_{key}_a"), param(f"o_{key}_b")     # tangent of (S / s)^2
+            ga, gb = param(f"g1_{key}_a"), param(f"g1_{key}_b")  # tangent of (s G1)^2
+            oa, ob = param(f"o_{key}_a"), param(f"o_{key}_b")  # tangent of (S / s)^2
             group = key.split("_")[0]
             tangents = ga + cp.multiply(gb, g1) + oa + cp.multiply(ob, args[arg])
             lhs[group] = lhs[group] + 0.5 * cp.square(slack) - 0.5 * tangents
@@ -312,13 +339,18 @@ class P5Problem:
         # C9 per sweep with resolution 7 and the capacity; C13, C14
         en = p.energy
         dt = p.mission.slot_duration_s
-        e_prev = cp.hstack([cp.Constant(np.array([en.battery_initial_j / MJ])), e[:-1]]) if mc > 1 else \
-            cp.Constant(np.array([en.battery_initial_j / MJ]))
+        e_prev = (
+            cp.hstack([cp.Constant(np.array([en.battery_initial_j / MJ])), e[:-1]])
+            if mc > 1
+            else cp.Constant(np.array([en.battery_initial_j / MJ]))
+        )
         surplus = n * (p_har - p_mot - p_rad) - com_sum  # sum over the sweep's slots (W)
-        cons += [e - e_prev <= en.charge_efficiency * dt / MJ * surplus,
-                 e - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
-                 e <= en.battery_capacity_j / MJ,
-                 e >= (en.battery_reserve_j + eps * en.battery_initial_j) / MJ]
+        cons += [
+            e - e_prev <= en.charge_efficiency * dt / MJ * surplus,
+            e - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
+            e <= en.battery_capacity_j / MJ,
+            e >= (en.battery_reserve_j + eps * en.battery_initial_j) / MJ,
+        ]
         self.problem = cp.Problem(cp.Maximize(T.outer @ z), cons)
         self.par = par
 
@@ -365,7 +397,7 @@ class P5Problem:
             sq, dsq = quad.value(at[arg]), quad.slope(at[arg])
             s = np.sqrt(np.clip(sq / g1, 1e-6, 1e6))
             par[f"s_{key}"].value, par[f"s_{key}_inv"].value = s, 1 / s
-            par[f"g1_{key}_a"].value, par[f"g1_{key}_b"].value = -(s * g1) ** 2, 2 * s**2 * g1
+            par[f"g1_{key}_a"].value, par[f"g1_{key}_b"].value = -((s * g1) ** 2), 2 * s**2 * g1
             self._tangent(f"o_{key}", sq**2 / s**2, 2 * sq * dsq / s**2, at[arg])
 
     def _tangent(self, key: str, value: NDArray, slope: NDArray, at: NDArray) -> None:
@@ -383,8 +415,9 @@ class P5Problem:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)
-                    self.problem.solve(solver=self.settings.solver, canon_backend=self.settings.canon_backend,
-                                       **options)
+                    self.problem.solve(
+                        solver=self.settings.solver, canon_backend=self.settings.canon_backend, **options
+                    )
             except cp.error.SolverError:
                 continue
             if self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.z.value is not None:
@@ -411,8 +444,14 @@ def schedule_for(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy)
     return build_schedule(params, z_m, n)
 
 
-def feasible_start(params: ModelParams, n: int, policy: PowerPolicy, warm_m: NDArray | None = None,
-                   samples: int = 11, margin: float = 1.0e-5) -> NDArray | None:
+def feasible_start(
+    params: ModelParams,
+    n: int,
+    policy: PowerPolicy,
+    warm_m: NDArray | None = None,
+    samples: int = 11,
+    margin: float = 1.0e-5,
+) -> NDArray | None:
     """A feasible starting point: the warm start if feasible, else the most interior point of a grid."""
     import itertools
 
@@ -430,6 +469,7 @@ def feasible_start(params: ModelParams, n: int, policy: PowerPolicy, warm_m: NDA
     ok = np.flatnonzero(worst >= margin)
     if ok.size == 0:
         from .exact import least_energy_j  # a point of least energy, found without the coverage objective
+
         _, z0 = least_energy_j(params, n)
         if np.all(ev.margins(z0)[0][cols] >= margin) and exactly_feasible(params, z0, n, policy):
             return z0
@@ -441,9 +481,15 @@ def feasible_start(params: ModelParams, n: int, policy: PowerPolicy, warm_m: NDA
     return None
 
 
-def run_p5(params: ModelParams, n: int, policy: PowerPolicy | None = None, settings: ScaSettings = ScaSettings(),
-           start_m: NDArray | None = None, problem: P5Problem | None = None,
-           terms: ModelTerms | None = None) -> ScaResult:
+def run_p5(
+    params: ModelParams,
+    n: int,
+    policy: PowerPolicy | None = None,
+    settings: ScaSettings = ScaSettings(),
+    start_m: NDArray | None = None,
+    problem: P5Problem | None = None,
+    terms: ModelTerms | None = None,
+) -> ScaResult:
     """SCA iterations of (P5) at one N from a feasible start; every iterate is checked with evaluate()."""
     policy = policy or PowerPolicy()
     t0 = time.perf_counter()
@@ -469,8 +515,9 @@ def run_p5(params: ModelParams, n: int, policy: PowerPolicy | None = None, setti
         if new_obj < obj:
             # z^k is feasible for the restriction, so an exact solve cannot return less: a lower value
             # is a reduced-accuracy answer of the solver near a degenerate optimum. Keep z^k and stop.
-            result.status = (f"stalled at iteration {k + 1} (solver returned {obj - new_obj:.2e} km2 less); "
-                             f"kept iterate {k}")
+            result.status = (
+                f"stalled at iteration {k + 1} (solver returned {obj - new_obj:.2e} km2 less); kept iterate {k}"
+            )
             break
         z, result.iterations = z_new, k + 1
         result.history_km2.append(new_obj)
@@ -487,6 +534,7 @@ def run_p5(params: ModelParams, n: int, policy: PowerPolicy | None = None, setti
 
 # ---- (P7): the N upper bound by SCA ---------------------------------------------------------------
 
+
 class P7Problem:
     """(P7): min sum_m [P_Mot - P_Har] over free (z_m, V_m), V in [V_min(z), V_max], zero bank."""
 
@@ -498,18 +546,55 @@ class P7Problem:
         z, nu = cp.Variable(m, name="z_u"), cp.Variable(m, pos=True, name="nu")
         v = vs * nu
         t, u, w = cp.Variable(m), cp.Variable(m), cp.Variable(m)
-        par = {name: cp.Parameter(m, name=name, nonneg=name in ("s4", "s4_inv", "s5_inv", "har1"))
-               for name in ("stall0", "stall1", "s4", "s4_inv", "s5_inv", "g7_0", "g7_1", "har0", "har1",
-                            "l5_a", "l5_b", "l6_a", "l6_b", "l7_a", "l7_b", "l8_a", "l8_b")}
-        cons = [z >= p.mission.altitude_min_m / ZU, z <= p.mission.altitude_max_m / ZU,
-                cp.exp(par["stall0"] + cp.multiply(par["stall1"], z)) <= v, v <= p.platform.speed_max_mps,
-                t >= (cp.multiply(par["s4"], T.rho_expr(z))
-                      + cp.multiply(par["s4_inv"], T.mot_cubic * vs**3 * cp.power(nu, 3))),
-                u >= (cp.exp(par["g7_0"] + cp.multiply(par["g7_1"], z))
-                      + cp.multiply(par["s5_inv"], T.mot_inverse / vs * cp.inv_pos(nu))),
-                w >= T.pressure_kpa_expr(z)]
-        lin = (par["l5_a"] + cp.multiply(par["l5_b"], z) + par["l6_a"] + cp.multiply(par["l6_b"], nu)
-               + par["l7_a"] + cp.multiply(par["l7_b"], z) + par["l8_a"] + cp.multiply(par["l8_b"], nu))
+        par = {
+            name: cp.Parameter(m, name=name, nonneg=name in ("s4", "s4_inv", "s5_inv", "har1"))
+            for name in (
+                "stall0",
+                "stall1",
+                "s4",
+                "s4_inv",
+                "s5_inv",
+                "g7_0",
+                "g7_1",
+                "har0",
+                "har1",
+                "l5_a",
+                "l5_b",
+                "l6_a",
+                "l6_b",
+                "l7_a",
+                "l7_b",
+                "l8_a",
+                "l8_b",
+            )
+        }
+        cons = [
+            z >= p.mission.altitude_min_m / ZU,
+            z <= p.mission.altitude_max_m / ZU,
+            cp.exp(par["stall0"] + cp.multiply(par["stall1"], z)) <= v,
+            v <= p.platform.speed_max_mps,
+            t
+            >= (
+                cp.multiply(par["s4"], T.rho_expr(z))
+                + cp.multiply(par["s4_inv"], T.mot_cubic * vs**3 * cp.power(nu, 3))
+            ),
+            u
+            >= (
+                cp.exp(par["g7_0"] + cp.multiply(par["g7_1"], z))
+                + cp.multiply(par["s5_inv"], T.mot_inverse / vs * cp.inv_pos(nu))
+            ),
+            w >= T.pressure_kpa_expr(z),
+        ]
+        lin = (
+            par["l5_a"]
+            + cp.multiply(par["l5_b"], z)
+            + par["l6_a"]
+            + cp.multiply(par["l6_b"], nu)
+            + par["l7_a"]
+            + cp.multiply(par["l7_b"], z)
+            + par["l8_a"]
+            + cp.multiply(par["l8_b"], nu)
+        )
         p_har = par["har0"] - cp.multiply(par["har1"], w)
         objective = cp.sum(0.5 * cp.square(t) + 0.5 * cp.square(u) - 0.5 * lin - p_har)
         self.problem = cp.Problem(cp.Minimize(objective), cons)
@@ -530,18 +615,19 @@ class P7Problem:
         s4, s5 = np.sqrt(g6 / rho), np.sqrt(g8 / g7)
         par["s4"].value, par["s4_inv"].value, par["s5_inv"].value = s4, 1 / s4, 1 / s5
         par["g7_0"].value, par["g7_1"].value = np.log(s5) - ln_rho + dln_rho * zk, -dln_rho
-        for key, value, sl, at in (("l5", (s4 * rho) ** 2, 2 * (s4 * rho) ** 2 * dln_rho, zk),
-                                   ("l6", (g6 / s4) ** 2, 2 * g6 * dg6 * vs / s4**2, v / vs),
-                                   ("l7", (s5 * g7) ** 2, -2 * (s5 * g7) ** 2 * dln_rho, zk),
-                                   ("l8", (g8 / s5) ** 2, 2 * g8 * dg8 * vs / s5**2, v / vs)):
+        for key, value, sl, at in (
+            ("l5", (s4 * rho) ** 2, 2 * (s4 * rho) ** 2 * dln_rho, zk),
+            ("l6", (g6 / s4) ** 2, 2 * g6 * dg6 * vs / s4**2, v / vs),
+            ("l7", (s5 * g7) ** 2, -2 * (s5 * g7) ** 2 * dln_rho, zk),
+            ("l8", (g8 / s5) ** 2, 2 * g8 * dg8 * vs / s5**2, v / vs),
+        ):
             par[key + "_a"].value, par[key + "_b"].value = value - sl * at, sl
         w_k = T.pressure(z_m) / KPA
         h = T.har_c * np.exp(-T.har_k * KPA * w_k)
         par["har1"].value, par["har0"].value = T.har_k * KPA * h, h + T.har_k * KPA * h * w_k
 
 
-def run_p7(params: ModelParams, max_iterations: int = 50, rel_tol: float = 1.0e-6,
-           terms: ModelTerms | None = None):
+def run_p7(params: ModelParams, max_iterations: int = 50, rel_tol: float = 1.0e-6, terms: ModelTerms | None = None):
     """Algorithm 1 lines 1-7: SCA on (P7) from the middle of the box; N^k after every iteration."""
     from .exact import BoundResult, n_bound_from_net_power
 
@@ -570,7 +656,12 @@ def run_p7(params: ModelParams, max_iterations: int = 50, rel_tol: float = 1.0e-
             break
         value = new_value
     net = history[-1] / m if history else math.inf
-    res = BoundResult(min_net_power_w=net, altitude_m=float(z[0]), speed_mps=float(v[0]),
-                      n_upper=n_bound_from_net_power(p, net), history=history)
+    res = BoundResult(
+        min_net_power_w=net,
+        altitude_m=float(z[0]),
+        speed_mps=float(v[0]),
+        n_upper=n_bound_from_net_power(p, net),
+        history=history,
+    )
     res.n_history = n_history  # type: ignore[attr-defined]
     return res

@@ -27,8 +27,14 @@ def settings_from_values(values: Mapping[str, Any]) -> PlannerSettings:
     """Every ``planner.*`` value (keys without the prefix), checked by the schema (ParameterError, a ValueError)."""
     v = schema.subtree(schema.validate(schema.prefixed(values, "planner"), "planner"), "planner")
     return PlannerSettings(
-        reserve_transitions=v["reserve_transitions"], transition_iterations=v["transition_iterations"],
-        method=v["method"], coverage_rtol=v["coverage_rtol"], n_max=v["n_max"], n_limit=v["n_limit"] or None,
-        sca=ScaSettings(max_iterations=v["sca_max_iterations"], rel_tol=v["sca_rel_tol"],
-                        margin_rel=v["sca_margin_rel"]),
-        exact=ExactSettings(tol_radius_rel=v["exact_tol_radius_rel"]))
+        reserve_transitions=v["reserve_transitions"],
+        transition_iterations=v["transition_iterations"],
+        method=v["method"],
+        coverage_rtol=v["coverage_rtol"],
+        n_max=v["n_max"],
+        n_limit=v["n_limit"] or None,
+        sca=ScaSettings(
+            max_iterations=v["sca_max_iterations"], rel_tol=v["sca_rel_tol"], margin_rel=v["sca_margin_rel"]
+        ),
+        exact=ExactSettings(tol_radius_rel=v["exact_tol_radius_rel"]),
+    )

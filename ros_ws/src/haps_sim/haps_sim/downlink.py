@@ -34,8 +34,8 @@ class QueuedBlock:
     start_s: float
     end_s: float
     state: str = WAITING
-    head_bits: float = math.nan     # A at the window start
-    tail_bits: float = math.nan     # A at the window end (complete blocks)
+    head_bits: float = math.nan  # A at the window start
+    tail_bits: float = math.nan  # A at the window end (complete blocks)
     delivered_s: float = math.nan
     dropped_s: float = math.nan
 
@@ -58,8 +58,9 @@ class DownlinkQueue:
 
     def __init__(self, buffer_capacity_bits: float, start_time_s: float = 0.0, record_history: bool = False):
         if not (buffer_capacity_bits > 0 and math.isfinite(buffer_capacity_bits)):
-            raise ValueError("platform_sim.buffer_capacity_bits: must be a positive number, "
-                             f"got {buffer_capacity_bits!r}")
+            raise ValueError(
+                f"platform_sim.buffer_capacity_bits: must be a positive number, got {buffer_capacity_bits!r}"
+            )
         self.buffer_capacity_bits = float(buffer_capacity_bits)
         self.time_s = float(start_time_s)
         self.admitted_bits = 0.0
@@ -82,13 +83,16 @@ class DownlinkQueue:
 
     def schedule_block(self, seq: int, start_s: float, end_s: float) -> QueuedBlock:
         """Announce a block window (in time order, not overlapping, not in the past)."""
-        last_end = self._upcoming[-1].end_s if self._upcoming else (
-            self._recording.end_s if self._recording else self.time_s)
+        last_end = (
+            self._upcoming[-1].end_s if self._upcoming else (self._recording.end_s if self._recording else self.time_s)
+        )
         if not end_s > start_s:
             raise ValueError(f"block {seq}: window end {end_s!r} s is not after its start {start_s!r} s")
         if start_s < max(last_end, self.time_s) - 1e-9:
-            raise ValueError(f"block {seq}: window start {start_s!r} s overlaps the previous window or the past "
-                             f"(queue time {self.time_s!r} s, previous end {last_end!r} s)")
+            raise ValueError(
+                f"block {seq}: window start {start_s!r} s overlaps the previous window or the past "
+                f"(queue time {self.time_s!r} s, previous end {last_end!r} s)"
+            )
         block = QueuedBlock(seq, float(start_s), float(end_s))
         self._upcoming.append(block)
         return block

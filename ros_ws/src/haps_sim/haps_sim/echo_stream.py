@@ -22,8 +22,17 @@ class Synthesizer(Protocol):
 
     def presum_factor(self, ring_radius_m: float, altitude_m: float, revolution_s: float) -> int: ...
 
-    def synthesize(self, t_s: NDArray, apc_m: NDArray, radar_power_w: float, presum: int, *,
-                   velocity_mps: NDArray, acceleration_mps2: NDArray, aim_m: NDArray): ...
+    def synthesize(
+        self,
+        t_s: NDArray,
+        apc_m: NDArray,
+        radar_power_w: float,
+        presum: int,
+        *,
+        velocity_mps: NDArray,
+        acceleration_mps2: NDArray,
+        aim_m: NDArray,
+    ): ...
 
 
 @dataclass(frozen=True)
@@ -39,8 +48,16 @@ class BlockSpec:
     raw_bits_per_pulse: float
 
 
-def plan_sweep_blocks(sweep: int, sweep_start_s: float, sweep_duration_s: float, prf_hz: float, presum: int,
-                      pulses_per_block: int, raw_rate_bps: float, first_seq: int) -> list[BlockSpec]:
+def plan_sweep_blocks(
+    sweep: int,
+    sweep_start_s: float,
+    sweep_duration_s: float,
+    prf_hz: float,
+    presum: int,
+    pulses_per_block: int,
+    raw_rate_bps: float,
+    first_seq: int,
+) -> list[BlockSpec]:
     """The blocks of one sweep; ``raw_rate_bps`` is D_min of the sweep (full-swath volume)."""
     if presum < 1 or int(presum) != presum:
         raise ValueError(f"presum factor must be a positive integer, got {presum!r}")
@@ -54,12 +71,17 @@ def plan_sweep_blocks(sweep: int, sweep_start_s: float, sweep_duration_s: float,
     for k, first in enumerate(range(0, count, pulses_per_block)):
         last = min(first + pulses_per_block, count)
         index = np.arange(first, last)
-        blocks.append(BlockSpec(
-            seq=first_seq + k, sweep=sweep,
-            start_s=sweep_start_s + first * presummed_interval_s,
-            end_s=sweep_start_s + last * presummed_interval_s,
-            pulse_times_s=sweep_start_s + index * presummed_interval_s + offset_s,
-            presum=int(presum), raw_bits_per_pulse=float(raw_bits_per_pulse)))
+        blocks.append(
+            BlockSpec(
+                seq=first_seq + k,
+                sweep=sweep,
+                start_s=sweep_start_s + first * presummed_interval_s,
+                end_s=sweep_start_s + last * presummed_interval_s,
+                pulse_times_s=sweep_start_s + index * presummed_interval_s + offset_s,
+                presum=int(presum),
+                raw_bits_per_pulse=float(raw_bits_per_pulse),
+            )
+        )
     return blocks
 
 

@@ -43,8 +43,9 @@ def steps_in(duration_s: float, step_s: float, name: str) -> int:
     ratio = duration_s / step_s
     count = round(ratio)
     if abs(ratio - count) > _GRID_RTOL * max(1.0, ratio):
-        raise ParameterError(f"{name} = {duration_s!r} s is not a whole number of steps of "
-                             f"platform_sim.step_s = {step_s!r} s")
+        raise ParameterError(
+            f"{name} = {duration_s!r} s is not a whole number of steps of platform_sim.step_s = {step_s!r} s"
+        )
     return count
 
 
@@ -52,10 +53,10 @@ def steps_in(duration_s: float, step_s: float, name: str) -> int:
 class Phase:
     """One stretch of flight between two step-grid instants."""
 
-    kind: str            # LEAD_IN, SWEEP or TRANSITION
-    index: int           # sweep index (0-based) for LEAD_IN/SWEEP; departing sweep for TRANSITION
-    first_step: int      # step k flies [k h, (k + 1) h)
-    end_step: int        # exclusive
+    kind: str  # LEAD_IN, SWEEP or TRANSITION
+    index: int  # sweep index (0-based) for LEAD_IN/SWEEP; departing sweep for TRANSITION
+    first_step: int  # step k flies [k h, (k + 1) h)
+    end_step: int  # exclusive
 
     @property
     def name(self) -> str:
@@ -69,13 +70,13 @@ class FlightState:
     """Platform state at one instant, in the map frame (ENU, m, s, rad)."""
 
     t_s: float
-    position_m: NDArray       # (3,)
-    velocity_mps: NDArray     # (3,) in map
+    position_m: NDArray  # (3,)
+    velocity_mps: NDArray  # (3,) in map
     speed_mps: float
-    heading_rad: float        # yaw of the velocity, from +x counter-clockwise
-    bank_rad: float           # >= 0, towards the centre of the circle (left wing down)
-    flight_path_rad: float    # climb angle, > 0 climbing
-    turn_rate_rad_s: float    # yaw rate about map z
+    heading_rad: float  # yaw of the velocity, from +x counter-clockwise
+    bank_rad: float  # >= 0, towards the centre of the circle (left wing down)
+    flight_path_rad: float  # climb angle, > 0 climbing
+    turn_rate_rad_s: float  # yaw rate about map z
     phase: Phase
 
 
@@ -112,15 +113,18 @@ def check_plan(params: ModelParams, schedule: Schedule) -> None:
     simulator then shows the consequence, e.g. a brown-out or a link deficit).
     """
     if schedule.slot_duration_s != params.mission.slot_duration_s:
-        raise ValueError(f"plan slot length {schedule.slot_duration_s!r} s differs from "
-                         f"model.mission.slot_duration_s {params.mission.slot_duration_s!r}")
+        raise ValueError(
+            f"plan slot length {schedule.slot_duration_s!r} s differs from "
+            f"model.mission.slot_duration_s {params.mission.slot_duration_s!r}"
+        )
     report = evaluate(params, schedule)
     for name in ("C3", "C4", "C5", "C6_revolution", "C7"):
         rel = np.abs(report.relative(name))
         if rel.size and float(np.max(rel)) > _PLAN_RTOL:
             slot = int(np.argmax(rel))
-            raise ValueError(f"plan violates {name} (circular flight) by {float(np.max(rel)):.3g} "
-                             f"relative near slot index {slot}")
+            raise ValueError(
+                f"plan violates {name} (circular flight) by {float(np.max(rel)):.3g} relative near slot index {slot}"
+            )
     lo, hi = params.mission.altitude_min_m, params.mission.altitude_max_m
     bad = np.flatnonzero((schedule.z_m < lo) | (schedule.z_m > hi))
     if bad.size:
@@ -208,17 +212,26 @@ class FlightPlan:
             frac = (t_s - t0) / duration
             velocity = (end - start) / duration
             horizontal = math.hypot(velocity[0], velocity[1])
-            return FlightState(t_s, start + frac * (end - start), velocity, speed,
-                               math.atan2(velocity[1], velocity[0]), 0.0,
-                               math.atan2(velocity[2], horizontal), 0.0, phase)
+            return FlightState(
+                t_s,
+                start + frac * (end - start),
+                velocity,
+                speed,
+                math.atan2(velocity[1], velocity[0]),
+                0.0,
+                math.atan2(velocity[2], horizontal),
+                0.0,
+                phase,
+            )
         m = phase.index
         pos = self.circle_positions_m(m, np.array(t_s))
         phi = math.atan2(pos[1], pos[0])
         speed = float(self.ring_speeds_mps[m])
         heading = phi + 0.5 * math.pi  # counter-clockwise: velocity leads the radius by 90 deg
         velocity = np.array([speed * math.cos(heading), speed * math.sin(heading), 0.0])
-        return FlightState(t_s, pos, velocity, speed, heading, float(self.ring_banks_rad[m]), 0.0,
-                           self.omega_rad_s, phase)
+        return FlightState(
+            t_s, pos, velocity, speed, heading, float(self.ring_banks_rad[m]), 0.0, self.omega_rad_s, phase
+        )
 
     # ---------------------------------------------------------------- powers
 
@@ -261,8 +274,9 @@ class BatteryStep:
     exhausted: bool
 
 
-def battery_advance(energy: EnergyParams, level_j: float, surplus_w: float, duration_s: float,
-                    floor_j: float) -> BatteryStep:
+def battery_advance(
+    energy: EnergyParams, level_j: float, surplus_w: float, duration_s: float, floor_j: float
+) -> BatteryStep:
     """C9 over ``duration_s`` at a constant surplus, cut at the instant the level reaches ``floor_j``.
 
     ``battery_step_j`` is linear in the duration for a fixed surplus, so the cut instant is

@@ -42,13 +42,17 @@ class NodeConfig:
         schema.validate(schema.prefixed(dataclasses.asdict(self), "platform_sim"), "platform_sim", partial=True)
         ratio = self.telemetry_period_s / step_s
         if not (abs(ratio - round(ratio)) < 1e-9 * max(ratio, 1.0) and round(ratio)):
-            raise ParameterError(f"platform_sim.telemetry_period_s: {self.telemetry_period_s!r} s is not a positive "
-                                 f"whole number of steps of {step_s!r} s")
+            raise ParameterError(
+                f"platform_sim.telemetry_period_s: {self.telemetry_period_s!r} s is not a positive "
+                f"whole number of steps of {step_s!r} s"
+            )
         # Within a window every stream of the sim publishes at most one sample per step (echo: max_echo_per_step),
         # and the shallowest stream writer (/clock, /odom, /battery: haps_interfaces.topics) keeps 50.
         if self.flow_window_steps * self.max_echo_per_step > FLOW_DEPTH_LIMIT:
-            raise ParameterError(f"platform_sim.flow_window_steps: {self.flow_window_steps} steps x max_echo_per_step "
-                                 f"{self.max_echo_per_step} exceeds the streams' queue depth {FLOW_DEPTH_LIMIT}")
+            raise ParameterError(
+                f"platform_sim.flow_window_steps: {self.flow_window_steps} steps x max_echo_per_step "
+                f"{self.max_echo_per_step} exceeds the streams' queue depth {FLOW_DEPTH_LIMIT}"
+            )
 
 
 def default_parameters(path: str | os.PathLike[str] | None = None) -> dict[str, Any]:

@@ -68,8 +68,13 @@ def default_synthesizer_factory(radar, scene_values: dict[str, Any], seed: int):
 class PlatformSimNode(Node):
     """Platform simulator node; constructible in-process (``context=``, ``parameter_overrides=``)."""
 
-    def __init__(self, node_name: str = NODE_NAME, *,
-                 synthesizer_factory: Callable[[Any, dict[str, Any], int], Any] | None = None, **node_kwargs: Any):
+    def __init__(
+        self,
+        node_name: str = NODE_NAME,
+        *,
+        synthesizer_factory: Callable[[Any, dict[str, Any], int], Any] | None = None,
+        **node_kwargs: Any,
+    ):
         cli_args = [*topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
         super().__init__(node_name, cli_args=cli_args, **node_kwargs)
         values = declare_parameters(self, NODE_NAME)  # read-only but for the two applied below
@@ -96,9 +101,13 @@ class PlatformSimNode(Node):
         self._pub_echo = self.ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
         self._pub_diag = self.ledger.publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
         self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, qos[topics.PLAN_SCHEDULE])
-        self.flow = FlowGate(self, self.node_config.flow_consumers,
-                             self.node_config.flow_window_steps * self.sim_config.step_s,
-                             self.node_config.flow_settle_s, on_change=self._wake)
+        self.flow = FlowGate(
+            self,
+            self.node_config.flow_consumers,
+            self.node_config.flow_window_steps * self.sim_config.step_s,
+            self.node_config.flow_settle_s,
+            on_change=self._wake,
+        )
         if self.node_config.autostep:
             rtf = self.node_config.real_time_factor
             period = self.sim_config.step_s / rtf if rtf > 0 else 0.0
@@ -111,9 +120,11 @@ class PlatformSimNode(Node):
         self.add_on_set_parameters_callback(self._check_base_station)
         self.add_post_set_parameters_callback(self._move_base_station)
         consumers = ", ".join(self.node_config.flow_consumers) or "none"
-        self.get_logger().info(f"waiting for the plan on {self.resolve_topic_name(topics.PLAN_SCHEDULE)} (step "
-                               f"{self.sim_config.step_s} s, echo sweeps {self.sim_config.echo_sweeps!r}, "
-                               f"never ahead of: {consumers})")
+        self.get_logger().info(
+            f"waiting for the plan on {self.resolve_topic_name(topics.PLAN_SCHEDULE)} (step "
+            f"{self.sim_config.step_s} s, echo sweeps {self.sim_config.echo_sweeps!r}, "
+            f"never ahead of: {consumers})"
+        )
 
     # ------------------------------------------------------------------ plan
 
@@ -155,8 +166,9 @@ class PlatformSimNode(Node):
                 position = self.params.link.base_station_m
                 if self.sim is not None:
                     self.sim.move_base_station(position)
-                self.get_logger().info(f"base station moved to {position} m at t = "
-                                       f"{self.sim.time_s if self.sim else 0.0:.1f} s")
+                self.get_logger().info(
+                    f"base station moved to {position} m at t = {self.sim.time_s if self.sim else 0.0:.1f} s"
+                )
 
     def _on_plan(self, msg: JointTrajectory) -> None:
         self.plans_received += 1
@@ -177,13 +189,17 @@ class PlatformSimNode(Node):
             self.get_logger().error(text)
             self._diagnose(DiagnosticStatus.ERROR, PLAN_STATUS, text, 0.0)
             return
-        self.get_logger().info(f"plan accepted: {schedule.num_sweeps} sweeps x {schedule.slots_per_sweep} slots, "
-                               f"mission ends at t = {self.sim.end_time_s:.0f} s")
+        self.get_logger().info(
+            f"plan accepted: {schedule.num_sweeps} sweeps x {schedule.slots_per_sweep} slots, "
+            f"mission ends at t = {self.sim.end_time_s:.0f} s"
+        )
         for check in self.sim.transition_checks():
             if not check["ok"]:
-                text = (f"{check['name']}: speed {check['speed_mps']:.1f} m/s outside "
-                        f"[{check['stall_speed_mps']:.1f}, {check['speed_max_mps']:.1f}] m/s over "
-                        f"{check['duration_s']:.0f} s (flown anyway)")
+                text = (
+                    f"{check['name']}: speed {check['speed_mps']:.1f} m/s outside "
+                    f"[{check['stall_speed_mps']:.1f}, {check['speed_max_mps']:.1f}] m/s over "
+                    f"{check['duration_s']:.0f} s (flown anyway)"
+                )
                 self.get_logger().warning(text)
                 self._diagnose(DiagnosticStatus.WARN, TRANSITION_STATUS, text, 0.0)
 
@@ -199,13 +215,17 @@ class PlatformSimNode(Node):
             self.get_logger().warning(text)
             self._diagnose(DiagnosticStatus.WARN, PLAN_STATUS, text, self.sim.time_s)
             return
-        text = (f"new plan adopted at t = {record['time_s']:.1f} s: P_Com from slot {record['first_slot']} on "
-                f"(largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad kept")
+        text = (
+            f"new plan adopted at t = {record['time_s']:.1f} s: P_Com from slot {record['first_slot']} on "
+            f"(largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad kept"
+        )
         level = DiagnosticStatus.OK
         if record["geometry_difference_max_m"] > 1.0:
             level = DiagnosticStatus.WARN
-            text += (f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
-                     "from the flown one, so its P_Com may not meet C8 here")
+            text += (
+                f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
+                "from the flown one, so its P_Com may not meet C8 here"
+            )
         self.get_logger().info(text) if level == DiagnosticStatus.OK else self.get_logger().warning(text)
         self._diagnose(level, PLAN_STATUS, text, self.sim.time_s)
 
@@ -229,8 +249,10 @@ class PlatformSimNode(Node):
         if self._waiting_since_s is None:
             self._waiting_since_s = now
         elif now - self._waiting_since_s > 2.0:
-            self.get_logger().info(f"holding sim time at t = {self.sim.time_s:.1f} s: {self.flow.describe_wait()}",
-                                   throttle_duration_sec=5.0)
+            self.get_logger().info(
+                f"holding sim time at t = {self.sim.time_s:.1f} s: {self.flow.describe_wait()}",
+                throttle_duration_sec=5.0,
+            )
         return False
 
     def _autostep(self) -> None:
@@ -265,8 +287,14 @@ class PlatformSimNode(Node):
 
     def wait_for_delivery(self, timeout_s: float) -> None:
         """Until every subscriber (viewers too, not only the flow consumers) has the last messages."""
-        for publisher in (self._pub_echo, self._pub_clock, self._pub_odom, self._pub_battery, self._pub_link,
-                          self._pub_diag):
+        for publisher in (
+            self._pub_echo,
+            self._pub_clock,
+            self._pub_odom,
+            self._pub_battery,
+            self._pub_link,
+            self._pub_diag,
+        ):
             try:
                 publisher.wait_for_all_acked(Duration(seconds=timeout_s))
             except Exception:  # noqa: BLE001 - a shutdown in between: nothing left to wait for
@@ -289,8 +317,10 @@ class PlatformSimNode(Node):
         if self.sim.step_index % self._telemetry_steps == 0 or self.sim.finished:
             self._publish_telemetry(report, stamp)
         if report.drops:
-            self.get_logger().warning(f"on-board buffer full: echo blocks {[seq for seq, _ in report.drops]} dropped",
-                                      throttle_duration_sec=5.0)
+            self.get_logger().warning(
+                f"on-board buffer full: echo blocks {[seq for seq, _ in report.drops]} dropped",
+                throttle_duration_sec=5.0,
+            )
 
     def _publish_pending(self) -> None:
         from haps_interfaces.echo_codec import block_to_msg
@@ -302,8 +332,9 @@ class PlatformSimNode(Node):
                 return
             self._last_echo_wall_s = time.monotonic()
             delivery = self._pending.popleft()
-            self._pub_echo.publish(block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse,
-                                                time_msg(delivery.t_s)))
+            self._pub_echo.publish(
+                block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse, time_msg(delivery.t_s))
+            )
             self.published["echo"] += 1
 
     def _publish_telemetry(self, report: StepReport, stamp: Time) -> None:
@@ -321,9 +352,11 @@ class PlatformSimNode(Node):
         else:
             assert self.sim is not None  # a flown plan finished
             s = self.sim.summary()
-            text = (f"mission complete at t = {report.t_end_s:.0f} s, "
-                    f"battery {100 * s['battery']['final_ratio']:.1f} %, "
-                    f"{s['link']['delivered_blocks']} echo blocks delivered, {s['link']['dropped_blocks']} dropped")
+            text = (
+                f"mission complete at t = {report.t_end_s:.0f} s, "
+                f"battery {100 * s['battery']['final_ratio']:.1f} %, "
+                f"{s['link']['delivered_blocks']} echo blocks delivered, {s['link']['dropped_blocks']} dropped"
+            )
             self.get_logger().info(text)
             self._diagnose(DiagnosticStatus.OK, POWER_STATUS, text, report.t_end_s)
 
@@ -354,7 +387,7 @@ class PlatformSimNode(Node):
         msg.header.frame_id = topics.BASE_FRAME
         msg.voltage = volts if volts > 0 else nan
         msg.temperature = nan
-        msg.current = flow_w / volts if volts > 0 else nan          # < 0 discharging
+        msg.current = flow_w / volts if volts > 0 else nan  # < 0 discharging
         msg.charge = report.battery_j / 3600.0 / volts if volts > 0 else nan
         msg.capacity = e.battery_capacity_j / 3600.0 / volts if volts > 0 else nan
         msg.design_capacity = msg.capacity
@@ -367,8 +400,9 @@ class PlatformSimNode(Node):
             msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_DISCHARGING
         else:
             msg.power_supply_status = BatteryState.POWER_SUPPLY_STATUS_NOT_CHARGING
-        msg.power_supply_health = (BatteryState.POWER_SUPPLY_HEALTH_DEAD if report.brownout
-                                   else BatteryState.POWER_SUPPLY_HEALTH_GOOD)
+        msg.power_supply_health = (
+            BatteryState.POWER_SUPPLY_HEALTH_DEAD if report.brownout else BatteryState.POWER_SUPPLY_HEALTH_GOOD
+        )
         msg.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LION
         msg.present = True
         msg.location = topics.BASE_FRAME
@@ -378,9 +412,15 @@ class PlatformSimNode(Node):
         msg = DiagnosticArray()
         msg.header.stamp = time_msg(t_s)
         battery = self.sim.battery_j if self.sim else self.params.energy.battery_initial_j
-        msg.status = [DiagnosticStatus(level=level, name=name, message=message, hardware_id="haps",
-                                       values=[KeyValue(key="time_s", value=f"{t_s:.6f}"),
-                                               KeyValue(key="battery_j", value=f"{battery:.3f}")])]
+        msg.status = [
+            DiagnosticStatus(
+                level=level,
+                name=name,
+                message=message,
+                hardware_id="haps",
+                values=[KeyValue(key="time_s", value=f"{t_s:.6f}"), KeyValue(key="battery_j", value=f"{battery:.3f}")],
+            )
+        ]
         self._pub_diag.publish(msg)
 
 

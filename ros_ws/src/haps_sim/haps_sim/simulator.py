@@ -31,8 +31,16 @@ from .flight import (
     climb_power_w,
 )
 
-ENERGY_KEYS = ("duration_s", "propulsion_j", "climb_j", "radar_j", "comm_j", "harvest_j",
-               "battery_change_j", "curtailed_j")
+ENERGY_KEYS = (
+    "duration_s",
+    "propulsion_j",
+    "climb_j",
+    "radar_j",
+    "comm_j",
+    "harvest_j",
+    "battery_change_j",
+    "curtailed_j",
+)
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,7 @@ class Delivery:
 
     seq: int
     t_s: float
-    block: Any                 # haps_model.echo_block.EchoBlock
+    block: Any  # haps_model.echo_block.EchoBlock
     raw_bits_per_pulse: float
     sweep: int
 
@@ -91,8 +99,13 @@ class StepReport:
 class MissionSimulator:
     """Fly ``schedule`` under ``params``; echo blocks come from ``synthesizer`` (None: volumes only)."""
 
-    def __init__(self, params: ModelParams, schedule: Schedule, config: SimConfig | None = None,
-                 synthesizer: Synthesizer | None = None):
+    def __init__(
+        self,
+        params: ModelParams,
+        schedule: Schedule,
+        config: SimConfig | None = None,
+        synthesizer: Synthesizer | None = None,
+    ):
         self.params, self.schedule = params, schedule
         self.config = config or SimConfig()
         self.config.validate()
@@ -119,9 +132,26 @@ class MissionSimulator:
         self.plan_adoptions: list[dict[str, Any]] = []
         self.base_station_moves: list[dict[str, Any]] = []
         self.history: dict[str, list[float]] | None = (
-            {k: [] for k in ("t0_s", "t1_s", "p_mot_w", "p_climb_w", "p_rad_w", "p_com_w", "p_har_w",
-                             "battery_j", "curtailed_j", "capacity_bps", "required_bps", "slot")}
-            if self.config.record_history else None)
+            {
+                k: []
+                for k in (
+                    "t0_s",
+                    "t1_s",
+                    "p_mot_w",
+                    "p_climb_w",
+                    "p_rad_w",
+                    "p_com_w",
+                    "p_har_w",
+                    "battery_j",
+                    "curtailed_j",
+                    "capacity_bps",
+                    "required_bps",
+                    "slot",
+                )
+            }
+            if self.config.record_history
+            else None
+        )
 
     # ------------------------------------------------------------------ stepping
 
@@ -178,12 +208,29 @@ class MissionSimulator:
         elif self.step_index >= self.flight.end_step:
             self.finished = True
             self.undelivered_blocks = len(self.queue.abandon())
-        link_state = {"slot": float(powers.slot + 1), "capacity_bps": capacity, "required_bps": required,
-                      "distance_m": distance, "p_com_w": powers.p_com_w, "buffer_bits": self.queue.backlog_bits,
-                      "delivered_bits": self.queue.delivered_bits, "dropped_blocks": float(self.queue.dropped_blocks),
-                      "generated_blocks": float(self.queue.generated_blocks)}
-        return StepReport(t0, t_stop, state, powers, self.battery_j, link_state, deliveries,
-                          [(b.seq, b.dropped_s) for b in events.dropped], brownout, started)
+        link_state = {
+            "slot": float(powers.slot + 1),
+            "capacity_bps": capacity,
+            "required_bps": required,
+            "distance_m": distance,
+            "p_com_w": powers.p_com_w,
+            "buffer_bits": self.queue.backlog_bits,
+            "delivered_bits": self.queue.delivered_bits,
+            "dropped_blocks": float(self.queue.dropped_blocks),
+            "generated_blocks": float(self.queue.generated_blocks),
+        }
+        return StepReport(
+            t0,
+            t_stop,
+            state,
+            powers,
+            self.battery_j,
+            link_state,
+            deliveries,
+            [(b.seq, b.dropped_s) for b in events.dropped],
+            brownout,
+            started,
+        )
 
     def run(self) -> list[StepReport]:
         """Fly to the end (convenience for tests and offline use)."""
@@ -201,8 +248,9 @@ class MissionSimulator:
             raise ValueError(f"link outage start_slot: must be an integer in [1, {total}], got {first_slot!r}")
         room = total - first_slot + 1
         if isinstance(num_slots, bool) or not isinstance(num_slots, int) or not 1 <= num_slots <= room:
-            raise ValueError(f"link outage num_slots: must be an integer in [1, {room}] "
-                             f"(plan has {total} slots), got {num_slots!r}")
+            raise ValueError(
+                f"link outage num_slots: must be an integer in [1, {room}] (plan has {total} slots), got {num_slots!r}"
+            )
         self.link_outage_slots = (first_slot, first_slot + num_slots - 1)
 
     def _in_outage(self, kind: str, slot: int) -> bool:
@@ -227,19 +275,27 @@ class MissionSimulator:
         shape_old = (old.num_sweeps, old.slots_per_sweep, old.slot_duration_s)
         shape_new = (schedule.num_sweeps, schedule.slots_per_sweep, schedule.slot_duration_s)
         if shape_new != shape_old:
-            raise ValueError(f"new plan has (M, N, Delta) = {shape_new}, the flown plan {shape_old}: "
-                             "its powers cannot be mapped onto the flown slots")
+            raise ValueError(
+                f"new plan has (M, N, Delta) = {shape_new}, the flown plan {shape_old}: "
+                "its powers cannot be mapped onto the flown slots"
+            )
         first = int(np.searchsorted(self.flight.slot_start_s, self.time_s - 1e-9 * max(self.time_s, 1.0)))
         if first >= old.num_slots:
             raise ValueError(f"new plan arrived at t = {self.time_s:.1f} s, after the last slot started")
         p_com = old.p_com_w.copy()
         p_com[first:] = schedule.p_com_w[first:]
-        geometry_m = float(np.max(np.abs(np.stack([schedule.x_m - old.x_m, schedule.y_m - old.y_m,
-                                                    schedule.z_m - old.z_m])[:, first:])))
+        geometry_m = float(
+            np.max(
+                np.abs(np.stack([schedule.x_m - old.x_m, schedule.y_m - old.y_m, schedule.z_m - old.z_m])[:, first:])
+            )
+        )
         self.schedule = self.flight.schedule = dataclasses.replace(old, p_com_w=p_com)
-        record = {"time_s": self.time_s, "first_slot": first + 1,
-                  "p_com_change_max_w": float(np.max(np.abs(p_com[first:] - old.p_com_w[first:]))),
-                  "geometry_difference_max_m": geometry_m}
+        record = {
+            "time_s": self.time_s,
+            "first_slot": first + 1,
+            "p_com_change_max_w": float(np.max(np.abs(p_com[first:] - old.p_com_w[first:]))),
+            "geometry_difference_max_m": geometry_m,
+        }
         self.plan_adoptions.append(record)
         return record
 
@@ -248,11 +304,21 @@ class MissionSimulator:
     def _schedule_sweep_blocks(self, m: int) -> None:
         flight = self.flight
         assert self.synthesizer is not None  # echo sweeps exist only with a synthesizer
-        presum = int(self.synthesizer.presum_factor(float(flight.radii_m[m]), float(flight.altitudes_m[m]),
-                                                    flight.sweep_duration_s))
-        specs = plan_sweep_blocks(m, float(flight.sweep_start_s[m]), flight.sweep_duration_s,
-                                  self.params.radar.prf_hz, presum, self.config.pulses_per_block,
-                                  float(self.raw_rate_bps[m]), self._next_seq)
+        presum = int(
+            self.synthesizer.presum_factor(
+                float(flight.radii_m[m]), float(flight.altitudes_m[m]), flight.sweep_duration_s
+            )
+        )
+        specs = plan_sweep_blocks(
+            m,
+            float(flight.sweep_start_s[m]),
+            flight.sweep_duration_s,
+            self.params.radar.prf_hz,
+            presum,
+            self.config.pulses_per_block,
+            float(self.raw_rate_bps[m]),
+            self._next_seq,
+        )
         for spec in specs:
             self.queue.schedule_block(spec.seq, spec.start_s, spec.end_s)
             self._specs[spec.seq] = spec
@@ -265,8 +331,14 @@ class MissionSimulator:
         slot = self.flight.slot_index(0.5 * (spec.start_s + spec.end_s), spec.sweep)
         assert self.synthesizer is not None  # echo blocks exist only with a synthesizer
         self._ready[block.seq] = self.synthesizer.synthesize(
-            spec.pulse_times_s, apc, float(self.schedule.p_rad_w[slot]), spec.presum, velocity_mps=velocity,
-            acceleration_mps2=acceleration, aim_m=self.flight.boresight_aim_m(spec.sweep, apc))
+            spec.pulse_times_s,
+            apc,
+            float(self.schedule.p_rad_w[slot]),
+            spec.presum,
+            velocity_mps=velocity,
+            acceleration_mps2=acceleration,
+            aim_m=self.flight.boresight_aim_m(spec.sweep, apc),
+        )
 
     def _delivery(self, block: QueuedBlock) -> Delivery:
         spec = self._specs.pop(block.seq)
@@ -284,22 +356,35 @@ class MissionSimulator:
         book["battery_change_j"] += battery_change
         book["curtailed_j"] += curtailed
 
-    def _record(self, t0: float, t1: float, powers: StepPowers, curtailed: float, capacity: float,
-                required: float) -> None:
+    def _record(
+        self, t0: float, t1: float, powers: StepPowers, curtailed: float, capacity: float, required: float
+    ) -> None:
         h = self.history
         assert h is not None  # called only when recording history
-        for key, value in (("t0_s", t0), ("t1_s", t1), ("p_mot_w", powers.p_mot_w), ("p_climb_w", powers.p_climb_w),
-                           ("p_rad_w", powers.p_rad_w), ("p_com_w", powers.p_com_w), ("p_har_w", powers.p_har_w),
-                           ("battery_j", self.battery_j), ("curtailed_j", curtailed), ("capacity_bps", capacity),
-                           ("required_bps", required), ("slot", powers.slot)):
+        for key, value in (
+            ("t0_s", t0),
+            ("t1_s", t1),
+            ("p_mot_w", powers.p_mot_w),
+            ("p_climb_w", powers.p_climb_w),
+            ("p_rad_w", powers.p_rad_w),
+            ("p_com_w", powers.p_com_w),
+            ("p_har_w", powers.p_har_w),
+            ("battery_j", self.battery_j),
+            ("curtailed_j", curtailed),
+            ("capacity_bps", capacity),
+            ("required_bps", required),
+            ("slot", powers.slot),
+        ):
             h[key].append(value)
 
     def _brown_out(self, t_s: float, phase: str, powers: StepPowers) -> str:
         self.undelivered_blocks = len(self.queue.abandon())
         self.finished = True
-        message = (f"brown-out at t = {t_s:.3f} s during {phase}: battery reached the reserve "
-                   f"{self.floor_j:.1f} J (draw {powers.draw_w:.1f} W > harvest {powers.p_har_w:.1f} W); "
-                   f"radar and downlink stopped, {self.undelivered_blocks} echo blocks lost on board")
+        message = (
+            f"brown-out at t = {t_s:.3f} s during {phase}: battery reached the reserve "
+            f"{self.floor_j:.1f} J (draw {powers.draw_w:.1f} W > harvest {powers.p_har_w:.1f} W); "
+            f"radar and downlink stopped, {self.undelivered_blocks} echo blocks lost on board"
+        )
         self.brownout = {"time_s": t_s, "phase": phase, "message": message}
         return message
 
@@ -312,17 +397,26 @@ class MissionSimulator:
         p, out = self.params, []
         for m in range(self.schedule.num_sweeps - 1):
             _, _, duration, speed = self.flight.transition_geometry(m)
-            z = self.flight.altitudes_m[m:m + 2]
+            z = self.flight.altitudes_m[m : m + 2]
             stall = float(np.max(stall_speed_mps(p.platform, p.atmosphere, z)))
             climb_j = climb_power_w(p.platform, max(float(z[1] - z[0]), 0.0) / duration) * duration
-            out.append({"name": f"transition_{m + 1}_{m + 2}", "speed_mps": speed, "duration_s": duration,
-                        "speed_max_mps": p.platform.speed_max_mps, "stall_speed_mps": stall,
-                        "ok": stall <= speed <= p.platform.speed_max_mps,
-                        "climb_shaft_energy_j": climb_j, "climb_energy_booked": self.config.transition_climb_power})
+            out.append(
+                {
+                    "name": f"transition_{m + 1}_{m + 2}",
+                    "speed_mps": speed,
+                    "duration_s": duration,
+                    "speed_max_mps": p.platform.speed_max_mps,
+                    "stall_speed_mps": stall,
+                    "ok": stall <= speed <= p.platform.speed_max_mps,
+                    "climb_shaft_energy_j": climb_j,
+                    "climb_energy_booked": self.config.transition_climb_power,
+                }
+            )
         return out
 
     def summary(self) -> dict[str, Any]:
         """Flown energies per phase, battery and link figures, brown-out (JSON-ready)."""
+
         def total(kind: str) -> dict[str, float]:
             names = [p.name for p in self.flight.phases if p.kind == kind]
             return {key: float(sum(self.books[n][key] for n in names)) for key in ENERGY_KEYS}
@@ -330,22 +424,38 @@ class MissionSimulator:
         e = self.params.energy
         plan_final = float(self.schedule.energy_j[-1])
         return {
-            "time_s": self.time_s, "end_time_s": self.end_time_s, "finished": self.finished,
+            "time_s": self.time_s,
+            "end_time_s": self.end_time_s,
+            "finished": self.finished,
             "completed": self.finished and self.brownout is None,
             "brownout": self.brownout,
-            "battery": {"initial_j": e.battery_initial_j, "final_j": self.battery_j, "min_j": self.battery_min_j,
-                        "capacity_j": e.battery_capacity_j, "final_ratio": self.battery_j / e.battery_capacity_j,
-                        "plan_final_j": plan_final},
-            "energy": {name: {k: float(v) for k, v in book.items()} for name, book in self.books.items()
-                       if not name.startswith(LEAD_IN)},
+            "battery": {
+                "initial_j": e.battery_initial_j,
+                "final_j": self.battery_j,
+                "min_j": self.battery_min_j,
+                "capacity_j": e.battery_capacity_j,
+                "final_ratio": self.battery_j / e.battery_capacity_j,
+                "plan_final_j": plan_final,
+            },
+            "energy": {
+                name: {k: float(v) for k, v in book.items()}
+                for name, book in self.books.items()
+                if not name.startswith(LEAD_IN)
+            },
             "energy_totals": {"sweeps": total(SWEEP), "transitions": total(TRANSITION)},
             "transitions": self.transition_checks(),
-            "link": {"min_margin_bps": self.min_margin_bps if math.isfinite(self.min_margin_bps) else None,
-                     "delivered_bits": self.queue.delivered_bits, "dropped_bits": self.queue.dropped_bits,
-                     "dropped_blocks": self.queue.dropped_blocks, "generated_blocks": self.queue.generated_blocks,
-                     "delivered_blocks": self.queue.delivered_blocks, "undelivered_blocks": self.undelivered_blocks,
-                     "max_backlog_bits": self.queue.max_backlog_bits, "max_latency_s": self.max_latency_s,
-                     "buffer_capacity_bits": self.queue.buffer_capacity_bits},
+            "link": {
+                "min_margin_bps": self.min_margin_bps if math.isfinite(self.min_margin_bps) else None,
+                "delivered_bits": self.queue.delivered_bits,
+                "dropped_bits": self.queue.dropped_bits,
+                "dropped_blocks": self.queue.dropped_blocks,
+                "generated_blocks": self.queue.generated_blocks,
+                "delivered_blocks": self.queue.delivered_blocks,
+                "undelivered_blocks": self.undelivered_blocks,
+                "max_backlog_bits": self.queue.max_backlog_bits,
+                "max_latency_s": self.max_latency_s,
+                "buffer_capacity_bits": self.queue.buffer_capacity_bits,
+            },
             "echo_sweeps": [m + 1 for m in self.echo_sweeps],
             "link_outage_slots": list(self.link_outage_slots) if self.link_outage_slots else None,
             "plan_adoptions": list(self.plan_adoptions),
