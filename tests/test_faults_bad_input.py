@@ -148,3 +148,27 @@ def test_offline_imaging_of_a_truncated_recording_reads_to_the_last_chunk(tmp_pa
     with pytest.warns(TruncatedMcapWarning, match="truncated"):
         result = form_image_from_mcap(truncated)
     assert result.c8["blocks_received"] == 0
+
+
+@pytest.mark.parametrize(
+    "package, executable",
+    [
+        ("haps_sim", "platform_sim"),
+        ("haps_planner", "planner"),
+        ("ground_station", "ground_station"),
+        ("haps_bringup", "recorder"),
+    ],
+)
+def test_a_node_started_by_hand_refuses_a_misspelt_key(tmp_path, package, executable):
+    """rcl ignores a params-file entry no node declares; started on its own (ros2 run), each node checks its
+    params files first: exit 2, one line naming the file, the key and the value, before touching DDS."""
+    from ament_index_python.packages import get_package_prefix
+
+    bad = _yaml(tmp_path, "/**:\n  ros__parameters:\n    scene: {target_rcs_m: [1.0]}\n")
+    entry = Path(get_package_prefix(package)) / "lib" / package / executable
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id()), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    done = subprocess.run(
+        [str(entry), "--ros-args", "--params-file", str(bad)], capture_output=True, text=True, timeout=60, env=env
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip() == f"{executable}: {bad}: scene.target_rcs_m: unknown parameter (value [1.0])"

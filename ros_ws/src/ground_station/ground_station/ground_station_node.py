@@ -29,7 +29,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
-from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
 from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
 from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import msg_to_link_state
@@ -336,6 +336,7 @@ def _stamp(t_s: float):
 def main(args: Any = None) -> None:
     """``ros2 run ground_station ground_station``: image until Ctrl-C or SIGTERM, then write what arrived."""
     default_localhost_discovery()
+    exit_on_bad_params_files(args, "ground_station")
     rclpy.init(args=args)
     node = None
     try:

@@ -33,7 +33,7 @@ from typing import Any
 
 import rclpy
 from haps_interfaces import topics as graph_topics
-from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
 from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
 from haps_interfaces.parameters import declare_parameters, parameter_values
@@ -252,6 +252,7 @@ class Recorder(Node):
 def main(args: list[str] | None = None) -> None:
     """Console entry ``recorder``: record until Ctrl-C / SIGTERM, then finish the file."""
     default_localhost_discovery()
+    exit_on_bad_params_files(args, "recorder")
     rclpy.init(args=args)
     node = None
     try:

@@ -23,7 +23,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
-from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
 from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_model import schema
@@ -234,6 +234,7 @@ class PlannerNode(Node):
 def main(args=None) -> None:
     """``ros2 run haps_planner planner``: plan, publish, answer ~/replan until Ctrl-C or SIGTERM."""
     default_localhost_discovery()
+    exit_on_bad_params_files(args, "planner")
     rclpy.init(args=args)
     node = None
     try:

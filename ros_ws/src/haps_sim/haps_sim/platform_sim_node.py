@@ -22,7 +22,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
-from haps_interfaces.environment import default_localhost_discovery
+from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
 from haps_interfaces.flow import FlowGate
 from haps_interfaces.ledger import PublicationLedger
 from haps_interfaces.link_codec import link_state_to_msg
@@ -428,6 +428,7 @@ def main(args: list[str] | None = None) -> None:
     """``ros2 run haps_sim platform_sim``: fly the plan, then exit once every flow consumer has acknowledged
     it; Ctrl-C or SIGTERM at any moment ends it cleanly (exit 0)."""
     default_localhost_discovery()
+    exit_on_bad_params_files(args, "platform_sim")
     rclpy.init(args=args)
     node = None
     try:
