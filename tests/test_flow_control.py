@@ -124,3 +124,37 @@ def test_a_restarted_consumer_joins_at_the_present_and_a_removed_one_holds_nothi
     assert not refused.successful and "not/a/name" in refused.reason
     assert sim.set_parameters([Parameter("platform_sim.flow_consumers", value=[])])[0].successful
     assert spin(executor, 120.0, lambda: sim.finished)
+
+
+def test_a_recorder_that_matches_late_still_records_the_station_outputs(ros_context, tmp_path):
+    """The station's diagnostics and images and the planner's setpoints are not flow-gated: they are
+    transient_local (haps_interfaces.topics.kept), so a recorder that discovers their writer after the first
+    samples (a loaded machine) still records every one."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from haps_bringup.recorder_node import Recorder
+    from haps_interfaces import topics
+    from haps_interfaces.mcap_reader import McapBagReader
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from ros_helpers import spin_until
+
+    station = Node("late_test_station", context=ros_context)
+    pub = station.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.QOS[topics.DIAGNOSTICS])
+    for k in range(25):  # published before any recorder exists
+        pub.publish(DiagnosticArray(status=[DiagnosticStatus(name="late", message=str(k))]))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(station)
+    recorder = Recorder(
+        output_path=str(tmp_path / "late.mcap"), topics=["/diagnostics"], discovery_period_s=0.1, context=ros_context
+    )
+    executor.add_node(recorder)
+    try:
+        assert spin_until(executor, lambda: recorder.writer.topics.get("/diagnostics") is not None, 10.0)
+        spin_until(executor, lambda: False, 1.0)
+        recorder.close()
+        messages = list(McapBagReader(tmp_path / "late.mcap").messages(topics=["/diagnostics"]))
+        assert len(messages) == 25
+    finally:
+        executor.shutdown()
+        for node in (recorder, station):
+            node.destroy_node()

@@ -79,14 +79,18 @@ def stream(depth: int) -> QoSProfile:
     )
 
 
-def stream_all() -> QoSProfile:
-    """Reliable, volatile, keep_all: for the streams the flow control does not gate (the station's and the
-    planner's outputs), a stalled subscriber (a starved recorder process) delays samples but loses none; their
-    counts per mission (at most a few thousand) stay far below the middleware's sample limits."""
+def kept(depth: int) -> QoSProfile:
+    """Reliable, transient_local, keep_last ``depth``: for the streams the flow control does not gate (the
+    station's and the planner's outputs). A subscriber that matches late (the recorder discovering the
+    station under load) still gets what was published before, and one that stalls loses nothing within
+    ``depth`` samples; ``depth`` is chosen above what one mission publishes (docs/interfaces.md)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
     )
 
 
@@ -95,14 +99,14 @@ def _qos_table() -> dict[str, QoSProfile]:
         CLOCK: stream(100),  # a window of flow-controlled steps (haps_interfaces.flow) must fit: depth >= window
         PLAN_PATH: latched(),
         PLAN_SCHEDULE: latched(),
-        PLAN_SETPOINT: stream_all(),
+        PLAN_SETPOINT: kept(5000),  # one per slot: 456 by default
         PLAN_STATUS: latched(),
         ODOM: stream(50),
         BATTERY: stream(50),
         DOWNLINK_STATE: stream(100),
         DOWNLINK_ECHO: stream(200),
-        DIAGNOSTICS: stream_all(),  # the station's writer is not flow-gated
-        SUBAPERTURE_IMAGE: stream_all(),
+        DIAGNOSTICS: kept(5000),  # one C8 status per telemetry sample: 1927 by default
+        SUBAPERTURE_IMAGE: kept(40),  # 36 of 10 deg per CSAR circle (4 MB each at the default grid)
         FINAL_IMAGE: latched(),
     }
 
