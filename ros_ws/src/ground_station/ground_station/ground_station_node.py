@@ -31,7 +31,7 @@ from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
 from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
 from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
-from haps_interfaces.ledger import PublicationLedger
+from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.plan_codec import msg_to_schedule
@@ -239,11 +239,12 @@ class GroundStationNode(Node):
         for result in results:
             if not self._closing:
                 self.subaperture_pub.publish(self._image_msg(np.abs(result.image), stamp))
-            self.subapertures_published += 1
+                self.subapertures_published += 1
             passes = all(all(t.checks.values()) for t in result.targets)
-            self.get_logger().info(
+            log_info(
+                self,
                 f"sub-aperture {result.index} formed from {result.num_pulses} pulses "
-                f"({result.missing_pulses} missing); quality {'passes' if passes else 'fails'}"
+                f"({result.missing_pulses} missing); quality {'passes' if passes else 'fails'}",
             )
 
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
@@ -275,10 +276,11 @@ class GroundStationNode(Node):
         if first:
             if self.station.former.results and not self._closing:
                 self.final_pub.publish(self._image_msg(self.result.combined_image, stamp))
-            self.get_logger().info(
+            log_info(
+                self,
                 f"final image from {len(self.station.former.results)} sub-apertures; "
                 f"C8 violations {self.result.c8['violations']}, missing blocks "
-                f"{self.result.c8['missing_blocks']}, rejected blocks {self.result.rejected_blocks}"
+                f"{self.result.c8['missing_blocks']}, rejected blocks {self.result.rejected_blocks}",
             )
         return self.result
 
@@ -350,7 +352,7 @@ def main(args: Any = None) -> None:
                 node.shutdown()  # outputs to output_dir even when the graph is already gone
             except Exception as exc:  # noqa: BLE001 - say it, then still shut down cleanly
                 node.get_logger().error(f"writing the outputs failed: {type(exc).__name__}: {exc}")
-            node.get_logger().info(node.ledger.log_line())
+            log_info(node, node.ledger.log_line())
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -67,3 +67,14 @@ def parse_log_line(text: str) -> dict[str, int] | None:
             except (ValueError, AttributeError):
                 continue
     return found
+
+
+def log_info(node: Any, text: str) -> None:
+    """An INFO line through the node's ROS logger, or, once its context is shut down (Ctrl-C, SIGTERM), the same
+    line on stderr: the logger would also try /rosout and print an rcl error about the invalid context."""
+    if node.context.ok():
+        node.get_logger().info(text)
+    else:
+        import sys
+
+        print(f"[INFO] [{node.get_name()}]: {text}", file=sys.stderr, flush=True)

@@ -24,7 +24,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
 from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
-from haps_interfaces.ledger import PublicationLedger
+from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_model import schema
 from haps_model.params import ParameterError, from_flat
@@ -244,7 +244,7 @@ def main(args=None) -> None:
         pass
     finally:
         if node is not None:
-            node.get_logger().info(node.ledger.log_line())
+            log_info(node, node.ledger.log_line())
             node.destroy_node()
         rclpy.try_shutdown()
 

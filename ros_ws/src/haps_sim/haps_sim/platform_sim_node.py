@@ -24,7 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
 from haps_interfaces.flow import FlowGate
-from haps_interfaces.ledger import PublicationLedger
+from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.parameters import declare_parameters
 from haps_interfaces.plan_codec import msg_to_schedule
@@ -445,7 +445,7 @@ def main(args: list[str] | None = None) -> None:
         pass
     finally:
         if node is not None:
-            node.get_logger().info(node.ledger.log_line())
+            log_info(node, node.ledger.log_line())
             node.destroy_node()
         rclpy.try_shutdown()
 
