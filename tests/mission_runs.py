@@ -49,3 +49,14 @@ def reduced_mission(tmp_root: Path) -> MissionRun:
         assert on_disk["run_dir"] == summary["run_dir"]
         _RUNS["reduced"] = MissionRun(out_dir, on_disk)
     return _RUNS["reduced"]
+
+
+def recorded_final_image(mcap: Path, topic: str = "/ground_station/image"):
+    """The combined image the live ground station published (float32, latched), as the recording holds it."""
+    import numpy as np
+    from haps_interfaces.mcap_reader import McapBagReader
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image
+
+    (msg,) = [deserialize_message(m.data, Image) for m in McapBagReader(mcap).messages([topic])]
+    return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)

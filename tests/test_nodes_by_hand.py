@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, reduced_mission
+from mission_runs import REDUCED_PARAMS, recorded_final_image, reduced_mission
 
 ENTRIES = {
     "recorder": ("haps_bringup", "recorder"),
@@ -70,16 +70,6 @@ def recorded_counts(mcap: Path) -> dict[str, int]:
     return counts
 
 
-def final_image(mcap: Path) -> np.ndarray:
-    from haps_interfaces.mcap_reader import McapBagReader
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Image
-
-    (message,) = list(McapBagReader(mcap).messages(topics=["/ground_station/image"]))
-    image = deserialize_message(message.data, Image)
-    return np.frombuffer(bytes(image.data), dtype="<f4").reshape(image.height, image.width)
-
-
 @pytest.fixture(scope="module")
 def by_hand(tmp_path_factory):
     """The four nodes started in a shuffled order (seed printed), the sim exits by itself, the rest on SIGINT."""
@@ -113,7 +103,7 @@ def test_shuffled_start_gives_the_in_process_mission(by_hand, tmp_path_factory):
     reference = reduced_mission(tmp_path_factory.getbasetemp())
     assert recorded_counts(out_dir / "mission.mcap") == recorded_counts(reference.mcap), order
     # the same data through the same code: the same final image (float32 as published)
-    np.testing.assert_array_equal(final_image(out_dir / "mission.mcap"), final_image(reference.mcap))
+    np.testing.assert_array_equal(recorded_final_image(out_dir / "mission.mcap"), recorded_final_image(reference.mcap))
     live = read_json(out_dir / "quality.json")["imaging"]
     ref = read_json(reference.out_dir / "quality.json")["imaging"]
     assert live["subapertures_formed"] == ref["subapertures_formed"] == 36

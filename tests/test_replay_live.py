@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 from conftest import domain_id
-from mission_runs import MissionRun, reduced_mission
+from mission_runs import MissionRun, recorded_final_image, reduced_mission
 
 REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]
 FLOW_WINDOW_S = 100.0
@@ -34,13 +34,7 @@ def run(tmp_path_factory) -> MissionRun:
 
 @pytest.fixture(scope="module")
 def live_image(run) -> np.ndarray:
-    """The combined image the live ground station published (float32, latched), as recorded."""
-    from haps_interfaces.mcap_reader import McapBagReader
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Image
-
-    (msg,) = [deserialize_message(m.data, Image) for m in McapBagReader(run.mcap).messages(["/ground_station/image"])]
-    return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
+    return recorded_final_image(run.mcap)
 
 
 class SpinningStation:
@@ -229,7 +223,8 @@ class SlowConsumer:
     and notes how far each /clock it receives is ahead of what it had acknowledged."""
 
     def __init__(self, context) -> None:
-        from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
+        from haps_interfaces.flow import FlowAcknowledger
+        from haps_interfaces.stamps import time_to_seconds
         from rclpy.clock import Clock, ClockType
         from rclpy.node import Node
         from rosgraph_msgs.msg import Clock as ClockMsg

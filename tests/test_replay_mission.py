@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
-from mission_runs import MissionRun, reduced_mission
+from mission_runs import MissionRun, recorded_final_image, reduced_mission
 
 REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]
 
@@ -21,13 +21,7 @@ def run(tmp_path_factory) -> MissionRun:
 
 @pytest.fixture(scope="module")
 def live_image(run) -> np.ndarray:
-    """The combined image as the live ground station published it (float32, latched topic)."""
-    from haps_interfaces.mcap_reader import McapBagReader
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import Image
-
-    (msg,) = [deserialize_message(m.data, Image) for m in McapBagReader(run.mcap).messages(["/ground_station/image"])]
-    return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
+    return recorded_final_image(run.mcap)
 
 
 @pytest.fixture(scope="module")

@@ -30,11 +30,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
 from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
-from haps_interfaces.flow import FlowAcknowledger, time_to_seconds
+from haps_interfaces.flow import FlowAcknowledger
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.plan_codec import msg_to_schedule
+from haps_interfaces.stamps import seconds_to_time, time_to_seconds
 from haps_model import schema
 from haps_model.params import ParameterError, from_flat
 from haps_model.scene import scene_from_parameters
@@ -171,7 +172,7 @@ class GroundStationNode(Node):
         )
 
     def _on_state(self, msg: JointState) -> None:
-        stamp = _seconds(msg.header.stamp)
+        stamp = time_to_seconds(msg.header.stamp)
         self._state_s = max(self._state_s, stamp)
         try:
             status = self.station.on_link_state(msg_to_link_state(msg), stamp)
@@ -197,7 +198,7 @@ class GroundStationNode(Node):
             )
             self._finalize_if_over()
             return
-        stamp_s = _seconds(msg.header.stamp)
+        stamp_s = time_to_seconds(msg.header.stamp)
         self.station.account_block(seq, raw_bits * block.num_pulses, stamp_s)
         with self._lock:
             self._outstanding.append(stamp_s)
@@ -218,7 +219,7 @@ class GroundStationNode(Node):
                 if job is _FINALIZE:
                     with self._lock:
                         trigger_s = self._outstanding[0]
-                    self.finalize(stamp=_stamp(trigger_s))
+                    self.finalize(stamp=seconds_to_time(trigger_s))
                 else:
                     self._image(*job)
             except Exception as exc:  # noqa: BLE001 - one bad job must not end imaging; say what it was
@@ -233,7 +234,7 @@ class GroundStationNode(Node):
         self._jobs.task_done()
 
     def _image(self, block, seq: int, raw_bits: float, stamp_s: float) -> None:
-        self._publish_subapertures(self.station.image_block(block, seq, raw_bits, stamp_s), _stamp(stamp_s))
+        self._publish_subapertures(self.station.image_block(block, seq, raw_bits, stamp_s), seconds_to_time(stamp_s))
 
     def _publish_subapertures(self, results, stamp) -> None:
         for result in results:
@@ -268,7 +269,7 @@ class GroundStationNode(Node):
         if threading.current_thread() is not self._worker:
             self.wait_idle()
         if stamp is None:  # the worker stamps the final products with the sweep's end
-            stamp = self.get_clock().now().to_msg() if self.context.ok() else _stamp(self._clock_s)
+            stamp = self.get_clock().now().to_msg() if self.context.ok() else seconds_to_time(self._clock_s)
         if self.result is None:  # the last sub-aperture is published like every other
             self._publish_subapertures(self.station.flush(), stamp)
         first = self.result is None
@@ -287,15 +288,17 @@ class GroundStationNode(Node):
     def shutdown(self) -> None:
         """Stop the worker after the queued blocks and write what has arrived (Ctrl-C, SIGTERM, end)."""
         self._closing = not self.context.ok()
-        if self._worker.is_alive():
-            self._jobs.put(_STOP)
-            self._worker.join(timeout=60.0)
+        self._stop_worker()
         self.result = self.station.finalize()
 
-    def destroy_node(self) -> None:
+    def _stop_worker(self) -> None:
+        """The worker images what is queued, then ends."""
         if self._worker.is_alive():
             self._jobs.put(_STOP)
             self._worker.join(timeout=60.0)
+
+    def destroy_node(self) -> None:
+        self._stop_worker()
         self.flow.close()
         super().destroy_node()
 
@@ -323,16 +326,6 @@ class GroundStationNode(Node):
         image.step = 4 * magnitude.shape[1]
         image.data = np.ascontiguousarray(magnitude, dtype="<f4").tobytes()
         return image
-
-
-def _seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def _stamp(t_s: float):
-    from haps_interfaces.flow import seconds_to_time
-
-    return seconds_to_time(t_s)
 
 
 def main(args: Any = None) -> None:

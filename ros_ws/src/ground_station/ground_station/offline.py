@@ -19,6 +19,7 @@ from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
+from haps_interfaces.stamps import time_to_seconds
 from haps_model.jsonio import dumps
 from haps_model.params import ModelParams, load_params
 from haps_model.scene import Scene, scene_from_parameters
@@ -70,7 +71,7 @@ def _feed(station: GroundStation, message, topic: str, params: ModelParams, conf
         else:
             print(reason, file=sys.stderr)
         return
-    stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    stamp = time_to_seconds(msg.header.stamp)
     if topic == topics.PLAN_SCHEDULE:
         try:
             station.set_plan(

@@ -412,13 +412,13 @@ class FaultDriver:
         )
 
     def _inject_echo(self, mission, t: float) -> None:
-        from haps_sim.platform_sim_node import time_msg
+        from haps_interfaces.stamps import seconds_to_time
 
         self._done.add("bad_echo")
         bad = self.plan.bad_echo
         station = mission.nodes.get("ground_station")
         limit = station.config.max_echo_bytes if station is not None else 64 * 1024 * 1024
-        stamp = time_msg(t)
+        stamp = seconds_to_time(t)
         assert self._publisher is not None  # attach() made it: bad_echo is active
         for _ in range(bad.malformed):
             self._publisher.publish(malformed_echo(stamp))

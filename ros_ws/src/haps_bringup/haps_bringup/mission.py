@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from haps_interfaces.environment import default_localhost_discovery
 from haps_model import schema
 from haps_model.jsonio import dumps
 from haps_model.params import ParameterError, from_flat, load_document
@@ -29,7 +30,7 @@ from haps_model.params import ParameterError, from_flat, load_document
 from .progress import ProgressLine
 from .report import write_summary
 
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+default_localhost_discovery()
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 

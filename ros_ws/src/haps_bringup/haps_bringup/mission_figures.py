@@ -13,11 +13,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from haps_interfaces import topics
 from haps_interfaces.mcap_reader import McapBagReader  # noqa: E402
+from haps_interfaces.stamps import time_to_seconds  # noqa: E402
 from haps_model.schedule import Schedule  # noqa: E402
-
-
-def _stamp_s(header) -> float:
-    return header.stamp.sec + header.stamp.nanosec * 1e-9
 
 
 def read_series(mcap_path: Path, namespace: str = "/") -> dict[str, np.ndarray]:
@@ -30,12 +27,12 @@ def read_series(mcap_path: Path, namespace: str = "/") -> dict[str, np.ndarray]:
     for message in McapBagReader(mcap_path).messages(topics=[BATTERY, LINK]):
         if message.topic == BATTERY:
             msg = deserialize_message(message.data, BatteryState)
-            battery_t.append(_stamp_s(msg.header))
+            battery_t.append(time_to_seconds(msg.header.stamp))
             battery_ratio.append(msg.percentage)
         else:
             msg = deserialize_message(message.data, JointState)
             names = list(msg.name)
-            link_t.append(_stamp_s(msg.header))
+            link_t.append(time_to_seconds(msg.header.stamp))
             link_rows.append(list(msg.position))
     series = {
         "battery_t_s": np.array(battery_t),

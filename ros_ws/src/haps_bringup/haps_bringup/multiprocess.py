@@ -162,7 +162,9 @@ class PlanWatch:
                 self.planner_error = status.message if status.level == DiagnosticStatus.ERROR else None
 
     def _on_clock(self, msg) -> None:
-        self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+        from haps_interfaces.stamps import time_to_seconds
+
+        self.sim_time_s = time_to_seconds(msg.clock)
 
     def _on_battery(self, msg) -> None:
         self.battery_ratio = float(msg.percentage)

@@ -37,6 +37,7 @@ from haps_interfaces.environment import default_localhost_discovery, exit_on_bad
 from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
 from haps_interfaces.parameters import declare_parameters, parameter_values
+from haps_interfaces.stamps import time_to_seconds
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -227,8 +228,7 @@ class Recorder(Node):
         sent = (info or {}).get("source_timestamp") or now_ns
         self.writer.write(topic, data, now_ns, int(sent))
         if topic == self._clock_topic:
-            stamp = deserialize_message(data, ClockMsg).clock
-            self.flow.ack(stamp.sec + stamp.nanosec * 1e-9)
+            self.flow.ack(time_to_seconds(deserialize_message(data, ClockMsg).clock))
 
     def _warn_once(self, topic: str, text: str) -> None:
         if topic not in self._warned:

@@ -53,9 +53,10 @@ from typing import Any
 import rclpy
 from haps_interfaces import topics as graph_topics
 from haps_interfaces.environment import default_localhost_discovery
-from haps_interfaces.flow import FLOW_ACK, FlowGate, time_to_seconds
+from haps_interfaces.flow import FLOW_ACK, FlowGate
 from haps_interfaces.mcap_reader import BagMessage, ChannelInfo, McapBagReader, McapFormatError
 from haps_interfaces.mcap_schema import DURATION_INFINITE_NS, QosSpec
+from haps_interfaces.stamps import time_to_seconds
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import InvalidNamespaceException

@@ -23,11 +23,12 @@ import math
 import time
 from collections.abc import Callable, Iterable
 
-from builtin_interfaces.msg import Time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import TimeReference
+
+from .stamps import seconds_to_time, time_to_seconds
 
 FLOW_ACK = "flow/ack"
 #: Reliable keep_last 100 both ways: a consumer sends at most one acknowledgement per /clock sample, and the
@@ -39,17 +40,6 @@ FLOW_ACK_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 HELLO_PERIOD_S = 0.25
-
-
-def seconds_to_time(t_s: float) -> Time:
-    """Sim seconds -> builtin_interfaces/Time (nanosecond rounding)."""
-    ns = int(round(t_s * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def time_to_seconds(stamp: Time) -> float:
-    """builtin_interfaces/Time -> seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class FlowAcknowledger:

@@ -28,6 +28,7 @@ from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.parameters import declare_parameters
 from haps_interfaces.plan_codec import msg_to_schedule
+from haps_interfaces.stamps import seconds_to_time
 from haps_model.params import ParameterError, from_flat
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
@@ -48,12 +49,6 @@ PLAN_STATUS = "platform_sim: plan"
 TRANSITION_STATUS = "platform_sim: transition"
 BASE_STATION_PARAM = "model.link.base_station_m"
 FLOW_CONSUMERS_PARAM = "platform_sim.flow_consumers"
-
-
-def time_msg(t_s: float) -> Time:
-    """Sim seconds -> builtin_interfaces/Time (nanosecond rounding)."""
-    ns = int(round(t_s * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def default_synthesizer_factory(radar, scene_values: dict[str, Any], seed: int):
@@ -117,8 +112,8 @@ class PlatformSimNode(Node):
             # threads of the GIL (the planner solves in one). A 20 Hz idle timer re-arms it.
             self._step_timer = self.create_timer(period, self._autostep, clock=steady)
             self._idle_timer = self.create_timer(0.05, self._wake, clock=steady)
-        self.add_on_set_parameters_callback(self._check_base_station)
-        self.add_post_set_parameters_callback(self._move_base_station)
+        self.add_on_set_parameters_callback(self._check_runtime_change)
+        self.add_post_set_parameters_callback(self._apply_runtime_change)
         consumers = ", ".join(self.node_config.flow_consumers) or "none"
         self.get_logger().info(
             f"waiting for the plan on {self.resolve_topic_name(topics.PLAN_SCHEDULE)} (step "
@@ -144,7 +139,7 @@ class PlatformSimNode(Node):
         if self.sim is not None:
             self.sim.set_link_outage(first_slot, num_slots)
 
-    def _check_base_station(self, parameters) -> SetParametersResult:
+    def _check_runtime_change(self, parameters) -> SetParametersResult:
         """A new base station must give valid model parameters (flow consumers: the schema checks the names)."""
         for p in parameters:
             if p.name == BASE_STATION_PARAM:
@@ -154,8 +149,9 @@ class PlatformSimNode(Node):
                     return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
-    def _move_base_station(self, parameters) -> None:
-        """model.link.base_station_m changed: the link distance uses the new position from the next step."""
+    def _apply_runtime_change(self, parameters) -> None:
+        """The two parameters this node applies while flying: the flow consumers (at once) and
+        model.link.base_station_m (the link distance uses the new position from the next step)."""
         for p in parameters:
             if p.name == FLOW_CONSUMERS_PARAM:  # e.g. a consumer that died for good is let go
                 self.flow.set_consumers(p.value or [])
@@ -307,7 +303,7 @@ class PlatformSimNode(Node):
         return out
 
     def _publish_step(self, report: StepReport) -> None:
-        stamp = time_msg(report.t_end_s)
+        stamp = seconds_to_time(report.t_end_s)
         self.flow.produced(report.t_end_s)
         self._pub_clock.publish(ClockMsg(clock=stamp))
         self.published["clock"] += 1
@@ -333,7 +329,7 @@ class PlatformSimNode(Node):
             self._last_echo_wall_s = time.monotonic()
             delivery = self._pending.popleft()
             self._pub_echo.publish(
-                block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse, time_msg(delivery.t_s))
+                block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse, seconds_to_time(delivery.t_s))
             )
             self.published["echo"] += 1
 
@@ -410,7 +406,7 @@ class PlatformSimNode(Node):
 
     def _diagnose(self, level: bytes, name: str, message: str, t_s: float) -> None:
         msg = DiagnosticArray()
-        msg.header.stamp = time_msg(t_s)
+        msg.header.stamp = seconds_to_time(t_s)
         battery = self.sim.battery_j if self.sim else self.params.energy.battery_initial_j
         msg.status = [
             DiagnosticStatus(
