@@ -145,9 +145,7 @@ def test_non_ros2_mcap_is_refused(tmp_path: Path) -> None:
 
 
 def test_reads_rosbag2_reference_files() -> None:
-    ref = Path("/work/shared/reference/rosbag2/ref_talker.mcap")
-    if not ref.exists():
-        pytest.skip("reference bag missing")
+    ref = Path(__file__).resolve().parent / "data" / "ref_talker.mcap"  # recorded by rosbag2
     msgs = list(read_messages(ref))
     assert len(msgs) == 20
     assert {m.topic for m in msgs} == {"/rosout", "/topic"}

@@ -16,11 +16,9 @@ from haps_interfaces.mcap_schema import (
 )
 from mcap.reader import make_reader
 
-REF_DIR = Path("/work/shared/reference/rosbag2")
+REF_DIR = Path(__file__).resolve().parent / "data"  # recorded by rosbag2 (rosbag2_storage_mcap)
 TALKER = REF_DIR / "ref_talker.mcap"
-ONLY_TOPICS = REF_DIR / "ref_only_topics.mcap"  # recorded by rosbag2 (rosbag2_storage_mcap)
-
-pytestmark = pytest.mark.skipif(not ONLY_TOPICS.exists(), reason="reference bags missing")
+ONLY_TOPICS = REF_DIR / "ref_only_topics.mcap"
 
 
 def _summary(path: Path):
@@ -52,7 +50,7 @@ def test_std_msgs_string_schema_equals_rosbag2_byte_for_byte() -> None:
     assert build_schema_text("std_msgs/msg/String") == _schemas(TALKER)["std_msgs/msg/String"]
 
 
-@pytest.mark.parametrize("name", sorted(_schemas(ONLY_TOPICS)) if ONLY_TOPICS.exists() else [])
+@pytest.mark.parametrize("name", sorted(_schemas(ONLY_TOPICS)))
 def test_schema_layout_equals_rosbag2(name: str) -> None:
     """Same order, dedup and delimiters as rosbag2, given the .msg texts it had.
 

@@ -15,7 +15,7 @@ from mission_runs import MissionRun, reduced_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 INTERFACES_MD = ROOT / "docs" / "interfaces.md"
-ROSBAG2_REFERENCES = sorted(Path("/work/shared/reference/rosbag2").glob("*.mcap"))
+ROSBAG2_REFERENCES = [Path(__file__).resolve().parent / "data" / n for n in ("ref_only_topics.mcap", "ref_talker.mcap")]
 FLOAT32_RESOLUTION = 2.0**-24  # BatteryState.percentage is float32: rounding error of a value in [0, 1]
 
 
@@ -314,7 +314,6 @@ def test_recording_decodes_with_mcap_ros2_and_counts_agree(run):
     assert first["/ground_station/image"].encoding == "32FC1"
 
 
-@pytest.mark.skipif(not ROSBAG2_REFERENCES, reason="rosbag2 reference recordings missing")
 def test_recording_has_rosbag2s_structure(run):
     """Against files rosbag2 itself wrote: profile, schema and message encodings, chunk compression, and
     the channel metadata keys (ours adds topic_type_hash, as Jazzy's rosbag2 does)."""
