@@ -19,7 +19,7 @@ def run(tmp_path_factory):
 def test_mcap_reads_back_every_complete_chunk(run):
     from haps_interfaces.mcap_reader import McapBagReader, TruncatedMcapWarning
 
-    watch = run.mission.faults._recorder_watch
+    watch = run.mission.faults.faults["recorder_kill_time_s"].watch
     record = run.summary["faults"]["recorder_kill"]
     assert record["time_s"] == 5000.0 and record["messages_in_complete_chunks"] == watch.on_disk
     assert 0 < watch.on_disk <= len(watch.log)

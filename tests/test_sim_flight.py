@@ -227,3 +227,18 @@ def test_transition_speed_within_limits(flown):
     params, schedule, sim = flown
     for check in sim.transition_checks():
         assert check["ok"], check
+
+
+def test_phase_name_follows_the_steps_and_stays_on_the_last_phase():
+    """The public phase (the mission runner's progress line) is the phase of the step flown next."""
+    params, schedule = default_plan()
+    sim = MissionSimulator(params, schedule, SimConfig(echo_sweeps="none"))
+    flight = sim.flight
+    seen = [sim.phase_name]
+    while sim.step() is not None:
+        if seen[-1] != sim.phase_name:
+            seen.append(sim.phase_name)
+    assert seen == [p.name for p in flight.phases]  # each phase once, in order; after the last it stays there
+    assert sim.phase_name == flight.phases[-1].name
+    start, end = sim.slot_window_s(2, 3)
+    assert start == flight.slot_start_s[1] and end == flight.slot_start_s[2] + params.mission.slot_duration_s

@@ -138,10 +138,20 @@ class GroundStationNode(Node):
                 f"{self.config.max_echo_bytes} bytes"
             )
 
+    @property
+    def has_plan(self) -> bool:
+        """True once the latched plan is in (the imaging window is known)."""
+        return self.station.sweep_window_s is not None
+
+    @property
+    def last_block_seq(self) -> int | None:
+        """Sequence number of the last echo block received (None before the first)."""
+        return self.station.monitor.last_seq
+
     # -------------------------------------------------------------- flow control
     def _ready(self) -> bool:
         """Hello only with the plan in and a publisher matched on every subscribed stream."""
-        return self.station.sweep_window_s is not None and all(s.get_publisher_count() > 0 for s in self._subs)
+        return self.has_plan and all(s.get_publisher_count() > 0 for s in self._subs)
 
     def _handled_s(self) -> float:
         """Sim time up to which every message taken is handled (the worker's queue included). The mission's

@@ -187,190 +187,188 @@ def oversized_echo(stamp, size_bytes: int) -> Any:
     return msg
 
 
-# --------------------------------------------------------------------------- recorder kill
+# --------------------------------------------------------------------------- the faults
 
 
-class ChunkWatch:
-    """Wraps an McapBagWriter: logs (topic, log_time_ns) of each write and how many are in complete chunks.
+class Fault:
+    """One fault of a FaultPlan with its own state. The driver calls ``attach`` once the nodes exist,
+    ``on_turn`` after every executor turn, ``before_finish`` after the flight and ``report`` for summary.json;
+    while ``holding`` is true the simulator's time holds."""
 
-    The writer flushes the file when (and only when) a chunk is complete, so after a write or flush that moved
-    the file position every message written so far is on disk.
-    """
+    name = ""  # the faults.* key (FaultPlan.active)
+    report_key = ""  # its key in summary.json["faults"]
 
-    def __init__(self, writer) -> None:
-        self.writer = writer
-        self.log: list[tuple[str, int]] = []
-        self.on_disk = 0
-        write, flush = writer.write, writer.flush
+    @property
+    def holding(self) -> bool:
+        return False
 
-        def watched_write(topic, cdr_bytes, log_time_ns, publish_time_ns=None):
-            write(topic, cdr_bytes, log_time_ns, publish_time_ns)
-            self.log.append((topic, int(log_time_ns)))
-            self._check()
+    def attach(self, mission, node: Node) -> None:
+        """After the nodes exist (``node``: the mission node)."""
 
-        def watched_flush():
-            flush()
-            self._check()
+    def on_turn(self, mission, t_s: float) -> None:
+        """After every executor turn, ``t_s`` the sim time."""
 
-        writer.write, writer.flush = watched_write, watched_flush
-        self._position = self._tell()
+    def before_finish(self, mission) -> None:
+        """After the flight, before the drain."""
 
-    def _tell(self) -> int:
-        return self.writer.bytes_on_disk
+    def report(self, mission, station_result) -> dict[str, Any]:
+        raise NotImplementedError
 
-    def _check(self) -> None:
-        position = self._tell()
-        if position != self._position:
-            self._position = position
-            self.on_disk = len(self.log)
 
-    def abandon(self) -> dict[str, Any]:
-        """Stop the writer as SIGKILL would: no summary, no footer, the chunk in progress is lost."""
-        self.writer.abandon()  # the recorder node drops every later message (writer.closed)
+def _station_figures(station_result) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(C8 summary, imaging quality) of the ground station's result, empty without one."""
+    if station_result is None:
+        return {}, {}
+    return station_result.c8, station_result.quality
+
+
+class DownlinkOutageFault(Fault):
+    name = report_key = "downlink_outage"
+
+    def __init__(self, spec: DownlinkOutage) -> None:
+        self.spec = spec
+
+    def attach(self, mission, node: Node) -> None:
+        mission.sim.set_link_outage(self.spec.start_slot, self.spec.num_slots)
+
+    def report(self, mission, station_result) -> dict[str, Any]:
+        c8, imaging = _station_figures(station_result)
+        link = mission.sim.summary().get("link", {})
+        last = self.spec.start_slot + self.spec.num_slots - 1
         return {
-            "messages_written": len(self.log),
-            "messages_in_complete_chunks": self.on_disk,
-            "messages_lost_in_open_chunk": len(self.log) - self.on_disk,
-            "file_bytes": self._position,
+            "slots": list(range(self.spec.start_slot, last + 1)),
+            "time_window_s": list(mission.sim.slot_window_s(self.spec.start_slot, last)),
+            "c8_slots_in_violation": c8.get("slots_in_violation"),
+            "dropped_blocks_on_board": link.get("dropped_blocks"),
+            "dropped_bits": link.get("dropped_bits"),
+            "max_backlog_bits": link.get("max_backlog_bits"),
+            "max_latency_s": link.get("max_latency_s"),
+            "missing_block_spans_at_station": c8.get("missing_spans"),
+            "image": _image_gaps(imaging),
         }
 
 
-# --------------------------------------------------------------------------- driver
+class BaseStationMoveFault(Fault):
+    """Moves the base station on the planner and the simulator; holds sim time until the new plan is in."""
 
+    name = report_key = "base_station_move"
 
-class FaultDriver:
-    """Injects a FaultPlan into a running ``Mission`` (called by its spin loop); ``report()`` for summary.json."""
+    def __init__(self, spec: BaseStationMove) -> None:
+        self.spec = spec
+        self.started_s: float | None = None  # sim time of the move
+        self.finished = False  # the new plan is in, the re-plan failed or the move was refused
+        self.plans_before = 0  # plans the simulator had received before the move
+        self.solves_before = 0  # solves the planner had completed before the move
+        self.record: dict[str, Any] = {}
 
-    def __init__(self, plan: FaultPlan):
-        self.plan = plan
-        self.node: Node | None = None
-        self._publisher: CountedPublisher | None = None
-        self._held_by: set[str] = set()
-        self._done: set[str] = set()
-        self._bs_state: dict[str, Any] = {}
-        self._gs_state: dict[str, Any] = {}
-        self._recorder_watch: ChunkWatch | None = None
-        self.records: dict[str, Any] = {name: {} for name in plan.active}
-        self.injected_echo = 0
+    @property
+    def holding(self) -> bool:
+        return self.started_s is not None and not self.finished
 
-    # ---------------------------------------------------------------- set-up
+    def on_turn(self, mission, t_s: float) -> None:
+        if self.started_s is None and t_s >= self.spec.time_s:
+            self._move(mission, t_s)
+        elif self.holding:
+            self._check_replan(mission)
 
-    def overrides(self, node_name: str) -> list:
-        """Parameter overrides a fault needs on a node at construction."""
+    def _move(self, mission, t_s: float) -> None:
         from rclpy.parameter import Parameter
 
-        if node_name == "platform_sim" and self.plan.sim_battery_wh > 0:
-            wh = self.plan.sim_battery_wh
-            return [
-                Parameter("model.energy.battery_initial_wh", value=wh),
-                Parameter("model.energy.battery_capacity_wh", value=wh),
-            ]
-        return []
-
-    def attach(self, mission) -> None:
-        """After the nodes exist: the ``mission`` node (fault parameters, echo injection), outage, recorder watch."""
-        from haps_interfaces import topics
-        from haps_interfaces.ledger import PublicationLedger
-        from haps_interfaces.parameters import declare_parameters
-        from rclpy.node import Node
-        from sensor_msgs.msg import PointCloud2
-
-        node = self.node = Node(SECTION, context=mission.context)
-        declare_parameters(node, SECTION, flat_parameters(self.plan))  # read-only (docs/parameters.md)
-        if self.plan.bad_echo.active:
-            ledger = PublicationLedger(node)  # injected blocks count as published on downlink/echo
-            self._publisher = ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
-            mission.ledgers.append(ledger)
-        mission.nodes[SECTION] = node  # Mission.close() destroys it with the others
-        mission.executor.add_node(node)
-        outage = self.plan.downlink_outage
-        if outage.active:
-            mission.sim.set_link_outage(outage.start_slot, outage.num_slots)
-        if self.plan.recorder_kill_time_s > 0 and "recorder" in mission.nodes:
-            self._recorder_watch = ChunkWatch(mission.nodes["recorder"].writer)
-        if self.plan.active:
-            node.get_logger().warning(f"fault scenario: {', '.join(self.plan.active)}")
-
-    # ---------------------------------------------------------------- during the run
-
-    def on_turn(self, mission) -> None:
-        """Called after every executor turn: start the faults that are due, release held sim time."""
-        sim = mission.sim
-        if sim.sim is None:
-            return
-        t = sim.sim.time_s
-        p = self.plan
-        if p.base_station_move.active:
-            self._base_station(mission, t)
-        if p.ground_station_restart.active:
-            self._ground_station(mission, t)
-        if p.recorder_kill_time_s > 0 and t >= p.recorder_kill_time_s and "recorder" not in self._done:
-            self._kill_recorder(mission, t)
-        if p.bad_echo.active and t >= p.bad_echo.time_s and "bad_echo" not in self._done:
-            self._inject_echo(mission, t)
-        sim.paused = bool(self._held_by)
-
-    def _hold(self, why: str, on: bool) -> None:
-        (self._held_by.add if on else self._held_by.discard)(why)
-
-    def _base_station(self, mission, t: float) -> None:
-        from rclpy.parameter import Parameter
-
-        move, state = self.plan.base_station_move, self._bs_state
         planner, sim = mission.nodes["planner"], mission.sim
-        if "started" not in state and t >= move.time_s:
-            state.update(started=t, plans=sim.plans_received, solves=planner.solves_completed)
-            self._hold("base_station_move", True)
-            parameter = [Parameter(BASE_STATION_PARAM, value=list(move.position_m))]
-            results = [node.set_parameters(parameter)[0] for node in (sim, planner)]
-            refused = [r.reason for r in results if not r.successful]
-            self.records["base_station_move"].update(time_s=t, position_m=list(move.position_m))
-            if refused:
-                self.records["base_station_move"]["error"] = "; ".join(refused)
-                self._hold("base_station_move", False)
-                state["finished"] = True
-        elif "started" in state and "finished" not in state:
-            failed = (
-                planner.last_status
-                and planner.last_status[0] == "ERROR"
-                and not planner.is_solving()
-                and planner.solves_completed == state["solves"]
-            )
-            if sim.plans_received > state["plans"] or failed:
-                state["finished"] = True
-                self._hold("base_station_move", False)
-                record = self.records["base_station_move"]
-                record["replanned"] = not failed
-                if failed:
-                    record["error"] = planner.last_status[1]
-                adoptions = sim.sim.plan_adoptions
-                record["adoption"] = adoptions[-1] if adoptions else None
+        self.started_s, self.plans_before, self.solves_before = t_s, sim.plans_received, planner.solves_completed
+        parameter = [Parameter(BASE_STATION_PARAM, value=list(self.spec.position_m))]
+        refused = [r.reason for r in (node.set_parameters(parameter)[0] for node in (sim, planner)) if not r.successful]
+        self.record.update(time_s=t_s, position_m=list(self.spec.position_m))
+        if refused:
+            self.record["error"] = "; ".join(refused)
+            self.finished = True
 
-    def _ground_station(self, mission, t: float) -> None:
-        restart, state = self.plan.ground_station_restart, self._gs_state
-        sim = mission.sim
-        if "stopped" not in state and t >= restart.stop_time_s:
-            self.stop_ground_station(mission, t)
-        elif "stopped" in state and "created" not in state and t >= restart.restart_time_s:
-            self.start_ground_station(mission, t)
-        elif "created" in state and "resumed" not in state:
-            station = mission.nodes["ground_station"]
-            if sim.echo_subscribers() >= state["subscribers"] and station.station.sweep_window_s:
-                state["resumed"] = True
-                state["echo_at_resume"] = sim.published.get("echo", 0)
-                self.records["ground_station_restart"]["resumed_time_s"] = t
-                self._hold("ground_station_restart", False)
+    def _check_replan(self, mission) -> None:
+        planner, sim = mission.nodes["planner"], mission.sim
+        failed = (
+            planner.last_status
+            and planner.last_status[0] == "ERROR"
+            and not planner.is_solving()
+            and planner.solves_completed == self.solves_before
+        )
+        if sim.plans_received > self.plans_before or failed:
+            self.finished = True
+            self.record["replanned"] = not failed
+            if failed:
+                self.record["error"] = planner.last_status[1]
+            self.record["adoption"] = sim.last_plan_adoption()
 
-    def stop_ground_station(self, mission, t: float) -> None:
+    def report(self, mission, station_result) -> dict[str, Any]:
+        return self.record
+
+
+class SimBatteryFault(Fault):
+    """The simulator's battery (initial = capacity) differs from the planner's E_Ini."""
+
+    name = report_key = "sim_battery_wh"
+
+    def __init__(self, battery_wh: float) -> None:
+        self.battery_wh = battery_wh
+
+    def overrides(self) -> list:
+        from rclpy.parameter import Parameter
+
+        return [
+            Parameter("model.energy.battery_initial_wh", value=self.battery_wh),
+            Parameter("model.energy.battery_capacity_wh", value=self.battery_wh),
+        ]
+
+    def report(self, mission, station_result) -> dict[str, Any]:
+        sim_summary = mission.sim.summary()
+        return {
+            "sim_battery_wh": self.battery_wh,
+            "planner_battery_wh": mission.nodes["planner"].last_params.energy.battery_initial_wh,
+            "brownout": sim_summary.get("brownout"),
+            "battery_min_j": sim_summary.get("battery", {}).get("min_j"),
+            "completed": sim_summary.get("completed"),
+        }
+
+
+class GroundStationRestartFault(Fault):
+    """Destroys the ground station node at stop_time_s and creates a new one at restart_time_s; sim time holds
+    from the restart until the new station is subscribed and has the latched plan."""
+
+    name = report_key = "ground_station_restart"
+
+    def __init__(self, spec: GroundStationRestart) -> None:
+        self.spec = spec
+        self.stopped_s: float | None = None
+        self.created_s: float | None = None
+        self.resumed = False
+        self.subscribers_before = 0  # downlink/echo subscriptions while the first station lived
+        self.echo_at_resume = 0  # echo messages the simulator had published when the new station took over
+        self.record: dict[str, Any] = {}
+
+    @property
+    def holding(self) -> bool:
+        return self.created_s is not None and not self.resumed
+
+    def on_turn(self, mission, t_s: float) -> None:
+        if self.stopped_s is None and t_s >= self.spec.stop_time_s:
+            self.stop(mission, t_s)
+        elif self.stopped_s is not None and self.created_s is None and t_s >= self.spec.restart_time_s:
+            self.start(mission, t_s)
+        elif self.holding:
+            sim, station = mission.sim, mission.nodes["ground_station"]
+            if sim.echo_subscribers() >= self.subscribers_before and station.has_plan:
+                self.resumed = True
+                self.echo_at_resume = sim.published.get("echo", 0)
+                self.record["resumed_time_s"] = t_s
+
+    def stop(self, mission, t_s: float) -> None:
         """Destroy the ground station node (its in-memory state is lost, as in a crash)."""
         station = mission.nodes.pop("ground_station")
-        monitor = station.station.monitor
-        self._gs_state.update(stopped=t, subscribers=mission.sim.echo_subscribers())
-        self.records["ground_station_restart"].update(
-            stop_time_s=t,
+        self.stopped_s, self.subscribers_before = t_s, mission.sim.echo_subscribers()
+        self.record.update(
+            stop_time_s=t_s,
             killed_station={
                 "blocks_received": station.blocks_received,
-                "last_block_seq": monitor.last_seq,
+                "last_block_seq": station.last_block_seq,
                 "echo_published_by_sim": mission.sim.published.get("echo", 0),
             },
         )
@@ -379,7 +377,7 @@ class FaultDriver:
         # the platform flies on while the station is down: it is no flow consumer until it is back
         set_flow_consumers(mission.sim, [c for c in mission.sim.flow.consumers if c != "ground_station"])
 
-    def start_ground_station(self, mission, t: float) -> None:
+    def start(self, mission, t_s: float) -> None:
         """A new ground station node; sim time holds until it is subscribed and has the latched plan."""
         from ground_station.ground_station_node import GroundStationNode
         from rclpy.parameter import Parameter
@@ -393,119 +391,218 @@ class FaultDriver:
         mission.executor.add_node(station)
         # back as a consumer: its hello (a restart) lets the sim go on from the present
         set_flow_consumers(mission.sim, [*mission.sim.flow.consumers, "ground_station"])
-        self._gs_state["created"] = t
-        self.records["ground_station_restart"]["restart_time_s"] = t
-        self._hold("ground_station_restart", True)
-
-    def _kill_recorder(self, mission, t: float) -> None:
-        self._done.add("recorder")
-        if self._recorder_watch is None:
-            return
-        record = self._recorder_watch.abandon()
-        record["time_s"] = t
-        # a dead recorder acknowledges nothing more: the simulator lets it go, as an operator would
-        set_flow_consumers(mission.sim, [c for c in mission.sim.flow.consumers if c != "recorder"])
-        self.records["recorder_kill_time_s"] = record
-        mission.nodes["recorder"].get_logger().error(
-            f"recorder killed at t = {t:.1f} s (fault injection): {record['messages_in_complete_chunks']} of "
-            f"{record['messages_written']} messages are in complete chunks on disk"
-        )
-
-    def _inject_echo(self, mission, t: float) -> None:
-        from haps_interfaces.stamps import seconds_to_time
-
-        self._done.add("bad_echo")
-        bad = self.plan.bad_echo
-        station = mission.nodes.get("ground_station")
-        limit = station.config.max_echo_bytes if station is not None else 64 * 1024 * 1024
-        stamp = seconds_to_time(t)
-        assert self._publisher is not None  # attach() made it: bad_echo is active
-        for _ in range(bad.malformed):
-            self._publisher.publish(malformed_echo(stamp))
-        for _ in range(bad.oversized):
-            self._publisher.publish(oversized_echo(stamp, limit + 1))
-        self.injected_echo += bad.malformed + bad.oversized
-        self.records["bad_echo"].update(
-            time_s=t, malformed=bad.malformed, oversized=bad.oversized, oversized_bytes=limit + 1
-        )
-
-    # ---------------------------------------------------------------- end of the run
-
-    def echo_expected_at_station(self, mission) -> int:
-        """Echo messages the current ground station should have received by now (drain target)."""
-        published = mission.sim.published.get("echo", 0) + self.injected_echo
-        return published - self._gs_state.get("echo_at_resume", 0) if self._gs_state else published
+        self.created_s = t_s
+        self.record["restart_time_s"] = t_s
 
     def before_finish(self, mission) -> None:
         """A ground station still down at the end is restarted so that the run still has its outputs."""
-        state = self._gs_state
-        if state and "created" not in state:
-            self.start_ground_station(mission, mission.sim.sim.time_s)
-            self.records["ground_station_restart"]["restarted_after_the_mission"] = True
-        while state and "resumed" not in state and "created" in state:
+        if self.stopped_s is None:
+            return
+        if self.created_s is None:
+            self.start(mission, mission.sim.time_s)
+            self.record["restarted_after_the_mission"] = True
+        while not self.resumed:
             mission.executor.spin_once(timeout_sec=0.05)
-            self._ground_station(mission, mission.sim.sim.time_s)
+            self.on_turn(mission, mission.sim.time_s)
+
+    def report(self, mission, station_result) -> dict[str, Any]:
+        c8, imaging = _station_figures(station_result)
+        killed = self.record.get("killed_station", {})
+        first = c8.get("first_block_seq")
+        last_seen = killed.get("last_block_seq")
+        never = None
+        if first is not None:
+            start = 0 if last_seen is None else last_seen + 1
+            never = [start, first - 1] if first > start else None
+        self.record.update(
+            restarted_station_first_block_seq=first,
+            restarted_station_missing_spans=c8.get("missing_spans"),
+            blocks_never_processed_span=never,
+            echo_published_while_down=self.echo_at_resume - killed.get("echo_published_by_sim", 0),
+            image=_image_gaps(imaging),
+        )
+        return self.record
+
+
+class ChunkWatch:
+    """Logs (topic, log_time_ns) of every message an McapBagWriter writes (its write observer); with the
+    writer's ``messages_on_disk`` it tells which of them a reader finds after a crash."""
+
+    def __init__(self, writer) -> None:
+        self.writer = writer
+        self.log: list[tuple[str, int]] = []
+        writer.add_write_observer(lambda topic, log_time_ns: self.log.append((topic, log_time_ns)))
+
+    @property
+    def on_disk(self) -> int:
+        """Messages in complete chunks on disk."""
+        return self.writer.messages_on_disk
+
+    def abandon(self) -> dict[str, Any]:
+        """Stop the writer as SIGKILL would: no summary, no footer, the chunk in progress is lost."""
+        file_bytes = self.writer.bytes_on_disk
+        self.writer.abandon()  # the recorder node drops every later message (writer.closed)
+        return {
+            "messages_written": len(self.log),
+            "messages_in_complete_chunks": self.on_disk,
+            "messages_lost_in_open_chunk": len(self.log) - self.on_disk,
+            "file_bytes": file_bytes,
+        }
+
+
+class RecorderKillFault(Fault):
+    """Abandons the recorder's MCAP writer without close at time_s, as after SIGKILL."""
+
+    name = "recorder_kill_time_s"
+    report_key = "recorder_kill"
+
+    def __init__(self, time_s: float) -> None:
+        self.time_s = time_s
+        self.watch: ChunkWatch | None = None  # None: no recorder in this run
+        self.done = False
+        self.record: dict[str, Any] | None = None
+
+    def attach(self, mission, node: Node) -> None:
+        if "recorder" in mission.nodes:
+            self.watch = ChunkWatch(mission.nodes["recorder"].writer)
+
+    def on_turn(self, mission, t_s: float) -> None:
+        if self.done or t_s < self.time_s:
+            return
+        self.done = True
+        if self.watch is None:
+            return
+        record = self.record = {**self.watch.abandon(), "time_s": t_s}
+        # a dead recorder acknowledges nothing more: the simulator lets it go, as an operator would
+        set_flow_consumers(mission.sim, [c for c in mission.sim.flow.consumers if c != "recorder"])
+        mission.nodes["recorder"].get_logger().error(
+            f"recorder killed at t = {t_s:.1f} s (fault injection): {record['messages_in_complete_chunks']} of "
+            f"{record['messages_written']} messages are in complete chunks on disk"
+        )
+
+    def report(self, mission, station_result) -> dict[str, Any]:
+        return self.record or {"error": "no recorder in this run"}
+
+
+class BadEchoFault(Fault):
+    """Publishes malformed and oversized echo blocks on downlink/echo at time_s."""
+
+    name = report_key = "bad_echo"
+
+    def __init__(self, spec: BadEcho) -> None:
+        self.spec = spec
+        self.publisher: CountedPublisher | None = None
+        self.injected = 0  # blocks published so far
+        self.record: dict[str, Any] = {}
+
+    def attach(self, mission, node: Node) -> None:
+        from haps_interfaces import topics
+        from haps_interfaces.ledger import PublicationLedger
+        from sensor_msgs.msg import PointCloud2
+
+        ledger = PublicationLedger(node)  # injected blocks count as published on downlink/echo
+        self.publisher = ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
+        mission.ledgers.append(ledger)
+
+    def on_turn(self, mission, t_s: float) -> None:
+        from haps_interfaces.stamps import seconds_to_time
+
+        if self.injected or t_s < self.spec.time_s:
+            return
+        station = mission.nodes.get("ground_station")
+        limit = station.config.max_echo_bytes if station is not None else 64 * 1024 * 1024
+        stamp = seconds_to_time(t_s)
+        assert self.publisher is not None  # attach() made it
+        for _ in range(self.spec.malformed):
+            self.publisher.publish(malformed_echo(stamp))
+        for _ in range(self.spec.oversized):
+            self.publisher.publish(oversized_echo(stamp, limit + 1))
+        self.injected = self.spec.malformed + self.spec.oversized  # > 0: the spec is active
+        self.record.update(
+            time_s=t_s, malformed=self.spec.malformed, oversized=self.spec.oversized, oversized_bytes=limit + 1
+        )
+
+    def report(self, mission, station_result) -> dict[str, Any]:
+        rejected = station_result.rejected_blocks if station_result is not None else None
+        return dict(self.record, rejected_by_station=rejected)
+
+
+def build_faults(plan: FaultPlan) -> list[Fault]:
+    """The active faults of ``plan``, in summary.json's order."""
+    faults: list[Fault] = []
+    if plan.downlink_outage.active:
+        faults.append(DownlinkOutageFault(plan.downlink_outage))
+    if plan.base_station_move.active:
+        faults.append(BaseStationMoveFault(plan.base_station_move))
+    if plan.sim_battery_wh > 0:
+        faults.append(SimBatteryFault(plan.sim_battery_wh))
+    if plan.ground_station_restart.active:
+        faults.append(GroundStationRestartFault(plan.ground_station_restart))
+    if plan.recorder_kill_time_s > 0:
+        faults.append(RecorderKillFault(plan.recorder_kill_time_s))
+    if plan.bad_echo.active:
+        faults.append(BadEchoFault(plan.bad_echo))
+    return faults
+
+
+# --------------------------------------------------------------------------- driver
+
+
+class FaultDriver:
+    """Injects a FaultPlan into a running ``Mission`` (called by its spin loop); ``report()`` for summary.json."""
+
+    def __init__(self, plan: FaultPlan):
+        self.plan = plan
+        self.node: Node | None = None
+        self.faults = {fault.name: fault for fault in build_faults(plan)}
+
+    def overrides(self, node_name: str) -> list:
+        """Parameter overrides a fault needs on a node at construction."""
+        battery = self.faults.get("sim_battery_wh")
+        if node_name == "platform_sim" and isinstance(battery, SimBatteryFault):
+            return battery.overrides()
+        return []
+
+    def attach(self, mission) -> None:
+        """After the nodes exist: the ``mission`` node (fault parameters, echo injection), then each fault."""
+        from haps_interfaces.parameters import declare_parameters
+        from rclpy.node import Node
+
+        node = self.node = Node(SECTION, context=mission.context)
+        declare_parameters(node, SECTION, flat_parameters(self.plan))  # read-only (docs/parameters.md)
+        mission.nodes[SECTION] = node  # Mission.close() destroys it with the others
+        mission.executor.add_node(node)
+        for fault in self.faults.values():
+            fault.attach(mission, node)
+        if self.plan.active:
+            node.get_logger().warning(f"fault scenario: {', '.join(self.plan.active)}")
+
+    def on_turn(self, mission) -> None:
+        """Called after every executor turn: start the faults that are due, hold or release sim time."""
+        t_s = mission.sim.time_s
+        if t_s is None:  # no plan yet
+            return
+        for fault in self.faults.values():
+            fault.on_turn(mission, t_s)
+        mission.sim.paused = any(fault.holding for fault in self.faults.values())
+
+    def echo_expected_at_station(self, mission) -> int:
+        """Echo messages the current ground station should have received by now (drain target)."""
+        bad, restart = self.faults.get("bad_echo"), self.faults.get("ground_station_restart")
+        injected = bad.injected if isinstance(bad, BadEchoFault) else 0
+        taken_over = restart.echo_at_resume if isinstance(restart, GroundStationRestartFault) else 0
+        return mission.sim.published.get("echo", 0) + injected - taken_over
+
+    def before_finish(self, mission) -> None:
+        for fault in self.faults.values():
+            fault.before_finish(mission)
         mission.sim.paused = False
 
     def report(self, mission, station_result) -> dict[str, Any]:
         """summary.json["faults"]: what was injected and what the graph saw."""
         out: dict[str, Any] = {"active": self.plan.active, "plan": flat_parameters(self.plan)}
-        sim_summary = mission.sim.summary()
-        link = sim_summary.get("link", {})
-        c8 = station_result.c8 if station_result is not None else {}
-        imaging = station_result.quality if station_result is not None else {}
-        if self.plan.downlink_outage.active:
-            outage = self.plan.downlink_outage
-            starts = mission.sim.sim.flight.slot_start_s
-            slot_s = mission.sim.sim.flight.slot_duration_s
-            last = outage.start_slot + outage.num_slots - 1
-            out["downlink_outage"] = {
-                "slots": list(range(outage.start_slot, last + 1)),
-                "time_window_s": [float(starts[outage.start_slot - 1]), float(starts[last - 1] + slot_s)],
-                "c8_slots_in_violation": c8.get("slots_in_violation"),
-                "dropped_blocks_on_board": link.get("dropped_blocks"),
-                "dropped_bits": link.get("dropped_bits"),
-                "max_backlog_bits": link.get("max_backlog_bits"),
-                "max_latency_s": link.get("max_latency_s"),
-                "missing_block_spans_at_station": c8.get("missing_spans"),
-                "image": _image_gaps(imaging),
-            }
-        if self.plan.base_station_move.active:
-            out["base_station_move"] = self.records["base_station_move"]
-        if self.plan.sim_battery_wh > 0:
-            battery = sim_summary.get("battery", {})
-            planner_wh = mission.nodes["planner"].last_params.energy.battery_initial_wh
-            out["sim_battery_wh"] = {
-                "sim_battery_wh": self.plan.sim_battery_wh,
-                "planner_battery_wh": planner_wh,
-                "brownout": sim_summary.get("brownout"),
-                "battery_min_j": battery.get("min_j"),
-                "completed": sim_summary.get("completed"),
-            }
-        if self.plan.ground_station_restart.active:
-            record = self.records["ground_station_restart"]
-            killed = record.get("killed_station", {})
-            first = c8.get("first_block_seq")
-            last_seen = killed.get("last_block_seq")
-            never = None
-            if first is not None:
-                start = 0 if last_seen is None else last_seen + 1
-                never = [start, first - 1] if first > start else None
-            record.update(
-                restarted_station_first_block_seq=first,
-                restarted_station_missing_spans=c8.get("missing_spans"),
-                blocks_never_processed_span=never,
-                echo_published_while_down=self._gs_state.get("echo_at_resume", 0)
-                - killed.get("echo_published_by_sim", 0),
-                image=_image_gaps(imaging),
-            )
-            out["ground_station_restart"] = record
-        if self.plan.recorder_kill_time_s > 0:
-            out["recorder_kill"] = self.records.get("recorder_kill_time_s") or {"error": "no recorder in this run"}
-        if self.plan.bad_echo.active:
-            out["bad_echo"] = dict(
-                self.records["bad_echo"], rejected_by_station=station_result.rejected_blocks if station_result else None
-            )
+        for fault in self.faults.values():
+            out[fault.report_key] = fault.report(mission, station_result)
         return out
 
 

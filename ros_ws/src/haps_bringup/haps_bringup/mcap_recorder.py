@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Self
@@ -90,6 +90,8 @@ class McapBagWriter:
         self._chunk_opened_at: float | None = None
         self._closed = False
         self._synced_pos = 0
+        self._synced_count = 0  # messages written when the file was last synced
+        self._write_observers: list[Callable[[str, int], None]] = []
         # The file outlives this call (closed in close()), so no context manager here.
         self._fh: IO[bytes] = open(self.path, "wb")  # noqa: SIM115
         self._writer = Writer(self._fh, chunk_size=self._chunk_size, compression=CompressionType.ZSTD)
@@ -111,6 +113,18 @@ class McapBagWriter:
         """File position after the last complete chunk (what a reader finds if the process dies now)."""
         with self._lock:
             return self._fh.tell() if not self._fh.closed else self._synced_pos
+
+    @property
+    def messages_on_disk(self) -> int:
+        """Messages in complete chunks handed to the OS (what a reader finds if the process dies now)."""
+        with self._lock:
+            return self._synced_count
+
+    def add_write_observer(self, observer: Callable[[str, int], None]) -> None:
+        """Call ``observer(topic, log_time_ns)`` after each message written (under the writer's lock: keep it
+        short). The recorder-kill fault logs what was written with it."""
+        with self._lock:
+            self._write_observers.append(observer)
 
     def abandon(self) -> bool:
         """Stop as SIGKILL would (fault injection): no summary, no footer, the chunk in progress is lost;
@@ -187,6 +201,8 @@ class McapBagWriter:
                 sequence=stats.count,
             )
             self._after_message()
+            for observer in self._write_observers:
+                observer(topic, int(log_time_ns))
 
     def flush(self) -> None:
         """Close the chunk in progress now and push it to the OS (costs compression ratio)."""
@@ -272,6 +288,7 @@ class McapBagWriter:
         # (fsync would also survive power loss, at a cost per chunk we do not need here.)
         self._fh.flush()
         self._synced_pos = self._fh.tell()
+        self._synced_count = self._stats.count
 
     # ----------------------------------------------------------------------- rosbag2 metadata
 

@@ -213,19 +213,18 @@ class Mission:
             self.executor.spin_once(timeout_sec=0.02)
 
     def _progress_fields(self, planner) -> dict[str, str]:
-        sim = self.sim.sim
-        if sim is None:
+        progress = self.sim.progress()
+        if progress is None:
             state = "solving" if planner.is_solving() else (planner.last_status or ("", "waiting"))[1]
             return {"phase": "planning", "status": state[:60]}
-        summary_battery = sim.battery_j / self.sim.params.energy.battery_capacity_j
         fields = {
-            "sim time": f"{sim.time_s:7.0f}/{sim.end_time_s:.0f} s",
-            "phase": sim.flight.phase_of_step(min(sim.step_index, sim.flight.end_step - 1)).name,
-            "battery": f"{100 * summary_battery:5.1f} %",
+            "sim time": f"{progress.time_s:7.0f}/{progress.end_time_s:.0f} s",
+            "phase": progress.phase,
+            "battery": f"{100 * progress.battery_ratio:5.1f} %",
         }
-        if math.isfinite(sim.min_margin_bps):
-            fields["min link margin"] = f"{sim.min_margin_bps / 1e6:6.2f} Mbit/s"
-        fields["echo blocks"] = f"{self.sim.published.get('echo', 0)}"
+        if math.isfinite(progress.min_margin_bps):
+            fields["min link margin"] = f"{progress.min_margin_bps / 1e6:6.2f} Mbit/s"
+        fields["echo blocks"] = f"{progress.echo_published}"
         return fields
 
     def finish(self, wall_s: float) -> dict[str, Any]:

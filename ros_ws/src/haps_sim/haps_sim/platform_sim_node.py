@@ -16,6 +16,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
@@ -58,6 +59,18 @@ def default_synthesizer_factory(radar, scene_values: dict[str, Any], seed: int):
     from .echo import EchoSynthesizer
 
     return EchoSynthesizer(radar, scene_from_parameters(scene_values), seed=seed)
+
+
+@dataclass(frozen=True)
+class SimProgress:
+    """Where the flight is, for a progress display (the runner reads it instead of the simulator's internals)."""
+
+    time_s: float
+    end_time_s: float
+    phase: str
+    battery_ratio: float  # battery / capacity
+    min_margin_bps: float  # smallest link margin so far (inf before the first sweep)
+    echo_published: int
 
 
 class PlatformSimNode(Node):
@@ -128,6 +141,36 @@ class PlatformSimNode(Node):
         """True once the mission is over (end of plan or brown-out), every echo is published and every flow
         consumer has acknowledged the last step."""
         return self._done and not self._pending and self.flow.caught_up(self.flow.produced_s)
+
+    @property
+    def time_s(self) -> float | None:
+        """Sim time flown so far (s); None until a plan is accepted."""
+        return None if self.sim is None else self.sim.time_s
+
+    def progress(self) -> SimProgress | None:
+        """The flight's progress; None until a plan is accepted."""
+        sim = self.sim
+        if sim is None:
+            return None
+        return SimProgress(
+            time_s=sim.time_s,
+            end_time_s=sim.end_time_s,
+            phase=sim.phase_name,
+            battery_ratio=sim.battery_j / self.params.energy.battery_capacity_j,
+            min_margin_bps=sim.min_margin_bps,
+            echo_published=self.published.get("echo", 0),
+        )
+
+    def last_plan_adoption(self) -> dict[str, Any] | None:
+        """How the last plan received in flight was adopted (MissionSimulator.adopt_plan); None if none was."""
+        adoptions = self.sim.plan_adoptions if self.sim is not None else []
+        return adoptions[-1] if adoptions else None
+
+    def slot_window_s(self, first_slot: int, last_slot: int) -> tuple[float, float]:
+        """Sim time from the start of plan slot ``first_slot`` to the end of ``last_slot`` (1-based, s)."""
+        if self.sim is None:
+            raise RuntimeError("platform_sim: no plan yet, so no slot times")
+        return self.sim.slot_window_s(first_slot, last_slot)
 
     def echo_subscribers(self) -> int:
         """How many subscriptions downlink/echo has (the mission runner's faults wait for a restarted station)."""

@@ -163,6 +163,16 @@ class MissionSimulator:
     def end_time_s(self) -> float:
         return self.flight.end_time_s
 
+    @property
+    def phase_name(self) -> str:
+        """Name of the phase the next step flies (the last phase once the mission is over)."""
+        return self.flight.phase_of_step(min(self.step_index, self.flight.end_step - 1)).name
+
+    def slot_window_s(self, first_slot: int, last_slot: int) -> tuple[float, float]:
+        """Sim time from the start of plan slot ``first_slot`` to the end of ``last_slot`` (1-based, s)."""
+        starts = self.flight.slot_start_s
+        return float(starts[first_slot - 1]), float(starts[last_slot - 1] + self.flight.slot_duration_s)
+
     def step(self) -> StepReport | None:
         """Fly one step; None once the mission is over (end of plan or brown-out)."""
         if self.finished:
