@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import private_domain
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS
+from mission_runs import REDUCED_PARAMS, reduced_mission
 
 STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
 GRAPHS = {"a": ("/m1", 0), "b": ("/m2", 0), "c": ("/m1", 1)}  # name: (namespace, which domain)
@@ -218,3 +218,25 @@ def test_outputs_and_image_quality(run):
     assert len(errors) == 9 and max(errors) <= 0.1 * cell_m
     assert summary["link"]["c8_violations"] == 0
     assert 0.0 <= summary["battery_final_ratio"] <= 1.0 and np.isfinite(summary["coverage_km2"])
+
+
+def test_both_runners_write_one_summary_schema(run, tmp_path_factory):
+    """summary.json of the four-process run and of the in-process run of the same mission (tests/mission_runs.py,
+    flown once per session) have the same keys, nested sections included; what both runners know agrees."""
+    from haps_bringup.report import LinkSummary, MessageSummary, MissionSummary
+
+    processes = run[1]
+    one_process = reduced_mission(tmp_path_factory.getbasetemp()).summary
+    for summary in (processes, one_process):
+        assert set(summary) == set(MissionSummary.__dataclass_fields__)
+        assert set(summary["link"]) == set(LinkSummary.__dataclass_fields__)
+        assert set(summary["messages"]) == set(MessageSummary.__dataclass_fields__)
+        assert set(summary["completion"]) == {"plan_flown", "processes_clean", "recorded_equals_published"}
+        assert set(summary["echo_rejected"]) == {"count", "reasons"}
+    assert (processes["mode"], one_process["mode"]) == ("processes", "one process")
+    station_files = {"quality_json", "final_image_png", "subaperture_png"}
+    assert set(processes["outputs"]) == set(one_process["outputs"]) == station_files
+    assert set(processes["figures"]) == set(one_process["figures"]) and processes["figures"]
+    for key in ("N_star", "altitudes_m", "coverage_km2", "coverage_paper_km2"):
+        assert processes[key] == pytest.approx(one_process[key], rel=1e-6), key  # plan/status prints 6 decimals
+    assert processes["image"]["subapertures_formed"] == one_process["image"]["subapertures_formed"]

@@ -244,6 +244,7 @@ class Mission:
             published_by_topic=self.published_by_topic(),
             faults=self.faults.report(self, station),
             plan_extras=self.options.plan_extras,
+            domain_id=self.context.get_domain_id(),
         )
 
     def close(self) -> None:

@@ -372,15 +372,6 @@ def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
     return facts
 
 
-def count_mismatches(published: dict[str, int], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
-    """Topics whose recorded count differs from the published one (either side missing counts as 0)."""
-    return {
-        topic: {"published": published.get(topic, 0), "recorded": recorded.get(topic, 0)}
-        for topic in sorted(set(published) | set(recorded))
-        if published.get(topic, 0) != recorded.get(topic, 0)
-    }
-
-
 def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     """summary.json (+ plan.json and the mission figures when the plan was recorded); returns the summary."""
     from haps_interfaces.plan_codec import msg_to_schedule
@@ -389,14 +380,24 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     from haps_model.transitions import slot_start_times_s
 
     from .mission_figures import mission_figures
-    from .report import image_summary
+    from .report import (
+        MAX_REJECTION_REASONS,
+        STATION_OUTPUTS,
+        LinkSummary,
+        MessageSummary,
+        MissionSummary,
+        c8_counts,
+        count_mismatches,
+        image_summary,
+    )
 
     out_dir = mission.out_dir
     quality = read_json(out_dir / "quality.json") if (out_dir / "quality.json").exists() else {}
     facts = recording_facts(mission.mcap_path, mission.namespace) if mission.mcap_path.exists() else {"counts": {}}
     status, state = facts.get("plan_status", {}), facts.get("link_state", {})
     c8 = quality.get("c8", {})
-    figures = []
+    figures: list[str] = []
+    altitudes_m = battery_plan_final_ratio = None
     if "schedule_msg" in facts:
         params = load_params(mission.params_file)
         p = params
@@ -411,52 +412,60 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
             "energy_final_j": float(schedule.energy_j[-1]),
         }
         write_json(out_dir / "plan.json", plan_doc)
+        altitudes_m = plan_doc["altitudes_m"]
+        battery_plan_final_ratio = plan_doc["energy_final_j"] / p.energy.battery_capacity_j
         starts = slot_start_times_s(params, schedule)
         figures = [
             path.name for path in mission_figures(mission.mcap_path, schedule, out_dir, starts, mission.namespace)
         ]
     power = facts.get("power_status", {})
-    published = mission.published_counts()
+    published = dict(sorted(mission.published_counts().items()))
     mismatches = count_mismatches(published, facts["counts"])
     processes = mission.process_report()
     flown = power.get("level") == 0 and "complete" in power.get("message", "")
     clean = all(p["returncode"] == 0 and not p["orphans_killed"] for p in processes.values())
-    summary = {
-        "run_dir": str(out_dir),
-        "mode": "processes",
-        "namespace": mission.namespace,
-        "domain_id": mission.domain_id,
-        "completed": bool(flown and clean and not mismatches and published),
-        "completion": {"plan_flown": flown, "processes_clean": clean, "recorded_equals_published": not mismatches},
-        "N_star": int(status["N_star"]) if "N_star" in status else None,
-        "coverage_km2": float(status["coverage_km2"]) if "coverage_km2" in status else None,
-        "energy_Wh": {"planned": float(status["energy_used_wh"]) if "energy_used_wh" in status else None},
-        "battery_final_ratio": facts.get("battery_ratio"),
-        "link": {
-            "min_margin_bps": facts.get("min_margin_bps"),
-            "dropped_blocks": int(state.get("dropped_blocks", 0)),
-            "c8_violations": c8.get("violations"),
-            "c8": {k: (len(v) if isinstance(v, list) else v) for k, v in c8.items()},
+    # the power status is ERROR only for a brown-out; the recording has its message, not the simulator's record
+    brownout = {"message": power["message"]} if power.get("level") == 2 else None
+    return MissionSummary(
+        run_dir=str(out_dir),
+        mode="processes",
+        namespace=mission.namespace,
+        domain_id=mission.domain_id,
+        completed=bool(flown and clean and not mismatches and published),
+        completion={"plan_flown": flown, "processes_clean": clean, "recorded_equals_published": not mismatches},
+        brownout=brownout,
+        N_star=int(status["N_star"]) if "N_star" in status else None,
+        altitudes_m=altitudes_m,
+        coverage_km2=float(status["coverage_km2"]) if "coverage_km2" in status else None,
+        coverage_paper_km2=float(status["coverage_paper_km2"]) if "coverage_paper_km2" in status else None,
+        energy_Wh={"planned": float(status["energy_used_wh"]) if "energy_used_wh" in status else None},
+        battery_final_ratio=facts.get("battery_ratio"),
+        battery_plan_final_ratio=battery_plan_final_ratio,
+        link=LinkSummary(
+            min_margin_bps=facts.get("min_margin_bps"),
+            dropped_blocks=int(state.get("dropped_blocks", 0)),
+            c8_violations=c8.get("violations"),
+            c8=c8_counts(c8),
+            downlink=None,
+        ),
+        image=image_summary(quality),
+        outputs={key: str(out_dir / name) for key, name in STATION_OUTPUTS.items() if (out_dir / name).exists()},
+        echo_rejected={
+            "count": quality.get("rejected_blocks", 0),
+            "reasons": list(quality.get("rejections", [])[:MAX_REJECTION_REASONS]),
         },
-        "image": image_summary(quality),
-        "outputs": {
-            name: str(out_dir / name)
-            for name in ("quality.json", "final_image.png", "subaperture.png")
-            if (out_dir / name).exists()
-        },
-        "messages": {
-            "recorded": facts["counts"],
-            "published": published,
-            "mismatches": mismatches,
-            "echo_generated": int(state.get("generated_blocks", 0)),
-            "echo_received_by_ground_station": c8.get("blocks_received"),
-        },
-        "figures": figures,
-        "processes": processes,
-        "wall_s": wall_s,
-    }
-    write_json(out_dir / "summary.json", summary)
-    return summary
+        messages=MessageSummary(
+            published_by_topic=published,
+            recorded=facts["counts"],
+            mismatches=mismatches,
+            published=None,
+            echo_generated=int(state.get("generated_blocks", 0)),
+            echo_received_by_ground_station=c8.get("blocks_received"),
+        ),
+        figures=figures,
+        processes=processes,
+        wall_s=wall_s,
+    ).write(out_dir)
 
 
 def run_processes(options: ProcessOptions) -> dict[str, Any]:

@@ -4,6 +4,7 @@ recording, and summary.json. ROS-free except for deserialising recorded messages
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +12,82 @@ import numpy as np
 from haps_model.jsonio import write_json
 
 WH = 3600.0
+#: files of the ground station's outputs (the keys of StationResult.outputs)
+STATION_OUTPUTS = {
+    "quality_json": "quality.json",
+    "final_image_png": "final_image.png",
+    "subaperture_png": "subaperture.png",
+}
+MAX_REJECTION_REASONS = 20
+
+
+@dataclass
+class LinkSummary:
+    min_margin_bps: float | None  # smallest D_c - D_min over the sweeps (bit/s)
+    dropped_blocks: int
+    c8_violations: int | None
+    c8: dict[str, Any]  # the ground station's C8 summary, lists as their lengths
+    downlink: dict[str, Any] | None  # the simulator's link summary (None across processes: not recorded)
+
+
+@dataclass
+class MessageSummary:
+    published_by_topic: dict[str, int]  # the nodes' publication ledgers
+    recorded: dict[str, int] | None  # per topic in mission.mcap (None without a recording)
+    mismatches: dict[str, dict[str, int]] | None  # topics whose recorded count differs (None without recording)
+    published: dict[str, int] | None  # the simulator's own counters per stream (None across processes)
+    echo_generated: int | None
+    echo_received_by_ground_station: int | None
+
+
+@dataclass
+class MissionSummary:
+    """summary.json: one schema for both runners (haps-mission and haps-mission-processes); a value a runner
+    cannot know is null, never a missing key."""
+
+    run_dir: str
+    mode: str  # "one process" or "processes"
+    namespace: str
+    domain_id: int | None
+    completed: bool
+    completion: dict[str, bool | None]  # plan_flown, processes_clean, recorded_equals_published
+    brownout: Any
+    N_star: int | None
+    altitudes_m: list[float] | None
+    coverage_km2: float | None
+    coverage_paper_km2: float | None
+    energy_Wh: dict[str, Any]
+    battery_final_ratio: float | None
+    battery_plan_final_ratio: float | None
+    link: LinkSummary
+    image: dict[str, Any]
+    outputs: dict[str, str]
+    echo_rejected: dict[str, Any]  # /downlink/echo messages the station refused: count, first reasons
+    messages: MessageSummary
+    figures: list[str] = field(default_factory=list)
+    faults: dict[str, Any] | None = None  # haps_bringup.faults: what was injected and what the graph saw
+    processes: dict[str, Any] | None = None  # per process: return code, signals, orphans (processes only)
+    wall_s: float = 0.0
+
+    def write(self, out_dir: Path) -> dict[str, Any]:
+        """Write ``out_dir/summary.json``; returns its content."""
+        summary = asdict(self)
+        write_json(out_dir / "summary.json", summary)
+        return summary
+
+
+def count_mismatches(published: dict[str, int], recorded: dict[str, int]) -> dict[str, dict[str, int]]:
+    """Topics whose recorded count differs from the published one (either side missing counts as 0)."""
+    return {
+        topic: {"published": published.get(topic, 0), "recorded": recorded.get(topic, 0)}
+        for topic in sorted(set(published) | set(recorded))
+        if published.get(topic, 0) != recorded.get(topic, 0)
+    }
+
+
+def c8_counts(c8: dict[str, Any]) -> dict[str, Any]:
+    """The C8 summary with its lists (spans, slots) replaced by their lengths."""
+    return {k: (len(v) if isinstance(v, list) else v) for k, v in c8.items()}
 
 
 def energy_summary(plan_result, sim_summary: dict[str, Any]) -> dict[str, Any]:
@@ -84,6 +161,8 @@ def write_summary(
     published_by_topic: dict[str, int] | None = None,
     faults: dict[str, Any] | None = None,
     plan_extras: bool = True,
+    namespace: str = "/",
+    domain_id: int | None = None,
 ) -> dict[str, Any]:
     """plan.json + figures, mission figures, summary.json; returns the summary. ``published_by_topic``:
     messages every node sent, per topic (the nodes' publication ledgers, haps_interfaces.ledger), stored next
@@ -99,46 +178,60 @@ def write_summary(
         write_json(out_dir / "plan.json", plan_to_json(result, {}))
     sim_summary = sim.summary()
     c8 = station.c8 if station is not None else {}
-    summary = {
-        "run_dir": str(out_dir),
-        "completed": sim_summary.get("completed", False),
-        "brownout": sim_summary.get("brownout"),
-        "N_star": result.n_star,
-        "altitudes_m": result.altitudes_m.tolist(),
-        "coverage_km2": result.coverage_km2,
-        "coverage_paper_km2": result.coverage_paper_km2,
-        "energy_Wh": energy_summary(result, sim_summary),
-        "battery_final_ratio": sim_summary["battery"]["final_ratio"],
-        "battery_plan_final_ratio": sim_summary["battery"]["plan_final_j"] / sim_summary["battery"]["capacity_j"],
-        "link": {
-            "min_margin_bps": sim_summary["link"]["min_margin_bps"],
-            "dropped_blocks": sim_summary["link"]["dropped_blocks"],
-            "c8_violations": c8.get("violations", c8.get("c8_violations")),
-            "c8": {k: (len(v) if isinstance(v, list) else v) for k, v in c8.items()},
-            "downlink": sim_summary["link"],
-        },
-        "image": image_summary(station.quality if station is not None else {}),
-        "outputs": dict(station.outputs) if station is not None else {},
-        # /downlink/echo messages the ground station refused (malformed, oversized), with the reasons
-        "echo_rejected": {
-            "count": station.rejected_blocks if station is not None else 0,
-            "reasons": list(station.rejections[:20]) if station is not None else [],
-        },
-        "messages": {
-            "published": sim_summary.get("published", {}),
-            "published_by_topic": dict(sorted((published_by_topic or {}).items())),
-        },
-        "wall_s": wall_s,
-    }
-    if faults is not None:
-        summary["faults"] = faults  # haps_bringup.faults: what was injected and what the graph saw
+    published = dict(sorted((published_by_topic or {}).items()))
+    recorded = None
+    figures: list[str] = []
     if mcap_path is not None and mcap_path.exists():
-        from .mission_figures import mission_figures, recorded_counts
-
-        summary["messages"]["recorded"] = recorded_counts(mcap_path)
         from haps_model.transitions import slot_start_times_s
 
+        from .mission_figures import mission_figures, recorded_counts
+
+        recorded = recorded_counts(mcap_path)
         starts = slot_start_times_s(planner.last_params, result.schedule)
-        summary["figures"] = [p.name for p in mission_figures(mcap_path, result.schedule, out_dir, starts)]
-    write_json(out_dir / "summary.json", summary)
-    return summary
+        figures = [p.name for p in mission_figures(mcap_path, result.schedule, out_dir, starts)]
+    mismatches = None if recorded is None else count_mismatches(published, recorded)
+    battery = sim_summary["battery"]
+    return MissionSummary(
+        run_dir=str(out_dir),
+        mode="one process",
+        namespace=namespace,
+        domain_id=domain_id,
+        completed=sim_summary.get("completed", False),
+        completion={
+            "plan_flown": sim_summary.get("completed", False),
+            "processes_clean": None,
+            "recorded_equals_published": None if mismatches is None else not mismatches,
+        },
+        brownout=sim_summary.get("brownout"),
+        N_star=result.n_star,
+        altitudes_m=result.altitudes_m.tolist(),
+        coverage_km2=result.coverage_km2,
+        coverage_paper_km2=result.coverage_paper_km2,
+        energy_Wh=energy_summary(result, sim_summary),
+        battery_final_ratio=battery["final_ratio"],
+        battery_plan_final_ratio=battery["plan_final_j"] / battery["capacity_j"],
+        link=LinkSummary(
+            min_margin_bps=sim_summary["link"]["min_margin_bps"],
+            dropped_blocks=sim_summary["link"]["dropped_blocks"],
+            c8_violations=c8.get("violations", c8.get("c8_violations")),
+            c8=c8_counts(c8),
+            downlink=sim_summary["link"],
+        ),
+        image=image_summary(station.quality if station is not None else {}),
+        outputs=dict(station.outputs) if station is not None else {},
+        echo_rejected={
+            "count": station.rejected_blocks if station is not None else 0,
+            "reasons": list(station.rejections[:MAX_REJECTION_REASONS]) if station is not None else [],
+        },
+        messages=MessageSummary(
+            published_by_topic=published,
+            recorded=recorded,
+            mismatches=mismatches,
+            published=sim_summary.get("published", {}),
+            echo_generated=sim_summary["link"].get("generated_blocks"),
+            echo_received_by_ground_station=c8.get("blocks_received"),
+        ),
+        figures=figures,
+        faults=faults,
+        wall_s=wall_s,
+    ).write(out_dir)
