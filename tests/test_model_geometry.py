@@ -85,3 +85,21 @@ def test_speed_bank_consistent_with_c6(model_params):
     assert speed == pytest.approx(2 * math.pi * radius / (n_slots * delta))
     bank = geometry.bank_angle_rad(speed, radius, g)
     assert geometry.coordinated_turn_speed_mps(radius, bank, g) == pytest.approx(speed, rel=1e-12)
+
+
+def test_circle_motion_is_the_slot_grid_in_continuous_time():
+    """geometry.circle_motion at t = (n - 1) Delta is C3-C5 at phi(n) of eq. (4)-(6); its velocity and
+    acceleration are the time derivatives of its position (central differences, error O(h^2 omega^3 x))."""
+    n_slots, slot_s, radius, z = 12, 20.0, 30_000.0, 21_000.0
+    omega = geometry.angular_rate_rad_s(n_slots, slot_s)
+    t = np.arange(n_slots) * slot_s + 100.0
+    pos, vel, acc = geometry.circle_motion(radius, z, omega, t, start_s=100.0)
+    expected = geometry.position_on_circle_m(radius, geometry.slot_angles_rad(n_slots, 1), z)
+    np.testing.assert_allclose(pos, expected, rtol=0, atol=1e-9 * radius)
+    assert np.allclose(np.linalg.norm(vel, axis=-1), omega * radius, rtol=1e-12)
+    h = 1e-2
+    before, _, _ = geometry.circle_motion(radius, z, omega, t - h, start_s=100.0)
+    after, _, _ = geometry.circle_motion(radius, z, omega, t + h, start_s=100.0)
+    bound = h**2 * omega**3 * radius  # third derivative bound of the truncation error
+    np.testing.assert_allclose((after - before) / (2 * h), vel, rtol=0, atol=bound + 1e-6)
+    np.testing.assert_allclose((after - 2 * pos + before) / h**2, acc, rtol=0, atol=bound / h + 1e-3)

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from haps_model import schema
+from haps_model import geometry, schema
 from haps_model.echo_block import EchoBlock
 from haps_model.params import RadarParams
 from haps_model.scene import Scene
@@ -500,7 +500,7 @@ class ImageFormer:
         radius = np.interp(grid, rel, np.hypot(pulses.apc_m[:, 0], pulses.apc_m[:, 1]))
         azimuth = np.interp(grid, rel, pulses.azimuth_rad)
         height = np.interp(grid, rel, pulses.apc_m[:, 2])
-        apc = np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth), height], axis=-1)
+        apc = geometry.position_on_circle_m(radius, azimuth, height)
         apc[rel] = pulses.apc_m
         times = pulses.t_s[0] + grid * self.pulse_interval_s
         times[rel] = pulses.t_s

@@ -97,6 +97,31 @@ def slot_angles_rad(slots_per_sweep: int, num_sweeps: int) -> NDArray:
     return 2.0 * math.pi * (n % slots_per_sweep) / slots_per_sweep
 
 
+def position_on_circle_m(radius_m: ArrayLike, angle_rad: ArrayLike, altitude_m: ArrayLike) -> NDArray:
+    """(x cos phi, x sin phi, z), C3-C5 (eq. 10-12): the point at angle phi on the ring of radius x at
+    altitude z (arguments broadcast; result shape (..., 3)). The one place a ring position is computed: slot
+    positions, the simulator's flight, the synthetic circles and the ground station's pulse grid use it."""
+    x, phi, z = np.broadcast_arrays(
+        np.asarray(radius_m, dtype=float), np.asarray(angle_rad, dtype=float), np.asarray(altitude_m, dtype=float)
+    )
+    return np.stack([x * np.cos(phi), x * np.sin(phi), z], axis=-1)
+
+
+def circle_motion(
+    radius_m: float, altitude_m: float, angular_rate_rad_s: float, t_s: ArrayLike, start_s: float = 0.0
+) -> tuple[NDArray, NDArray, NDArray]:
+    """Position, velocity and acceleration (each (..., 3)) of uniform flight on a ring at times t:
+    phi = omega (t - t_start), eq. (6) in continuous time, with the position of C3-C5 (eq. 10-12); velocity
+    omega e_z x p (speed V = omega x) and acceleration -omega^2 (x, y, 0) (the centripetal term of C6)."""
+    w = angular_rate_rad_s
+    phi = w * (np.asarray(t_s, dtype=float) - start_s)
+    pos = position_on_circle_m(radius_m, phi, altitude_m)
+    zero = np.zeros(phi.shape)
+    velocity = np.stack([-w * pos[..., 1], w * pos[..., 0], zero], axis=-1)
+    acceleration = np.stack([-w * w * pos[..., 0], -w * w * pos[..., 1], zero], axis=-1)
+    return pos, velocity, acceleration
+
+
 def ring_speed_mps(ring_radius_m: ArrayLike, slots_per_sweep: int, slot_duration_s: float) -> NDArray:
     """V_m = omega x_m: the speed that closes ring m in one sweep of N slots."""
     return angular_rate_rad_s(slots_per_sweep, slot_duration_s) * np.asarray(ring_radius_m, dtype=float)

@@ -105,7 +105,7 @@ def slot_positions_batch(params: ModelParams, sweep_altitudes_m: ArrayLike, slot
     radii = geometry.ring_radii_m(params.radar, z)
     m = geometry.sweep_of_slot(slots_per_sweep, num_sweeps)
     phi = geometry.slot_angles_rad(slots_per_sweep, num_sweeps)
-    return np.stack([radii[..., m] * np.cos(phi), radii[..., m] * np.sin(phi), z[..., m]], axis=-1)
+    return geometry.position_on_circle_m(radii[..., m], phi, z[..., m])
 
 
 def least_powers(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:
@@ -247,8 +247,9 @@ def evaluate(params: ModelParams, schedule: Schedule) -> ConstraintReport:
     recursion = radii[:-1] + 2.0 * geometry.swath_half_width_m(p.radar, z_sweep[1:]) + zdot
     rep.add("C2", radii[1:] - recursion, z_scale, equality=True)
     phi = geometry.slot_angles_rad(big_n, m_count)
-    rep.add("C3", s.x_m - radii[sweep] * np.cos(phi), z_scale, equality=True)
-    rep.add("C4", s.y_m - radii[sweep] * np.sin(phi), z_scale, equality=True)
+    on_circle = geometry.position_on_circle_m(radii[sweep], phi, 0.0)
+    rep.add("C3", s.x_m - on_circle[:, 0], z_scale, equality=True)
+    rep.add("C4", s.y_m - on_circle[:, 1], z_scale, equality=True)
     rep.add("C5", s.z_m[inner] - s.z_m[inner - 1], z_scale, equality=True)
 
     v_scale = p.platform.speed_max_mps

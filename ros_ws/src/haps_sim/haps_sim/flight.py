@@ -28,7 +28,7 @@ from haps_model import energy as energy_model
 from haps_model import geometry, link
 from haps_model.params import EnergyParams, ModelParams, ParameterError, PlatformParams
 from haps_model.schedule import Schedule, evaluate
-from haps_model.transitions import slot_start_times_s, transition_legs
+from haps_model.transitions import slot_start_times_s, transition_legs, transition_powers_w
 from numpy.typing import NDArray
 
 LEAD_IN, SWEEP, TRANSITION = "lead_in", "sweep", "transition"
@@ -180,17 +180,13 @@ class FlightPlan:
 
     def circle_positions_m(self, m: int, t_s: NDArray) -> NDArray:
         """Exact positions on ring m at times t (any shape -> (..., 3)); phi = 0 at the sweep start."""
-        phi = self.omega_rad_s * (np.asarray(t_s, dtype=float) - self.sweep_start_s[m])
-        x = self.radii_m[m]
-        return np.stack([x * np.cos(phi), x * np.sin(phi), np.full_like(phi, self.altitudes_m[m])], axis=-1)
+        return self.circle_state(m, t_s)[0]
 
-    def circle_motion(self, m: int, t_s: NDArray) -> tuple[NDArray, NDArray]:
-        """Exact velocity (m/s) and acceleration (m/s^2) on ring m at times t, shapes (..., 3)."""
-        pos = self.circle_positions_m(m, t_s)
-        w = self.omega_rad_s
-        velocity = np.stack([-w * pos[..., 1], w * pos[..., 0], np.zeros(pos.shape[:-1])], axis=-1)
-        acceleration = np.stack([-w * w * pos[..., 0], -w * w * pos[..., 1], np.zeros(pos.shape[:-1])], axis=-1)
-        return velocity, acceleration
+    def circle_state(self, m: int, t_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """Exact position (m), velocity (m/s) and acceleration (m/s^2) on ring m at times t, shapes (..., 3)."""
+        return geometry.circle_motion(
+            float(self.radii_m[m]), float(self.altitudes_m[m]), self.omega_rad_s, t_s, float(self.sweep_start_s[m])
+        )
 
     def boresight_aim_m(self, m: int, apc_m: NDArray) -> NDArray:
         """Ground point the beam centre hits, look angle beta towards the centre (the scene centre on ring 1, C1)."""
@@ -243,20 +239,24 @@ class FlightPlan:
     def step_powers(self, state: FlightState) -> StepPowers:
         """Powers held over the step whose midpoint state is ``state``."""
         p, s = self.params, self.schedule
-        z = state.position_m[2]
-        p_har = float(energy_model.harvest_power_w(p.energy, p.atmosphere, z, p.platform.gravity_mps2))
         if state.phase.kind == LEAD_IN:
             return StepPowers(0.0, 0.0, 0.0, 0.0, 0.0, -1)
-        p_mot = float(energy_model.propulsion_power_w(p.platform, p.atmosphere, z, state.speed_mps, state.bank_rad))
         if state.phase.kind == SWEEP:
+            z = state.position_m[2]
+            p_har = float(energy_model.harvest_power_w(p.energy, p.atmosphere, z, p.platform.gravity_mps2))
+            p_mot = float(energy_model.propulsion_power_w(p.platform, p.atmosphere, z, state.speed_mps, state.bank_rad))
             slot = self.slot_index(state.t_s, state.phase.index)
             return StepPowers(p_mot, 0.0, float(s.p_rad_w[slot]), float(s.p_com_w[slot]), p_har, slot)
+        # the transfer's rule (radar off, P_Com of the sweep's last slot) is the planner's: haps_model.transitions
+        leg = self.legs[state.phase.index]
+        leg_start_s = self.sweep_start_s[leg.index] + self.sweep_duration_s
+        powers = transition_powers_w(p, s, leg, np.asarray(state.t_s - leg_start_s))
+        p_mot = float(powers["p_mot_w"])
         climb = 0.0
         if self.climb_power:
             # Shaft power for the potential-energy rate; descending only idles the motor.
             climb = max(-p_mot, climb_power_w(p.platform, float(state.velocity_mps[2])))
-        last_slot = (state.phase.index + 1) * s.slots_per_sweep - 1
-        return StepPowers(p_mot, climb, 0.0, float(s.p_com_w[last_slot]), p_har, -1)
+        return StepPowers(p_mot, climb, 0.0, float(powers["p_com_w"]), float(powers["p_har_w"]), -1)
 
     def link_capacity_bps(self, state: FlightState, p_com_w: float) -> tuple[float, float]:
         """(D_c, distance) at the state for the given communication power (eq. 25-27)."""

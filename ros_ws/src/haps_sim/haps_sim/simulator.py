@@ -336,8 +336,7 @@ class MissionSimulator:
 
     def _synthesize(self, block: QueuedBlock) -> None:
         spec = self._specs[block.seq]
-        apc = self.flight.circle_positions_m(spec.sweep, spec.pulse_times_s)
-        velocity, acceleration = self.flight.circle_motion(spec.sweep, spec.pulse_times_s)
+        apc, velocity, acceleration = self.flight.circle_state(spec.sweep, spec.pulse_times_s)
         slot = self.flight.slot_index(0.5 * (spec.start_s + spec.end_s), spec.sweep)
         assert self.synthesizer is not None  # echo blocks exist only with a synthesizer
         self._ready[block.seq] = self.synthesizer.synthesize(

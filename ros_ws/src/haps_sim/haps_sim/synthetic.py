@@ -29,17 +29,11 @@ class Circle:
 
     @property
     def rate_rad_s(self) -> float:
-        return 2.0 * math.pi / self.revolution_s
+        return geometry.angular_rate_rad_s(1, self.revolution_s)  # one slot of a whole revolution
 
     def state(self, t_s: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """Position, velocity, acceleration at times t (each (P, 3))."""
-        w, x = self.rate_rad_s, self.radius_m
-        phase = w * np.asarray(t_s, dtype=float)
-        c, s, zero = np.cos(phase), np.sin(phase), np.zeros_like(phase)
-        pos = np.stack([x * c, x * s, np.full_like(phase, self.altitude_m)], axis=-1)
-        vel = np.stack([-x * w * s, x * w * c, zero], axis=-1)
-        acc = np.stack([-x * w * w * c, -x * w * w * s, zero], axis=-1)
-        return pos, vel, acc
+        return geometry.circle_motion(self.radius_m, self.altitude_m, self.rate_rad_s, t_s)
 
     def time_of_azimuth(self, azimuth_rad: float) -> float:
         return azimuth_rad / self.rate_rad_s
