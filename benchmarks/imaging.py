@@ -1,7 +1,7 @@
 """PFA against backprojection on identical data and the same 1024 x 1024 map grid, side by side in one run.
 
 Writes benchmarks/results/imaging.json: wall times (pfa_s, bp_s, speedup = bp_s / pfa_s), pixels per second,
-peak traced memory of each, the quality metrics of both images against the SAR_NOTES thresholds, and the
+peak traced memory of each, the quality metrics of both images against the docs/imaging.md thresholds, and the
 wall time to synthesise the echoes of a whole CSAR sweep.
 
     python benchmarks/imaging.py [--size 1024] [--spacing 0.25] [--skip-sweep]

@@ -167,7 +167,7 @@ def outcome_of(former: ImageFormer) -> dict[int, str]:
 
 
 def assert_combined_meets_theory(report: dict) -> None:
-    """Combined image: peaks within 0.1 theoretical cell, -3 dB widths within 5 % (the SAR_NOTES thresholds)
+    """Combined image: peaks within 0.1 theoretical cell, -3 dB widths within 5 % (the docs/imaging.md thresholds)
     of the mean |PSF|^2 of the sub-apertures actually formed."""
     combined = report["combined"]
     assert combined is not None

@@ -1,4 +1,4 @@
-"""PFA sub-aperture imaging of the 9-target lattice against SAR_NOTES theory, and against backprojection."""
+"""PFA sub-aperture imaging of the 9-target lattice against docs/imaging.md theory, and against backprojection."""
 
 from __future__ import annotations
 
@@ -121,7 +121,7 @@ def test_pfa_lattice_meets_theory(model_params, scene, circle, centre_deg, windo
         result.image, GRID, scene.positions_m, theory, expected_level_db=expected_levels(scene, ph)
     )
     assert quality.all_pass(targets), describe(targets)
-    # the processed rectangle's cross-range cell is the SAR_NOTES formula within 3 % (k_lo vs k_c, tan vs sin);
+    # the processed rectangle's cross-range cell is the docs/imaging.md formula within 3 % (k_lo vs k_c, tan vs sin);
     # its range cell is 5-8 % coarser than 0.886 c / (2 B sin theta): the inscribed rectangle's cost
     assert abs(theory.width_cross_m / theory.table_width_cross_m - 1.0) < 0.03
     assert 1.04 < theory.width_range_m / theory.table_width_range_m < 1.09
@@ -185,7 +185,7 @@ def test_quality_check_rejects_mirrored_and_shifted_images(model_params, scene, 
 
 
 def test_theory_table_values(model_params):
-    """SAR_NOTES table at the nominal geometry (theta = 25 deg, 10 deg arc) and the window factors."""
+    """docs/imaging.md table at the nominal geometry (theta = 25 deg, 10 deg arc) and the window factors."""
     radar = model_params.radar
     s = math.sin(math.radians(25.0))
     assert 0.886 * C / (2 * radar.pulse_bandwidth_hz * s) == pytest.approx(3.14, abs=0.01)

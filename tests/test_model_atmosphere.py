@@ -1,4 +1,4 @@
-"""US Standard Atmosphere 1976 check values (MODEL_NOTES resolution 1), within 0.1 %."""
+"""US Standard Atmosphere 1976 check values (docs/model.md deviation 1), within 0.1 %."""
 
 import pytest
 from haps_model import atmosphere

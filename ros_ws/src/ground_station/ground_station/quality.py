@@ -1,7 +1,7 @@
 """Point-target image quality against theory (ROS-free): positions, -3 dB widths, PSLR, ISLR, levels.
 
 A sub-aperture image is measured along its own range (u, toward the platform) and cross-range (v) axes
-through the interpolated peak of each known target; the theory is the SAR_NOTES table evaluated for the
+through the interpolated peak of each known target; the theory is the docs/imaging.md table evaluated for the
 actual geometry (incidence, arc) and, for the thresholds, for the processed k-space rectangle (whose range
 extent is a few per cent below B because the rectangle is inscribed in the annular sector).
 """
@@ -22,7 +22,7 @@ from scipy import ndimage
 from .grid import ImageGrid, KSupport, window_samples
 
 C = SPEED_OF_LIGHT_MPS
-TABLE = {  # SAR_NOTES "Theory to compare against"
+TABLE = {  # docs/imaging.md, "Theory vs measured"
     "rect": {"pslr_db": -13.26, "islr_db": -9.70},
     "taylor": {"pslr_db": -35.2, "islr_db": -27.2},
 }
@@ -56,7 +56,7 @@ class SubapertureTheory:
     azimuth_rad: float
     width_range_m: float  # processed rectangle: 0.886 2 pi / (Nu dk) x window factor
     width_cross_m: float
-    table_width_range_m: float  # SAR_NOTES formulas with the actual theta and arc
+    table_width_range_m: float  # docs/imaging.md formulas with the actual theta and arc
     table_width_cross_m: float
     pslr_db: float
     islr_db: float
@@ -217,7 +217,7 @@ def measure_targets(
 
 
 def apply_checks(results: list[TargetQuality], theory: SubapertureTheory) -> None:
-    """Fill ``checks`` of every target with the SAR_NOTES thresholds."""
+    """Fill ``checks`` of every target with the docs/imaging.md thresholds."""
     levels = np.array([r.level_corrected_db for r in results])
     spread_ok = bool(levels.max() - levels.min() <= THRESHOLDS["level_spread_db"]) if levels.size else True
     pslr_max = THRESHOLDS["pslr_db"][theory.window]

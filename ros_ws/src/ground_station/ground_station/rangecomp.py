@@ -9,7 +9,7 @@ phase of the scene centre at range R0_p = |apc_p| give
 
     S(F, p) = sum_i A_i exp(-j 4 pi F (R_i - R0_p) / c),   F = f_c + f,
 
-the phase history PFA and backprojection expect (SAR_NOTES).
+the phase history PFA and backprojection expect (docs/imaging.md).
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
-# HAPs-SAR mission: every tunable number of the project, in ROS 2 parameter-file form.
+# HAPs-SAR mission: every parameter of the model, the scene, the nodes and the faults, in ROS 2 parameter-file form.
 # Use it as `--ros-args --params-file haps_mission.yaml` for any node, or `--params` for the CLIs.
 # A user file may give only the keys it changes; the rest come from this file. SI units throughout;
 # angles in degrees where the key says _deg. Sources: [P] the paper (Table I/II, Sec. II),
-# [N] shared/design/MODEL_NOTES.md, [S] shared/design/SAR_NOTES.md, [USSA] US Standard Atmosphere 1976.
+# [N] a value the paper does not give (docs/model.md, "Default parameters and their sources"), [S] an imaging
+# choice (docs/imaging.md), [USSA] US Standard Atmosphere 1976.
 /**:
   ros__parameters:
     use_sim_time: true

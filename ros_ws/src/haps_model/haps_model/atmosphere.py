@@ -1,7 +1,7 @@
 """US Standard Atmosphere 1976, layer 20-32 km: eq. (30)-(32) of the paper.
 
 The paper's Table I gives a lapse rate of 6.7 K/km (tropospheric); the USSA layer from 20 to
-32 km warms at +1.0 K/km, which is the default (MODEL_NOTES resolution 1). Altitudes are
+32 km warms at +1.0 K/km, which is the default (docs/model.md deviation 1). Altitudes are
 treated as geopotential metres. Outside the layer the formulas do not hold and an error is raised.
 """
 

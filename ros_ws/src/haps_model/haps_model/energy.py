@@ -39,7 +39,7 @@ def induced_power_w(platform: PlatformParams, density_kg_per_m3: ArrayLike, spee
 
 
 def stall_speed_mps(platform: PlatformParams, atmosphere: AtmosphereParams, altitude_m: ArrayLike) -> NDArray:
-    """V_min = sqrt(2 W / (rho(z) S C_L^max)), C16 with air density (MODEL_NOTES resolution 2)."""
+    """V_min = sqrt(2 W / (rho(z) S C_L^max)), C16 with air density (docs/model.md deviation 2)."""
     rho = density_kg_per_m3(atmosphere, altitude_m, platform.gravity_mps2)
     return np.sqrt(2.0 * platform.weight_n / (rho * platform.wing_area_m2 * platform.lift_coefficient_max))
 
@@ -60,7 +60,7 @@ def harvest_power_w(
 
 
 def battery_step_j(energy: EnergyParams, surplus_power_w: ArrayLike, duration_s: ArrayLike) -> NDArray:
-    """Battery change for a surplus P_Re held for a duration, C9 with MODEL_NOTES resolution 7.
+    """Battery change for a surplus P_Re held for a duration, C9 with docs/model.md deviation 7.
 
     Charging stores eta_b P_Re dt; discharging draws |P_Re| dt / eta_c from the battery (the paper's
     form, E += eta_c P_Re dt, would make losses reduce the draw).

@@ -1,6 +1,6 @@
 """Trajectory geometry and coverage: eq. (1)-(16) and constraints C1-C7 of the paper.
 
-Conventions (MODEL_NOTES resolution 3): a fixed slot length Delta and one N for all M rings, so
+Conventions (docs/model.md deviation 3): a fixed slot length Delta and one N for all M rings, so
 every revolution lasts N Delta and omega = 2 pi / (N Delta); the ring speed is V_m = omega x_m and
 the bank angle follows from C6, zeta_m = atan(V_m^2 / (g x_m)). Slots are numbered 1..MN; slot n
 belongs to sweep m = ceil(n / N) and sits at angle phi(n) = 2 pi ((n - 1) mod N) / N.
@@ -41,7 +41,7 @@ def ring_radii_m(radar: RadarParams, sweep_altitudes_m: ArrayLike) -> NDArray:
 
 
 def footprint_edges_m(radar: RadarParams, sweep_altitudes_m: ArrayLike) -> tuple[NDArray, NDArray]:
-    """Ground radii of the inner and outer beam edge of each ring (MODEL_NOTES resolution 4).
+    """Ground radii of the inner and outer beam edge of each ring (docs/model.md deviation 4).
 
     Ring m illuminates [x_m - z_m tan alpha_1, x_m - z_m tan alpha_2]; for ring 1 the inner edge is
     negative, i.e. the beam crosses the centre and the whole disc is seen.
@@ -60,7 +60,7 @@ def outer_radius_coefficients(radar: RadarParams, num_sweeps: int) -> NDArray:
 
 
 def coverage_exact_m2(radar: RadarParams, sweep_altitudes_m: ArrayLike) -> NDArray:
-    """Unique covered area pi (x_M - z_M tan alpha_2)^2 (MODEL_NOTES resolution 4).
+    """Unique covered area pi (x_M - z_M tan alpha_2)^2 (docs/model.md deviation 4).
 
     C2 makes consecutive footprints touch, so the union is the disc out to the last outer edge.
     """

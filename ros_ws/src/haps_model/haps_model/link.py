@@ -25,7 +25,7 @@ def received_snr(link: LinkParams, comm_power_w: ArrayLike, distance_m: ArrayLik
 
 
 def capacity_bps(link: LinkParams, comm_power_w: ArrayLike, distance_m: ArrayLike) -> NDArray:
-    """D_c(n) = B_c log2(1 + gamma(n)), eq. (27) (log base 2: MODEL_NOTES resolution 5)."""
+    """D_c(n) = B_c log2(1 + gamma(n)), eq. (27) (log base 2: docs/model.md deviation 5)."""
     return link.bandwidth_hz * np.log2(1.0 + received_snr(link, comm_power_w, distance_m))
 
 

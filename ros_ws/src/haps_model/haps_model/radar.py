@@ -26,7 +26,7 @@ def raw_data_rate_bps(radar: RadarParams, altitude_m: ArrayLike) -> NDArray:
     """D_min = b B_w [(2/c)(R_far - R_near) + T_p] PRF, eq. (17) in bit/s.
 
     Eq. (17) as printed counts complex samples per second; b = bits_per_complex_sample converts
-    it to bits (MODEL_NOTES resolution 5; b = 1 gives the paper's number).
+    it to bits (docs/model.md deviation 5; b = 1 gives the paper's number).
     """
     return radar.bits_per_complex_sample * radar.pulse_bandwidth_hz * echo_window_s(radar, altitude_m) * radar.prf_hz
 
@@ -63,7 +63,7 @@ def snr_coefficient(radar: RadarParams) -> float:
 def echo_snr(radar: RadarParams, radar_power_w: ArrayLike, altitude_m: ArrayLike, speed_mps: ArrayLike) -> NDArray:
     """SNR(n) = k P_Rad(n) / (z(n)^3 V(n)), eq. (23) (eq. 19 with R_0 = z / sin(delta), delta = pi/2 - beta).
 
-    P_Rad is the peak transmit power (MODEL_NOTES resolution 6).
+    P_Rad is the peak transmit power (docs/model.md deviation 6).
     """
     z = np.asarray(altitude_m, dtype=float)
     return snr_coefficient(radar) * np.asarray(radar_power_w, dtype=float) / (z**3 * np.asarray(speed_mps, dtype=float))

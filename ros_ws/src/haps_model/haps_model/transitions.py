@@ -1,4 +1,4 @@
-"""Ring transitions and the mission timeline (MODEL_NOTES resolution 11; not in the paper).
+"""Ring transitions and the mission timeline (docs/model.md deviation 11; not in the paper).
 
 The paper jumps from ring m to ring m + 1 instantly and for free. The platform flies it: a
 straight transfer from the end point of ring m, (x_m, 0, z_m), to the start point of ring m + 1,

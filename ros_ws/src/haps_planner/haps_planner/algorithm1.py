@@ -327,7 +327,7 @@ class BenchmarkResult:
 def run_benchmarks(
     params: ModelParams, result: PlanResult, settings: PlannerSettings = PlannerSettings()
 ) -> dict[str, BenchmarkResult]:
-    """Benchmarks 1 and 2 (MODEL_NOTES 10) at the proposed method's N*, by the same SCA machinery.
+    """Benchmarks 1 and 2 (docs/model.md deviation 10) at the proposed method's N*, by the same SCA machinery.
 
     Benchmark 1 holds P_Rad at the peak of the proposed profile in every slot; Benchmark 2 holds
     P_Com at its peak. Neither adapts per slot, so both spend more energy for the same altitudes.

@@ -1,9 +1,9 @@
 """Exact reference solver (beyond the paper): certified global optimum of (P2) at each N.
 
-At fixed N (MODEL_NOTES resolution 3) the decision is the vector z of M sweep altitudes: the
+At fixed N (docs/model.md deviation 3) the decision is the vector z of M sweep altitudes: the
 best powers for given altitudes are the least powers of ``haps_model`` (closed forms), because
 the objective does not depend on the powers and every constraint loosens as a power falls. So
-(P2) reduces to: maximise the outer radius c . z (linear, MODEL_NOTES 4) over the box
+(P2) reduces to: maximise the outer radius c . z (linear, docs/model.md deviation 4) over the box
 [z_min, z_max]^M subject to g_j(z) >= 0 for the margins of ``feasibility.SweepEvaluator``.
 
 Method: level-synchronous branch and bound on a uniform subdivision of the box, then a local

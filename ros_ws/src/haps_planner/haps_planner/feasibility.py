@@ -1,6 +1,6 @@
 """Fast, batch evaluation of every constraint of (P2) at given sweep altitudes, and the N range.
 
-Under MODEL_NOTES resolution 3 a plan at fixed N is determined by the M sweep altitudes: the
+Under docs/model.md deviation 3 a plan at fixed N is determined by the M sweep altitudes: the
 radii, speeds, banks, P_Mot and P_Har follow from ``haps_model.sweep_kinematics`` and the least
 powers meeting C8 and C12 from the closed forms of ``haps_model`` (``least_powers``). This module
 evaluates the constraints of such plans for batches of altitude vectors, shape (B, M), without
@@ -37,7 +37,7 @@ class PowerPolicy:
     """How the radar and link powers are chosen: least powers (the proposed method) or constants.
 
     ``fixed_radar`` (Benchmark 1) holds P_Rad at ``value_w`` in every slot; ``fixed_comm``
-    (Benchmark 2) holds P_Com at ``value_w`` in every slot (MODEL_NOTES resolution 10).
+    (Benchmark 2) holds P_Com at ``value_w`` in every slot (docs/model.md deviation 10).
     """
 
     mode: str = ADAPTIVE

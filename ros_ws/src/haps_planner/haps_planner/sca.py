@@ -23,7 +23,7 @@ one and touches it at z^k (docs/planner.md gives each bound and why it holds):
   concave logarithm (an over-estimate), which keeps the problem in exponential cones.
 
 Resolution 3 fixes V_m = omega x_m and the bank from C6, so the decision is the M altitudes plus
-powers, energies and slacks; P_Rad is one variable per sweep (C10, MODEL_NOTES 8).
+powers, energies and slacks; P_Rad is one variable per sweep (C10, docs/model.md deviation 8).
 """
 
 from __future__ import annotations

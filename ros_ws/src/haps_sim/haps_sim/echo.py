@@ -82,7 +82,7 @@ class EchoSynthesizer:
         return radar_model.receiver_noise_power_w(self.radar)
 
     def nyquist_pulses_per_circle(self, ring_radius_m: float, altitude_m: float) -> float:
-        """4 pi D sin(theta) / lambda_min: presummed pulses a full circle needs for the scene (SAR_NOTES)."""
+        """4 pi D sin(theta) / lambda_min: presummed pulses a full circle needs for the scene (docs/imaging.md)."""
         sin_theta = ring_radius_m / math.hypot(ring_radius_m, altitude_m)
         wavelength_min = C / (self.radar.carrier_frequency_hz + self.radar.pulse_bandwidth_hz / 2.0)
         return 4.0 * math.pi * self.scene.diameter_m * sin_theta / wavelength_min

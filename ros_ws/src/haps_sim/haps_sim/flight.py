@@ -10,7 +10,7 @@ Timeline (all boundaries on the step grid, validated):
 * sweep m ``[S_m, S_m + N Delta)`` with ``S_m`` from ``haps_model.transitions.slot_start_times_s``:
   circle of radius x_m at altitude z_m, counter-clockwise, phi = omega (t - S_m),
   omega = 2 pi / (N Delta); powers P_Rad and P_Com of the current slot.
-* transition m -> m+1 (MODEL_NOTES resolution 11): ``haps_model.transitions.transition_legs``, a
+* transition m -> m+1 (docs/model.md deviation 11): ``haps_model.transitions.transition_legs``, a
   straight line from (x_m, 0, z_m) to (x_{m+1}, 0, z_{m+1}) at the faster ring's speed, altitude
   linear in time, wings level, radar off, downlink kept on at the last slot's P_Com so any backlog
   keeps draining; the planner reserves the same legs' energy.
