@@ -1,4 +1,5 @@
-"""The scene section (haps_model.scene): the default lattice, and every rule naming the key and the value."""
+"""The scene section (haps_model.scene): the default lattice, and every rule naming the key and the value
+(types, ranges and keys from the schema's scene fields, the relations between keys from scene.py)."""
 
 from __future__ import annotations
 
@@ -17,12 +18,18 @@ def test_default_scene_is_the_nine_target_lattice():
     assert set(section) == set(REQUIRED_KEYS)
     scene = scene_from_parameters(section)
     assert scene.num_targets == 9 and scene.positions_m.shape == (9, 3) and scene.diameter_m == 220.0
-    np.testing.assert_array_equal(scene.positions_m[:, 2], 0.0)  # no target_up_m: the ground plane
+    np.testing.assert_array_equal(scene.positions_m[:, 2], 0.0)  # the ground plane
 
 
-def test_target_up_m_is_optional():
+def test_scene_keys_are_the_schemas():
+    """One definition: the keys scene_from_parameters takes are the schema's scene fields, which the nodes
+    declare; a key no node can receive (target_up_m, once accepted here) is unknown."""
+    from haps_model import schema
+
+    assert {f.name for f in schema.fields("scene")} == {f"scene.{key}" for key in REQUIRED_KEYS}
     section = default_section() | {"target_up_m": [1.5] * 9}
-    np.testing.assert_array_equal(scene_from_parameters(section).positions_m[:, 2], 1.5)
+    with pytest.raises(ParameterError, match=r"^scene\.target_up_m: unknown parameter \(value \[1\.5"):
+        scene_from_parameters(section)
 
 
 def test_unknown_key_is_named_with_its_value():
@@ -35,13 +42,15 @@ def test_unknown_key_is_named_with_its_value():
 @pytest.mark.parametrize(
     "key, value, match",
     [
-        ("target_rcs_m2", [1.0] * 8 + [-1.0], "target_rcs_m2"),
-        ("target_east_m", [0.0] * 8, "target_north_m|target_east_m"),
-        ("target_north_m", [0.0] * 8 + [float("nan")], "target_north_m"),
-        ("scene_diameter_m", 0.0, "scene_diameter_m"),
+        ("target_rcs_m2", [1.0] * 8 + [-1.0], r"^scene\.target_rcs_m2: every element must be positive, got \[1\.0"),
+        ("target_east_m", [0.0] * 8, r"^scene\.target_north_m: has 9 values, target_east_m has 8$"),
+        ("target_rcs_m2", [1.0] * 10, r"^scene\.target_rcs_m2: has 10 values, target_east_m has 9$"),
+        ("target_north_m", [0.0] * 8 + [float("nan")], r"^scene\.target_north_m: expected a non-empty list of finite"),
+        ("target_north_m", [], r"^scene\.target_north_m: expected a non-empty list"),
+        ("scene_diameter_m", 0.0, r"^scene\.scene_diameter_m: must be positive, got 0\.0"),
+        ("scene_diameter_m", True, r"^scene\.scene_diameter_m: expected a number, got True$"),
         ("target_east_m", [0.0] * 8 + [500.0], "outside scene_diameter_m"),
-        ("target_east_m", "abc", "target_east_m"),
-        ("target_up_m", [0.0] * 8, r"scene\.target_up_m: has 8 values"),
+        ("target_east_m", "abc", r"^scene\.target_east_m: expected a non-empty list of finite numbers, got 'abc'"),
         ("scene_diamter_m", 220.0, r"scene\.scene_diamter_m: unknown parameter \(value 220\.0\)"),
     ],
 )

@@ -10,11 +10,11 @@
     model:
       mission:
         num_sweeps: 3                   # M [P Table II]
-        slot_duration_s: 20.0           # Delta, fixed slot length [N res. 3]
+        slot_duration_s: 20.0           # Delta, fixed slot length [docs/model.md deviation 3]
         altitude_min_m: 20000.0         # z_min, C15 [P Table I H1]
         altitude_max_m: 32000.0         # z_max, C15 [P Table I H2]
         start_time_s: 10.0              # sim time (s) at the start of slot 1; /clock starts at 0 (rclpy treats 0 as unset)
-        coverage_form: exact            # exact: pi (x_M - z_M tan a2)^2 [N res. 4]; paper: eq. (13)-(16) sum
+        coverage_form: exact            # exact: pi (x_M - z_M tan a2)^2 [docs/model.md deviation 4]; paper: eq. (13)-(16) sum
       platform:
         mass_kg: 75.0                   # Zephyr-class [N]
         wing_area_m2: 35.0              # S~ [N default set]
@@ -25,12 +25,12 @@
         motor_efficiency: 0.95          # eta_e [N]
         lift_coefficient_max: 1.3       # C_L^max, stall speed C16 [N: 1.2-1.5]
         speed_max_mps: 70.0             # V_max, C16 [N default set]
-        bank_angle_max_deg: 15.0        # zeta_max, limits C6 [N res. 3]
+        bank_angle_max_deg: 15.0        # zeta_max, limits C6 [docs/model.md deviation 3]
         gravity_mps2: 9.80665           # g; the paper's Table I uses 9.8 [USSA g0]
       atmosphere:
         base_pressure_pa: 5474.889      # p_b1 at H1 [P Table I, USSA]
         base_temperature_k: 216.65      # T_b [P Table I, USSA]
-        lapse_rate_k_per_m: 0.001       # L_b: USSA 20-32 km layer is +1.0 K/km; paper's 6.7 K/km is tropospheric [N res. 1]
+        lapse_rate_k_per_m: 0.001       # L_b: USSA 20-32 km layer is +1.0 K/km; paper's 6.7 K/km is tropospheric [docs/model.md deviation 1]
         base_altitude_m: 20000.0        # H1 [P Table I]
         top_altitude_m: 32000.0         # H2 [P Table I]
         molar_mass_kg_per_mol: 0.0289644  # M-bar [P Table I]
@@ -52,7 +52,7 @@
         noise_figure_db: 5.0            # F_n [N: 5-6 dB]
         system_loss_db: 3.0             # L_s [assumed, typical]
         receiver_temperature_k: 290.0   # T, reference noise temperature [IEEE std]
-        bits_per_complex_sample: 16.0   # 8-bit I + 8-bit Q; 1 reproduces eq. (17) literally [N res. 5]
+        bits_per_complex_sample: 16.0   # 8-bit I + 8-bit Q; 1 reproduces eq. (17) literally [docs/model.md deviation 5]
       link:
         bandwidth_hz: 1.0e+8             # B_c [P Table II]
         power_max_w: 10.0               # P_Com^max = 40 dBm [P Table II]

@@ -1,12 +1,13 @@
 """The point-target scene of the mission YAML (``/**: ros__parameters: scene``), validated. Plain numpy, no ROS.
 
 The simulator synthesises its echoes and the ground station measures image quality at its targets, so both
-read it through ``scene_from_parameters``; every rule names the key and the bad value (ParameterError).
+read it through ``scene_from_parameters``. Keys, types and ranges are the ``scene.*`` fields of
+haps_model.schema (the one definition, also behind the ROS declarations); this module adds the relations
+between keys. Every error names the key and the bad value (ParameterError).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -14,18 +15,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import schema
 from .params import ParameterError
 
-REQUIRED_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
-OPTIONAL_KEYS = ("target_up_m",)  # ground plane (0) when absent
-TARGET_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "target_up_m")
+TARGET_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2")
+REQUIRED_KEYS = tuple(schema.subtree({f.name: None for f in schema.fields("scene")}, "scene"))
 
 
 @dataclass(frozen=True)
 class Scene:
     """Point targets on the ground in the map frame (east, north, up), metres; the scene centre is the origin."""
 
-    positions_m: NDArray  # (K, 3)
+    positions_m: NDArray  # (K, 3), up = 0: the targets lie on the ground plane
     rcs_m2: NDArray  # (K,)
     diameter_m: float
 
@@ -36,51 +37,19 @@ class Scene:
 
 def scene_from_parameters(scene: Mapping[str, Any]) -> Scene:
     """The YAML ``scene`` section -> Scene; raises ParameterError naming ``scene.<key>`` and the value."""
-    _check_keys(scene)
-    arrays = {key: _number_list(key, scene[key]) for key in TARGET_KEYS if key in scene}
-    count = arrays["target_east_m"].size
-    for key, array in arrays.items():
-        if array.size != count:
-            raise ParameterError(f"scene.{key}: has {array.size} values, target_east_m has {count}")
-    rcs = arrays["target_rcs_m2"]
-    if np.any(rcs <= 0.0):
-        raise ParameterError(f"scene.target_rcs_m2: must be positive, got {scene['target_rcs_m2']!r}")
-    diameter_m = _diameter(scene["scene_diameter_m"])
-    up = arrays.get("target_up_m", np.zeros(count))
-    positions = np.stack([arrays["target_east_m"], arrays["target_north_m"], up], axis=-1)
-    _check_inside(positions, diameter_m)
-    return Scene(positions_m=positions, rcs_m2=rcs.copy(), diameter_m=diameter_m)
-
-
-def _check_keys(scene: Mapping[str, Any]) -> None:
-    # rclpy ignores a params-file entry no node declares: a misspelt key would silently keep the default.
     if not isinstance(scene, Mapping):
         raise ParameterError(f"scene: expected a mapping of {list(REQUIRED_KEYS)}, got {scene!r}")
-    unknown = sorted(set(scene) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS))
-    if unknown:
-        raise ParameterError(f"scene.{unknown[0]}: unknown parameter (value {scene[unknown[0]]!r})")
-    for key in REQUIRED_KEYS:
-        if key not in scene:
-            raise ParameterError(f"scene.{key}: missing parameter")
-
-
-def _number_list(key: str, value: Any) -> NDArray:
-    if (
-        not isinstance(value, (list, tuple, np.ndarray))
-        or len(value) == 0
-        or any(isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) for v in value)
-    ):
-        raise ParameterError(f"scene.{key}: expected a non-empty list of numbers, got {value!r}")
-    array = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(array)):
-        raise ParameterError(f"scene.{key}: values must be finite, got {value!r}")
-    return array
-
-
-def _diameter(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ParameterError(f"scene.scene_diameter_m: must be a positive number, got {value!r}")
-    return float(value)
+    # unknown keys are errors: rclpy ignores a params-file entry no node declares, so a misspelt key would
+    # otherwise keep the default silently
+    values = schema.subtree(schema.validate(schema.prefixed(scene, "scene"), "scene"), "scene")
+    east, north, rcs = (np.asarray(values[key], dtype=float) for key in TARGET_KEYS)
+    for key, array in (("target_north_m", north), ("target_rcs_m2", rcs)):
+        if array.size != east.size:
+            raise ParameterError(f"scene.{key}: has {array.size} values, target_east_m has {east.size}")
+    diameter_m = float(values["scene_diameter_m"])
+    positions = np.stack([east, north, np.zeros(east.size)], axis=-1)
+    _check_inside(positions, diameter_m)
+    return Scene(positions_m=positions, rcs_m2=rcs, diameter_m=diameter_m)
 
 
 def _check_inside(positions_m: NDArray, diameter_m: float) -> None:
