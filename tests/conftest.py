@@ -34,15 +34,10 @@ def private_domain(respect_environment: bool = False):
 @pytest.fixture
 def ros_context() -> Iterator[object]:
     """A fresh rclpy Context per test (as rclpy's own tests do), shut down afterwards."""
-    import rclpy
-    from rclpy.context import Context
+    from ros_helpers import fresh_context
 
-    context = Context()
-    rclpy.init(context=context, domain_id=domain_id())
-    try:
+    with fresh_context() as context:
         yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 @pytest.fixture(scope="session")
@@ -50,3 +45,19 @@ def model_params():
     from haps_model import load_params
 
     return load_params()
+
+
+@pytest.fixture(scope="session")
+def reduced_run(tmp_path_factory):
+    """The reduced mission flown in-process once per session (tests/mission_runs.py): folder and summary.json."""
+    from mission_runs import reduced_mission
+
+    return reduced_mission(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture(scope="session")
+def reduced_live_image(reduced_run):
+    """The combined image the reduced mission's live ground station published, as recorded."""
+    from mission_runs import recorded_final_image
+
+    return recorded_final_image(reduced_run.mcap)

@@ -1,7 +1,8 @@
 """The reduced mission, flown once per test session and shared by the integration test modules.
 
-test_mission_integration.py and test_replay_mission.py both need the same in-process run (about 30 s on
-two shared cores); each asks for it through a module fixture, and the first caller pays for it.
+test_mission_integration.py, test_replay_mission.py, test_replay_live.py and test_multiprocess_mission.py need
+the same in-process run (about 30 s on two shared cores); each asks for it through the session fixtures
+``reduced_run`` and ``reduced_live_image`` (conftest.py), and the first caller pays for it.
 """
 
 from __future__ import annotations
@@ -14,6 +15,29 @@ from conftest import domain_id
 from haps_model.jsonio import read_json
 
 REDUCED_PARAMS = Path(__file__).resolve().parent / "data" / "reduced_mission.yaml"
+REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]  # what the replay tests play back
+#: files every mission run folder has, from either runner (README "Outputs")
+RUN_OUTPUTS = (
+    "mission.mcap",
+    "metadata.yaml",
+    "params.yaml",
+    "plan.json",
+    "summary.json",
+    "quality.json",
+    "final_image.png",
+    "subaperture.png",
+    "mission_battery.png",
+    "mission_downlink.png",
+)
+#: the planner's figures, written by the in-process runner (haps_planner.cli.write_plan_outputs)
+PLAN_FIGURES = (
+    "fig4_convergence.png",
+    "fig5_trajectory_3d.png",
+    "fig6_comm_power.png",
+    "fig7_sar_power.png",
+    "fig8_motion_harvest.png",
+    "fig9_energy_ratio.png",
+)
 
 _RUNS: dict[str, MissionRun] = {}
 

@@ -1,6 +1,6 @@
 """The whole reduced mission, in-process (haps_bringup.mission.run_mission), checked end to end:
 plan -> flight -> energy -> downlink/C8 -> image -> recording -> summary. One run per session
-(tests/mission_runs.py), shared with test_replay_mission.py."""
+(tests/mission_runs.py, the session fixture `reduced_run`), shared with the replay and multi-process tests."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mission_runs import MissionRun, reduced_mission
+from mission_runs import PLAN_FIGURES, RUN_OUTPUTS
 
 ROOT = Path(__file__).resolve().parents[1]
 INTERFACES_MD = ROOT / "docs" / "interfaces.md"
@@ -20,26 +20,21 @@ FLOAT32_RESOLUTION = 2.0**-24  # BatteryState.percentage is float32: rounding er
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory) -> MissionRun:
-    return reduced_mission(tmp_path_factory.getbasetemp())
-
-
-@pytest.fixture(scope="module")
-def model(run):
+def model(reduced_run):
     from haps_model.params import load_params
 
-    return load_params(run.params_file)
+    return load_params(reduced_run.params_file)
 
 
 @pytest.fixture(scope="module")
-def messages(run):
+def messages(reduced_run):
     """Every recorded message, by topic, deserialised (haps_interfaces.mcap_reader + rclpy)."""
     from haps_bringup.recorder_node import message_class
     from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
 
     out: dict[str, list] = {}
-    for m in McapBagReader(run.mcap).messages():
+    for m in McapBagReader(reduced_run.mcap).messages():
         out.setdefault(m.topic, []).append((m.log_time_ns, deserialize_message(m.data, message_class(m.type_name))))
     return out
 
@@ -53,11 +48,11 @@ def schedule(messages, model):
 
 
 @pytest.fixture(scope="module")
-def sim_step_s(run) -> float:
+def sim_step_s(reduced_run) -> float:
     import yaml
     from haps_model.params import ros_parameters
 
-    doc = yaml.safe_load(run.params_file.read_text())
+    doc = yaml.safe_load(reduced_run.params_file.read_text())
     return float(ros_parameters(doc, "platform_sim")["platform_sim"]["step_s"])
 
 
@@ -79,10 +74,10 @@ def stamp_s(stamp) -> float:
 # ---------------------------------------------------------------------------------------------- plan, flight
 
 
-def test_the_plan_reached_the_simulator_and_the_ground_station(run, messages):
+def test_the_plan_reached_the_simulator_and_the_ground_station(reduced_run, messages):
     """The sim flew it to the end (completed, no brown-out); the ground station compared C8 against the
     plan's D_min on every sweep slot (required_source 'plan', only possible with the plan in hand)."""
-    assert run.summary["completed"] is True and run.summary["brownout"] is None
+    assert reduced_run.summary["completed"] is True and reduced_run.summary["brownout"] is None
     sources = {}
     for _, msg in messages["/diagnostics"]:
         for status in msg.status:
@@ -116,7 +111,7 @@ def test_every_sweep_and_slot_was_flown_on_its_ring(messages, schedule, model):
 # ---------------------------------------------------------------------------------------------- energy
 
 
-def test_flown_battery_is_the_plan_minus_the_transitions(run, schedule, model, sim_step_s):
+def test_flown_battery_is_the_plan_minus_the_transitions(reduced_run, schedule, model, sim_step_s):
     """Sweeps fly the plan's powers exactly and the battery discharges on every step, so
     final flown = plan final + the transitions' battery change, which haps_model.transitions computes
     with the simulator's midpoint rule at its step: both to 1e-9 E_Ini (as tests/test_sim_flight.py)."""
@@ -124,10 +119,10 @@ def test_flown_battery_is_the_plan_minus_the_transitions(run, schedule, model, s
 
     e = model.energy
     transitions_j = float(np.sum(transition_battery_change_j(model, schedule, step_s=sim_step_s)))
-    energy = run.summary["energy_Wh"]
+    energy = reduced_run.summary["energy_Wh"]
     assert energy["flown"] == pytest.approx(energy["planned"], rel=1e-9)
     assert energy["transitions"] == pytest.approx(-transitions_j / 3600.0, rel=1e-9)
-    final_j = run.summary["battery_final_ratio"] * e.battery_capacity_j
+    final_j = reduced_run.summary["battery_final_ratio"] * e.battery_capacity_j
     assert final_j == pytest.approx(schedule.energy_j[-1] + transitions_j, abs=1e-9 * e.battery_initial_j)
     assert final_j >= e.battery_reserve_j - 1e-9 * e.battery_initial_j  # the planner's reserve held
 
@@ -155,12 +150,12 @@ def test_recorded_battery_follows_the_plan_slot_by_slot(messages, schedule, mode
 # ---------------------------------------------------------------------------------------------- link, C8
 
 
-def test_c8_holds_with_the_plans_margin(run, schedule, model):
+def test_c8_holds_with_the_plans_margin(reduced_run, schedule, model):
     """No violation and nothing dropped; the plan keeps D_c >= (1 + mu) D_min, and the least P_Com makes it
     an equality at the worst slot, so the flown margin is mu D_min(z_m) up to rounding (1e-9 of D_c)."""
     from haps_model.radar import raw_data_rate_bps
 
-    link = run.summary["link"]
+    link = reduced_run.summary["link"]
     assert link["c8_violations"] == 0 and link["dropped_blocks"] == 0
     assert link["c8"]["missing_blocks"] == 0 and link["downlink"]["max_backlog_bits"] == 0.0
     mu = model.link.rate_margin
@@ -172,10 +167,10 @@ def test_c8_holds_with_the_plans_margin(run, schedule, model):
 # ---------------------------------------------------------------------------------------------- image
 
 
-def _quality(run) -> dict:
+def _quality(reduced_run) -> dict:
     from haps_model.jsonio import read_json
 
-    return read_json(run.out_dir / "quality.json")["imaging"]
+    return read_json(reduced_run.out_dir / "quality.json")["imaging"]
 
 
 def worst_pslr_db(spacing_m: float, band_cell_m: float, image_snr_db: float) -> float:
@@ -189,12 +184,12 @@ def worst_pslr_db(spacing_m: float, band_cell_m: float, image_snr_db: float) -> 
     return 20.0 * math.log10(sidelobe + neighbours + noise)
 
 
-def test_every_subaperture_images_the_lattice_to_theory(run, model):
+def test_every_subaperture_images_the_lattice_to_theory(reduced_run, model):
     """36 sub-apertures of 10 deg; every target in each: peak within 0.1 cell, -3 dB widths within 5 %,
     ISLR <= -9 dB, level spread <= 0.5 dB (docs/imaging.md). PSLR: median within 0.5 dB of the rect -13.26 dB
     (noise and neighbours average out), worst below :func:`worst_pslr_db` for the nominal 70 m lattice and the
     scene's ~42 dB image SNR (haps_mission.yaml, scene comment)."""
-    quality = _quality(run)
+    quality = _quality(reduced_run)
     arc_deg = quality["config"]["subaperture_arc_deg"]
     assert quality["subapertures_formed"] == round(360.0 / arc_deg)
     pslrs = []
@@ -214,17 +209,17 @@ def test_every_subaperture_images_the_lattice_to_theory(run, model):
     assert float(np.median(pslrs)) == pytest.approx(-13.26, abs=0.5)
 
 
-def test_combined_image_puts_every_target_within_a_tenth_of_a_cell(run):
+def test_combined_image_puts_every_target_within_a_tenth_of_a_cell(reduced_run):
     """Non-coherent combination: each peak within 0.1 of the combined PSF's -3 dB width (the cell) of
     truth, widths within 5 % of that theory; summary.json carries the same per-target figures."""
-    combined = _quality(run)["combined"]
+    combined = _quality(reduced_run)["combined"]
     cell_m = combined["theory_width_east_m"]
     assert len(combined["targets"]) == 9
     for t in combined["targets"]:
         assert math.hypot(t["error_east_m"], t["error_north_m"]) <= 0.1 * cell_m, t
         assert t["width_east_m"] == pytest.approx(combined["theory_width_east_m"], rel=0.05)
         assert t["width_north_m"] == pytest.approx(combined["theory_width_north_m"], rel=0.05)
-    targets = run.summary["image"]["targets"]
+    targets = reduced_run.summary["image"]["targets"]
     assert len(targets) == 9
     for entry in targets:
         for key in (
@@ -253,12 +248,12 @@ def test_final_image_is_published_when_the_csar_sweep_ends(messages, schedule, m
 # ---------------------------------------------------------------------------------------------- recording
 
 
-def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
+def test_every_interface_topic_is_recorded_with_its_type_and_qos(reduced_run):
     """docs/interfaces.md is the contract: each topic present, its type, reliability and durability."""
     from haps_interfaces.mcap_reader import read_channels
     from haps_interfaces.mcap_schema import type_hash
 
-    channels = read_channels(run.mcap)
+    channels = read_channels(reduced_run.mcap)
     table = interface_table()
     assert len(table) == 13
     # flow control is the one topic of the table that is never recorded (recorder_node)
@@ -274,31 +269,31 @@ def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
         assert all(q.is_transient_local == ("transient_local" in qos_text) for q in offers), topic
 
 
-def test_no_message_dropped_between_nodes(run, schedule):
+def test_no_message_dropped_between_nodes(reduced_run, schedule):
     """Recorded count = what the nodes published (the nodes' per-topic publication ledgers), on every topic; the
     ground station took every echo block the simulator sent; the latched plan is there once."""
-    published = run.summary["messages"]["published_by_topic"]
-    recorded = run.summary["messages"]["recorded"]
+    published = reduced_run.summary["messages"]["published_by_topic"]
+    recorded = reduced_run.summary["messages"]["recorded"]
     for topic in interface_table():
         assert recorded.get(topic) == published.get(topic), topic
-    sim = run.summary["messages"]["published"]
-    assert recorded["/downlink/echo"] == sim["echo"] == run.summary["link"]["c8"]["blocks_received"]
-    assert sim["echo"] == run.summary["link"]["downlink"]["generated_blocks"]
+    sim = reduced_run.summary["messages"]["published"]
+    assert recorded["/downlink/echo"] == sim["echo"] == reduced_run.summary["link"]["c8"]["blocks_received"]
+    assert sim["echo"] == reduced_run.summary["link"]["downlink"]["generated_blocks"]
     assert recorded["/clock"] == sim["clock"] and recorded["/odom"] == sim["odom"]
     assert recorded["/plan/schedule"] == 1 and recorded["/plan/path"] == 1
     assert recorded["/plan/setpoint"] == schedule.num_slots  # one per slot (docs/interfaces.md)
-    assert run.summary["link"]["c8"]["telemetry_samples"] == published["/downlink/state"]
+    assert reduced_run.summary["link"]["c8"]["telemetry_samples"] == published["/downlink/state"]
 
 
-def test_recording_decodes_with_mcap_ros2_and_counts_agree(run):
+def test_recording_decodes_with_mcap_ros2_and_counts_agree(reduced_run):
     """An independent reader (mcap_ros2's decoder, from the schema text in the file) decodes the first
     message of every channel; message counts per channel agree with haps_interfaces.mcap_reader."""
     from haps_interfaces.mcap_reader import McapBagReader
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    ours = Counter(m.topic for m in McapBagReader(run.mcap).messages(log_time_order=False))
-    with open(run.mcap, "rb") as stream:
+    ours = Counter(m.topic for m in McapBagReader(reduced_run.mcap).messages(log_time_order=False))
+    with open(reduced_run.mcap, "rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         stats = reader.get_summary().statistics
         counts = {reader.get_summary().channels[cid].topic: n for cid, n in stats.channel_message_counts.items()}
@@ -314,7 +309,7 @@ def test_recording_decodes_with_mcap_ros2_and_counts_agree(run):
     assert first["/ground_station/image"].encoding == "32FC1"
 
 
-def test_recording_has_rosbag2s_structure(run):
+def test_recording_has_rosbag2s_structure(reduced_run):
     """Against files rosbag2 itself wrote: profile, schema and message encodings, chunk compression, and
     the channel metadata keys (ours adds topic_type_hash, as Jazzy's rosbag2 does)."""
     from mcap.reader import make_reader
@@ -332,7 +327,7 @@ def test_recording_has_rosbag2s_structure(run):
                 [m for m in reader.iter_metadata()],
             )
 
-    ours = structure(run.mcap)
+    ours = structure(reduced_run.mcap)
     compressions = set()
     for ref_path in ROSBAG2_REFERENCES:
         ref = structure(ref_path)
@@ -340,21 +335,21 @@ def test_recording_has_rosbag2s_structure(run):
         compressions |= ref[3]
         assert ref[4] <= ours[4] and ours[4] == {"offered_qos_profiles", "topic_type_hash"}
     assert ours[3] == {"zstd"} and ours[3] <= compressions  # rosbag2 writes zstd chunks (or none: '')
-    total = sum(run.summary["messages"]["recorded"].values())
+    total = sum(reduced_run.summary["messages"]["recorded"].values())
     assert f"message_count: {total}" in ours[5][-1].metadata["serialized_metadata"]
-    assert (run.out_dir / "metadata.yaml").read_text().startswith("rosbag2_bagfile_information:")
+    assert (reduced_run.out_dir / "metadata.yaml").read_text().startswith("rosbag2_bagfile_information:")
 
 
 # ---------------------------------------------------------------------------------------------- outputs
 
 
-def test_summary_and_outputs(run, schedule, model):
+def test_summary_and_outputs(reduced_run, schedule, model):
     """summary.json holds the headline figures; the run folder holds every output the README promises, its
     JSON files strict JSON (no NaN or Infinity)."""
     from haps_model.geometry import coverage_exact_m2
     from haps_model.jsonio import read_json
 
-    s = run.summary
+    s = reduced_run.summary
     assert s["coverage_km2"] == pytest.approx(
         float(coverage_exact_m2(model.radar, schedule.sweep_altitudes_m)) / 1e6, rel=1e-9
     )
@@ -362,25 +357,8 @@ def test_summary_and_outputs(run, schedule, model):
     assert 0.0 <= s["battery_final_ratio"] <= 1.0
     assert set(s["link"]) >= {"min_margin_bps", "dropped_blocks", "c8_violations"}
     assert 0 < s["wall_s"] < 300
-    expected = [
-        "mission.mcap",
-        "metadata.yaml",
-        "params.yaml",
-        "plan.json",
-        "summary.json",
-        "quality.json",
-        "final_image.png",
-        "subaperture.png",
-        "mission_battery.png",
-        "mission_downlink.png",
-        "fig4_convergence.png",
-        "fig5_trajectory_3d.png",
-        "fig6_comm_power.png",
-        "fig7_sar_power.png",
-        "fig8_motion_harvest.png",
-        "fig9_energy_ratio.png",
-    ]
-    missing = [name for name in expected if not (run.out_dir / name).is_file()]
+    expected = [*RUN_OUTPUTS, *PLAN_FIGURES]
+    missing = [name for name in expected if not (reduced_run.out_dir / name).is_file()]
     assert not missing
-    for path in run.out_dir.glob("*.json"):
+    for path in reduced_run.out_dir.glob("*.json"):
         read_json(path)  # ValueError on NaN or Infinity

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import private_domain
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, reduced_mission
+from mission_runs import REDUCED_PARAMS, RUN_OUTPUTS
 
 STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
 GRAPHS = {"a": ("/m1", 0), "b": ("/m2", 0), "c": ("/m1", 1)}  # name: (namespace, which domain)
@@ -196,18 +196,7 @@ def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
 
 def test_outputs_and_image_quality(run):
     out_dir, summary = run
-    for name in (
-        "mission.mcap",
-        "metadata.yaml",
-        "params.yaml",
-        "plan.json",
-        "summary.json",
-        "quality.json",
-        "final_image.png",
-        "subaperture.png",
-        "mission_battery.png",
-        "mission_downlink.png",
-    ):
+    for name in RUN_OUTPUTS:
         assert (out_dir / name).is_file(), name
     for path in out_dir.glob("*.json"):
         read_json(path)  # strict JSON: ValueError on NaN or Infinity
@@ -220,13 +209,13 @@ def test_outputs_and_image_quality(run):
     assert 0.0 <= summary["battery_final_ratio"] <= 1.0 and np.isfinite(summary["coverage_km2"])
 
 
-def test_both_runners_write_one_summary_schema(run, tmp_path_factory):
+def test_both_runners_write_one_summary_schema(run, reduced_run):
     """summary.json of the four-process run and of the in-process run of the same mission (tests/mission_runs.py,
     flown once per session) have the same keys, nested sections included; what both runners know agrees."""
     from haps_bringup.report import LinkSummary, MessageSummary, MissionSummary
 
     processes = run[1]
-    one_process = reduced_mission(tmp_path_factory.getbasetemp()).summary
+    one_process = reduced_run.summary
     for summary in (processes, one_process):
         assert set(summary) == set(MissionSummary.__dataclass_fields__)
         assert set(summary["link"]) == set(LinkSummary.__dataclass_fields__)

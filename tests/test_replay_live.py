@@ -20,21 +20,10 @@ import time
 import numpy as np
 import pytest
 from conftest import domain_id
-from mission_runs import MissionRun, recorded_final_image, reduced_mission
+from mission_runs import REPLAYED_TOPICS
 
-REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]
 FLOW_WINDOW_S = 100.0
 REPLAY_TIMEOUT_S = 240.0
-
-
-@pytest.fixture(scope="module")
-def run(tmp_path_factory) -> MissionRun:
-    return reduced_mission(tmp_path_factory.getbasetemp())
-
-
-@pytest.fixture(scope="module")
-def live_image(run) -> np.ndarray:
-    return recorded_final_image(run.mcap)
 
 
 class SpinningStation:
@@ -73,14 +62,14 @@ class SpinningStation:
 
 
 @pytest.fixture(scope="module")
-def replayed(run):
+def replayed(reduced_run):
     """Replay plan, link telemetry, echoes and /clock into the running station; what both sides saw."""
     import rclpy
     from haps_bringup.replay import Replayer
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
-    station = SpinningStation(str(run.params_file))
+    station = SpinningStation(str(reduced_run.params_file))
     context = Context()
     rclpy.init(context=context, domain_id=domain_id())
     executor = SingleThreadedExecutor(context=context)
@@ -88,7 +77,7 @@ def replayed(run):
     try:
         wait = {topic: 1 for topic in [*REPLAYED_TOPICS, "/clock"]}
         replayer = Replayer(
-            str(run.mcap),
+            str(reduced_run.mcap),
             topics=REPLAYED_TOPICS,
             rate=0.0,
             startup_delay_s=0.0,
@@ -118,25 +107,25 @@ def replayed(run):
         station.close()
 
 
-def test_every_message_reaches_the_running_station(run, replayed):
-    recorded = run.summary["messages"]["recorded"]
+def test_every_message_reaches_the_running_station(reduced_run, replayed):
+    recorded = reduced_run.summary["messages"]["recorded"]
     replayer, c8 = replayed["replayer"], replayed["result"].c8
     assert len(replayer.published) == replayer.total == sum(recorded[t] for t in [*REPLAYED_TOPICS, "/clock"])
-    assert c8["blocks_received"] == recorded["/downlink/echo"] == run.summary["messages"]["published"]["echo"]
+    assert c8["blocks_received"] == recorded["/downlink/echo"] == reduced_run.summary["messages"]["published"]["echo"]
     assert c8["missing_blocks"] == 0 and c8["out_of_order_blocks"] == 0
     assert replayed["result"].rejected_blocks == 0
     assert c8["telemetry_samples"] == recorded["/downlink/state"]
     assert replayed["fired"]
 
 
-def test_the_flow_gate_held_the_replay_within_its_window(run, replayed):
+def test_the_flow_gate_held_the_replay_within_its_window(reduced_run, replayed):
     """As fast as possible is far faster than imaging: the gate must have held the replay, never more than a
     window ahead of the station's acknowledgement, and the station acknowledged the last /clock."""
     from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
 
-    *_, last = McapBagReader(run.mcap).messages(["/clock"])
+    *_, last = McapBagReader(reduced_run.mcap).messages(["/clock"])
     stamp = deserialize_message(last.data, Clock).clock
     last_clock_s = stamp.sec + stamp.nanosec * 1e-9
     replayer = replayed["replayer"]
@@ -147,14 +136,14 @@ def test_the_flow_gate_held_the_replay_within_its_window(run, replayed):
     assert 0.0 < replayer.max_lead_s <= FLOW_WINDOW_S + 1e-9
 
 
-def test_the_replayed_image_is_the_live_one(replayed, live_image):
+def test_the_replayed_image_is_the_live_one(replayed, reduced_live_image):
     """Same bytes in the same order through the same code: the live image rounded to float32 when it was
     published; so ours, rounded alike, agrees to one float32 ulp at the peak (eps32 x peak)."""
     ours = np.asarray(replayed["result"].combined_image, dtype="<f4")
-    assert ours.shape == live_image.shape
-    peak = float(np.max(live_image))
+    assert ours.shape == reduced_live_image.shape
+    peak = float(np.max(reduced_live_image))
     assert peak > 0.0
-    assert np.max(np.abs(ours.astype(float) - live_image)) <= np.finfo(np.float32).eps * peak
+    assert np.max(np.abs(ours.astype(float) - reduced_live_image)) <= np.finfo(np.float32).eps * peak
 
 
 # ------------------------------------------------------------------- small recordings: names, gate, CLI

@@ -9,28 +9,16 @@ import numpy as np
 import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
-from mission_runs import MissionRun, recorded_final_image, reduced_mission
-
-REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]
+from mission_runs import REPLAYED_TOPICS
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory) -> MissionRun:
-    return reduced_mission(tmp_path_factory.getbasetemp())
+def live_quality(reduced_run) -> dict:
+    return read_json(reduced_run.out_dir / "quality.json")["imaging"]
 
 
 @pytest.fixture(scope="module")
-def live_image(run) -> np.ndarray:
-    return recorded_final_image(run.mcap)
-
-
-@pytest.fixture(scope="module")
-def live_quality(run) -> dict:
-    return read_json(run.out_dir / "quality.json")["imaging"]
-
-
-@pytest.fixture(scope="module")
-def replayed(run):
+def replayed(reduced_run):
     """Replay plan, link telemetry, echoes and /clock in lockstep into a new GroundStationNode that reads
     the run's params.yaml; returns (node's result, whether the end-of-sweep trigger fired by itself)."""
     import rclpy
@@ -43,13 +31,15 @@ def replayed(run):
     rclpy.init(
         context=context,
         domain_id=domain_id(),
-        args=["replay-test", "--ros-args", "--params-file", str(run.params_file)],
+        args=["replay-test", "--ros-args", "--params-file", str(reduced_run.params_file)],
     )
     executor = SingleThreadedExecutor(context=context)
     nodes = []
     try:
         station = GroundStationNode(context=context)
-        replayer = Replayer(str(run.mcap), topics=REPLAYED_TOPICS, lockstep=True, startup_delay_s=0.5, context=context)
+        replayer = Replayer(
+            str(reduced_run.mcap), topics=REPLAYED_TOPICS, lockstep=True, startup_delay_s=0.5, context=context
+        )
         nodes = [station, replayer]
         for node in nodes:
             executor.add_node(node)
@@ -102,10 +92,10 @@ def assert_same_image(image: np.ndarray, live: np.ndarray) -> None:
     assert np.max(np.abs(ours.astype(float) - live)) <= 1e-6 * float(np.max(live))
 
 
-def test_replay_delivers_every_message_in_order(run, replayed):
+def test_replay_delivers_every_message_in_order(reduced_run, replayed):
     result, _fired, blocks, sent = replayed
-    recorded = run.summary["messages"]["recorded"]
-    assert blocks == recorded["/downlink/echo"] == run.summary["messages"]["published"]["echo"]
+    recorded = reduced_run.summary["messages"]["recorded"]
+    assert blocks == recorded["/downlink/echo"] == reduced_run.summary["messages"]["published"]["echo"]
     assert sent == sum(recorded[t] for t in [*REPLAYED_TOPICS, "/clock"])
     assert result.c8["missing_blocks"] == 0 and result.c8["out_of_order_blocks"] == 0
     assert result.rejected_blocks == 0
@@ -117,20 +107,22 @@ def test_replay_ends_the_sweep_by_itself(replayed):
     assert fired
 
 
-def test_replayed_image_and_metrics_match_the_live_run(replayed, live_image, live_quality, run):
+def test_replayed_image_and_metrics_match_the_live_run(replayed, reduced_live_image, live_quality, reduced_run):
     result, *_ = replayed
-    assert_same_image(result.combined_image, live_image)
+    assert_same_image(result.combined_image, reduced_live_image)
     assert_same_metrics(result.quality, live_quality)
-    live_c8 = run.summary["link"]["c8"]
+    live_c8 = reduced_run.summary["link"]["c8"]
     assert result.c8["violations"] == live_c8["violations"] == 0
     assert result.c8["min_margin_fraction"] == pytest.approx(live_c8["min_margin_fraction"], rel=1e-12)
 
 
-def test_offline_reprocessing_matches_the_live_run(run, live_image, live_quality):
+def test_offline_reprocessing_matches_the_live_run(reduced_run, reduced_live_image, live_quality):
     from ground_station.offline import form_image_from_mcap
     from haps_model.params import load_params
 
-    result = form_image_from_mcap(run.mcap, load_params(run.params_file), params_file=str(run.params_file))
-    assert_same_image(result.combined_image, live_image)
+    result = form_image_from_mcap(
+        reduced_run.mcap, load_params(reduced_run.params_file), params_file=str(reduced_run.params_file)
+    )
+    assert_same_image(result.combined_image, reduced_live_image)
     assert_same_metrics(result.quality, live_quality)
-    assert result.c8["blocks_received"] == run.summary["messages"]["published"]["echo"]
+    assert result.c8["blocks_received"] == reduced_run.summary["messages"]["published"]["echo"]
