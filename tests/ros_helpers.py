@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from rclpy.context import Context
     from rclpy.executors import Executor
 
 
@@ -18,3 +20,25 @@ def spin_until(executor: Executor, predicate: Callable[[], object], timeout_s: f
             return True
         executor.spin_once(timeout_sec=step_s)
     return bool(predicate())
+
+
+def spin_for(executor: Executor, seconds: float, step_s: float = 0.01) -> None:
+    """Spin ``executor`` for ``seconds`` of wall time (let messages settle)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=step_s)
+
+
+@contextmanager
+def fresh_context() -> Iterator[Context]:
+    """A fresh, initialised rclpy context on this session's domain id (conftest.domain_id), shut down on exit."""
+    import rclpy
+    from conftest import domain_id
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id())
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -5,9 +5,8 @@ its list at runtime no longer holds it."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
+from ros_helpers import spin_for, spin_until
 from test_sim_helpers import FakeSynthesizer, default_plan, with_battery
 from test_sim_node import _overrides, _publish_plan
 
@@ -41,13 +40,6 @@ class Consumer:
             self.flow.ack(min(self.clock_s[-1], t_s))
 
 
-def spin(executor, seconds: float, until=lambda: False) -> bool:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end and not until():
-        executor.spin_once(timeout_sec=0.01)
-    return until()
-
-
 @pytest.fixture
 def graph(ros_context):
     from haps_sim.platform_sim_node import PlatformSimNode
@@ -79,20 +71,20 @@ def graph(ros_context):
 
 def test_sim_waits_for_hello_and_keeps_within_the_window(graph):
     context, executor, sim = graph
-    spin(executor, 1.5)
+    spin_for(executor, 1.5)
     assert sim.published["clock"] == 0  # no consumer yet: not one step
     consumer = Consumer(context)
     executor.add_node(consumer.node)
     try:
         for allowed in (0.0, 50.0, 200.0):  # the consumer lets the sim go step by step
             consumer.allow(allowed)
-            spin(executor, 1.0)
+            spin_for(executor, 1.0)
             ahead = sim.flow.produced_s - sim.flow.acked_s["slow"]
             assert ahead <= WINDOW_STEPS * STEP_S + 1e-9, (allowed, ahead)
             assert sim.published["clock"] == round(allowed / STEP_S) + WINDOW_STEPS  # held exactly at the window
         assert consumer.clock_s == [STEP_S * (k + 1) for k in range(sim.published["clock"])]  # none lost
         consumer.allow(float("inf"))
-        assert spin(executor, 120.0, lambda: sim.finished)
+        assert spin_until(executor, lambda: sim.finished, 120.0, 0.01)
         assert sim.flow.acked_s["slow"] == sim.sim.end_time_s
     finally:
         executor.remove_node(consumer.node)
@@ -106,24 +98,24 @@ def test_a_restarted_consumer_joins_at_the_present_and_a_removed_one_holds_nothi
     first = Consumer(context)
     executor.add_node(first.node)
     first.allow(100.0)
-    spin(executor, 2.0)
+    spin_for(executor, 2.0)
     held = sim.published["clock"]
     assert held == round(100.0 / STEP_S) + WINDOW_STEPS
     executor.remove_node(first.node)
     first.node.destroy_node()  # it crashed: the sim holds
-    spin(executor, 1.0)
+    spin_for(executor, 1.0)
     assert sim.published["clock"] == held
     second = Consumer(context)  # restarted: its hello means "from the present on"
     executor.add_node(second.node)
-    assert spin(executor, 5.0, lambda: sim.flow.restarts.get("slow") == 1)
+    assert spin_until(executor, lambda: sim.flow.restarts.get("slow") == 1, 5.0, 0.01)
     second.allow(float("inf"))
-    assert spin(executor, 5.0, lambda: sim.published["clock"] > held)
+    assert spin_until(executor, lambda: sim.published["clock"] > held, 5.0, 0.01)
     executor.remove_node(second.node)
     second.node.destroy_node()  # gone for good: an operator takes it off the list
     refused = sim.set_parameters([Parameter("platform_sim.flow_consumers", value=["not/a/name"])])[0]
     assert not refused.successful and "not/a/name" in refused.reason
     assert sim.set_parameters([Parameter("platform_sim.flow_consumers", value=[])])[0].successful
-    assert spin(executor, 120.0, lambda: sim.finished)
+    assert spin_until(executor, lambda: sim.finished, 120.0, 0.01)
 
 
 def test_a_recorder_that_matches_late_still_records_the_station_outputs(ros_context, tmp_path):

@@ -10,6 +10,7 @@ from ground_station.config import default_scene
 from ground_station.ground_station_node import GroundStationNode
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import block_to_msg
+from haps_interfaces.link_codec import LINK_STATE_NAMES, link_state_to_msg
 from haps_model.scene import scene_from_parameters
 from haps_sim.echo import EchoSynthesizer
 from haps_sim.synthetic import Circle, arc_blocks
@@ -27,21 +28,15 @@ def _stamp(seconds: float) -> Time:
 
 
 def _link_state(slot: int, capacity: float, required: float, stamp_s: float) -> JointState:
-    msg = JointState()
-    msg.header.stamp = _stamp(stamp_s)
-    msg.name = [
-        "slot",
-        "capacity_bps",
-        "required_bps",
-        "distance_m",
-        "p_com_w",
-        "buffer_bits",
-        "delivered_bits",
-        "dropped_blocks",
-        "generated_blocks",
-    ]
-    msg.position = [float(slot), capacity, required, 3e4, 1.0, 0.0, 0.0, 0.0, 0.0]
-    return msg
+    """A /downlink/state message through the simulator's encoder (haps_interfaces.link_codec)."""
+    state = dict.fromkeys(LINK_STATE_NAMES, 0.0) | {
+        "slot": float(slot),
+        "capacity_bps": capacity,
+        "required_bps": required,
+        "distance_m": 3e4,
+        "p_com_w": 1.0,
+    }
+    return link_state_to_msg(state, _stamp(stamp_s))
 
 
 def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_path):

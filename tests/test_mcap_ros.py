@@ -12,18 +12,15 @@ import warnings
 from pathlib import Path
 
 import pytest
-from mcap_fixtures import needs_ros, ros_context
-from ros_helpers import spin_until
+from haps_bringup.recorder_node import Recorder
+from haps_bringup.replay import Replayer
+from haps_interfaces.mcap_reader import McapBagReader, read_messages
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from ros_helpers import fresh_context, spin_until
 
-pytestmark = [needs_ros, pytest.mark.ros]
-
-if True:  # imports after the skip marker so a ROS-less machine only skips
-    from haps_bringup.recorder_node import Recorder
-    from haps_bringup.replay import Replayer
-    from haps_interfaces.mcap_reader import McapBagReader, read_messages
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import deserialize_message, serialize_message
+pytestmark = pytest.mark.ros
 
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
 VOLATILE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -113,7 +110,7 @@ def test_round_trip_read_by_mcap_ros2_and_rosbags(tmp_path: Path) -> None:
     from rosbags.typesys import Stores, get_typestore
 
     bag = tmp_path / "bag.mcap"
-    with ros_context() as ctx:
+    with fresh_context() as ctx:
         sent = _record(ctx, bag)
 
     ours: dict[str, list] = {}
@@ -209,12 +206,12 @@ def test_replay_reproduces_bytes_order_timing_and_latching(tmp_path: Path) -> No
     from std_msgs.msg import String
 
     bag = tmp_path / "rec.mcap"
-    with ros_context() as ctx:
+    with fresh_context() as ctx:
         sent = _record(ctx, bag)
     recorded = list(read_messages(bag))
     rate = 2.0
 
-    with ros_context() as ctx:
+    with fresh_context() as ctx:
         replayer = Replayer(str(bag), rate=rate, context=ctx, startup_delay_s=0.0, start_paused=True)
         listener = rclpy.create_node("listener", context=ctx)
         got: list[tuple[str, bytes, float]] = []
@@ -297,7 +294,7 @@ def test_replay_as_fast_as_possible_keeps_order(tmp_path: Path) -> None:
         w.add_channel("/fast", "std_msgs/msg/String", [QosSpec(history=3, depth=0)])
         for i, data in enumerate(payloads):  # 10 s of recorded time
             w.write("/fast", data, 5_000_000_000 + i * 50_000_000)
-    with ros_context() as ctx:
+    with fresh_context() as ctx:
         replayer = Replayer(str(bag), rate=0.0, context=ctx, startup_delay_s=0.0)
         listener = rclpy.create_node("fast_listener", context=ctx)
         got: list[bytes] = []

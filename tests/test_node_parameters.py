@@ -4,8 +4,6 @@ coerced (haps_interfaces.parameters)."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 import rclpy
 from conftest import domain_id
@@ -13,6 +11,7 @@ from haps_model import schema
 from rcl_interfaces.srv import DescribeParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -33,15 +32,6 @@ def graph():
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-
-
-def _spin_until(executor, predicate, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-        if predicate():
-            return True
-    return False
 
 
 def _refused(node, name: str, value) -> str:
@@ -67,7 +57,7 @@ def test_describe_battery_capacity_on_the_planner_service(graph):
     client = client_node.create_client(DescribeParameters, "/planner/describe_parameters")
     assert client.wait_for_service(timeout_sec=10.0)
     future = client.call_async(DescribeParameters.Request(names=["model.energy.battery_capacity_wh"]))
-    assert _spin_until(executor, future.done)
+    assert spin_until(executor, future.done, 10.0)
     (descriptor,) = future.result().descriptors
     assert descriptor.name == "model.energy.battery_capacity_wh"
     assert "battery capacity" in descriptor.description and "(unit: Wh)" in descriptor.description

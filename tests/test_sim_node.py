@@ -9,6 +9,7 @@ from haps_interfaces.link_codec import LINK_STATE_NAMES, LinkStateError, link_st
 from haps_model.params import ParameterError
 from haps_sim.parameters import default_parameters, split_parameters
 from haps_sim.simulator import SimConfig
+from ros_helpers import spin_until
 from test_sim_helpers import FakeSynthesizer, default_plan, with_battery
 
 pytestmark = pytest.mark.ros
@@ -96,34 +97,34 @@ def _publish_plan(context, schedule, corrupt=False):
     return node, pub
 
 
-def _spin(executor, until, turns=200000):
-    for _ in range(turns):
-        if until():
-            return True
-        executor.spin_once(timeout_sec=0.01)
-    return until()
+def _graph(context, schedule, battery_wh: float, corrupt: bool = False):
+    """A listener, a stand-in planner that has published ``schedule`` and a platform_sim with a battery of
+    ``battery_wh`` and a fake synthesiser, in one executor: (listener, planner, plan publisher, sim, executor)."""
+    from haps_sim.platform_sim_node import PlatformSimNode
+    from rclpy.executors import SingleThreadedExecutor
+
+    listener = _Listener(context)
+    planner, pub = _publish_plan(context, schedule, corrupt=corrupt)
+    sim = PlatformSimNode(
+        context=context,
+        synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
+        parameter_overrides=_overrides(
+            **{"model.energy.battery_initial_wh": battery_wh, "model.energy.battery_capacity_wh": battery_wh}
+        ),
+    )
+    executor = SingleThreadedExecutor(context=context)
+    for node in (listener.node, planner, sim):
+        executor.add_node(node)
+    return listener, planner, pub, sim, executor
 
 
 def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
     from haps_interfaces.echo_codec import msg_to_block
-    from haps_sim.platform_sim_node import PlatformSimNode
-    from rclpy.executors import SingleThreadedExecutor
 
     params, schedule = default_plan(with_battery(default_plan()[0], 3000.0))  # enough for the transitions
-    listener = _Listener(ros_context)
-    planner, _ = _publish_plan(ros_context, schedule)
-    sim = PlatformSimNode(
-        context=ros_context,
-        synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
-        parameter_overrides=_overrides(
-            **{"model.energy.battery_initial_wh": 3000.0, "model.energy.battery_capacity_wh": 3000.0}
-        ),
-    )
-    executor = SingleThreadedExecutor(context=ros_context)
-    for node in (listener.node, planner, sim):
-        executor.add_node(node)
+    listener, planner, _, sim, executor = _graph(ros_context, schedule, 3000.0)
     try:
-        assert _spin(executor, lambda: sim.finished)
+        assert spin_until(executor, lambda: sim.finished, 600.0, 0.01)
         end = sim.sim.end_time_s
         generated = sim.summary()["link"]["generated_blocks"]
         got = listener.got
@@ -132,7 +133,7 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
         def power_status():
             return [s for a in got["diag"] for s in a.status if s.name == "platform_sim: power"]
 
-        assert _spin(
+        assert spin_until(
             executor,
             lambda: (
                 len(got["echo"]) == generated
@@ -142,7 +143,8 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
                 and len(got["odom"]) == published["odom"]
                 and len(got["link"]) == published["link"]
             ),
-            turns=2000,
+            20.0,
+            0.01,
         )
         summary = sim.summary()
         assert summary["completed"] and summary["published"]["clock"] == round(end / 10.0)
@@ -172,26 +174,13 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
 
 def test_node_rejects_a_bad_plan_then_reports_a_brown_out(ros_context):
     from diagnostic_msgs.msg import DiagnosticStatus
-    from haps_sim.platform_sim_node import PlatformSimNode
-    from rclpy.executors import SingleThreadedExecutor
 
     params = with_battery(default_plan()[0], 30.0)
     _, schedule = default_plan(params)
-    listener = _Listener(ros_context)
-    planner, pub = _publish_plan(ros_context, schedule, corrupt=True)
-    sim = PlatformSimNode(
-        context=ros_context,
-        synthesizer_factory=lambda radar, scene, seed: FakeSynthesizer(4000),
-        parameter_overrides=_overrides(
-            **{"model.energy.battery_initial_wh": 30.0, "model.energy.battery_capacity_wh": 30.0}
-        ),
-    )
-    executor = SingleThreadedExecutor(context=ros_context)
-    for node in (listener.node, planner, sim):
-        executor.add_node(node)
+    listener, planner, pub, sim, executor = _graph(ros_context, schedule, 30.0, corrupt=True)
     try:
         got = listener.got
-        assert _spin(executor, lambda: got["diag"], turns=2000)
+        assert spin_until(executor, lambda: got["diag"], 20.0, 0.01)
         rejected = got["diag"][0].status[0]
         assert rejected.level == DiagnosticStatus.ERROR and "altitude" in rejected.message
         assert sim.sim is None and sim.step()  # still up, still waiting
@@ -199,15 +188,15 @@ def test_node_rejects_a_bad_plan_then_reports_a_brown_out(ros_context):
         from haps_interfaces.plan_codec import schedule_to_msg
 
         pub.publish(schedule_to_msg(schedule, Time(sec=2)))
-        assert _spin(executor, lambda: sim.finished, turns=20000)
-        assert _spin(
-            executor, lambda: any(s.name == "platform_sim: power" for a in got["diag"] for s in a.status), turns=2000
+        assert spin_until(executor, lambda: sim.finished, 200.0, 0.01)
+        assert spin_until(
+            executor, lambda: any(s.name == "platform_sim: power" for a in got["diag"] for s in a.status), 20.0, 0.01
         )
         power = [s for a in got["diag"] for s in a.status if s.name == "platform_sim: power"][0]
         assert power.level == DiagnosticStatus.ERROR and "brown-out" in power.message
         summary = sim.summary()
         assert summary["brownout"] and summary["battery"]["final_j"] == 0.0 and not sim.step()
-        assert _spin(executor, lambda: got["battery"] and got["battery"][-1].percentage == 0.0, turns=2000)
+        assert spin_until(executor, lambda: got["battery"] and got["battery"][-1].percentage == 0.0, 20.0, 0.01)
         assert got["battery"][-1].power_supply_health == got["battery"][-1].POWER_SUPPLY_HEALTH_DEAD
     finally:
         for node in (listener.node, planner, sim):

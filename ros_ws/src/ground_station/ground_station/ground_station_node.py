@@ -25,11 +25,10 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
-from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
+from haps_interfaces.environment import run_node
 from haps_interfaces.flow import FlowAcknowledger
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import msg_to_link_state
@@ -41,7 +40,6 @@ from haps_model.params import ParameterError, from_flat
 from haps_model.scene import scene_from_parameters
 from haps_model.transitions import slot_start_times_s
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, JointState, PointCloud2
@@ -340,24 +338,15 @@ class GroundStationNode(Node):
 
 def main(args: Any = None) -> None:
     """``ros2 run ground_station ground_station``: image until Ctrl-C or SIGTERM, then write what arrived."""
-    default_localhost_discovery()
-    exit_on_bad_params_files(args, "ground_station")
-    rclpy.init(args=args)
-    node = None
+    run_node(args, "ground_station", GroundStationNode, at_exit=_write_outputs_and_log)
+
+
+def _write_outputs_and_log(node: GroundStationNode) -> None:
     try:
-        node = GroundStationNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.shutdown()  # outputs to output_dir even when the graph is already gone
-            except Exception as exc:  # noqa: BLE001 - say it, then still shut down cleanly
-                node.get_logger().error(f"writing the outputs failed: {type(exc).__name__}: {exc}")
-            log_info(node, node.ledger.log_line())
-            node.destroy_node()
-        rclpy.try_shutdown()
+        node.shutdown()  # outputs to output_dir even when the graph is already gone
+    except Exception as exc:  # noqa: BLE001 - say it, then still shut down cleanly
+        node.get_logger().error(f"writing the outputs failed: {type(exc).__name__}: {exc}")
+    log_info(node, node.ledger.log_line())
 
 
 if __name__ == "__main__":

@@ -31,15 +31,13 @@ import weakref
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
 from haps_interfaces import topics as graph_topics
-from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
+from haps_interfaces.environment import run_node
 from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.stamps import time_to_seconds
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -251,19 +249,7 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console entry ``recorder``: record until Ctrl-C / SIGTERM, then finish the file."""
-    default_localhost_discovery()
-    exit_on_bad_params_files(args, "recorder")
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(args, "recorder", Recorder)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from typing import Any
 
 
 def default_localhost_discovery() -> None:
@@ -39,3 +41,35 @@ def exit_on_bad_params_files(args: list[str] | None, program: str) -> None:
         except ParameterError as exc:
             print(f"{program}: {path}: {exc}", file=sys.stderr)
             raise SystemExit(2) from None
+
+
+def run_node(
+    args: list[str] | None,
+    program: str,
+    make_node: Callable[[], Any],
+    *,
+    spin: Callable[[Any], None] | None = None,
+    at_exit: Callable[[Any], None] | None = None,
+) -> None:
+    """The ``main()`` of a console-entry node (the ros2/demos pattern): loopback discovery by default, the
+    params files checked (exit 2 on a bad one), ``spin(node)`` (default ``rclpy.spin``) until it returns or
+    Ctrl-C / SIGTERM (both end it cleanly, exit 0), then ``at_exit(node)`` (e.g. the ledger's log line) and
+    the node destroyed, also after an error."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    default_localhost_discovery()
+    exit_on_bad_params_files(args, program)
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        (spin or rclpy.spin)(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if at_exit is not None:
+                at_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -266,7 +266,7 @@ _FIELDS: tuple[Field, ...] = (
                 D,
                 "K/m",
                 None,
-                "L_b: the USSA 20-32 km layer is +1.0 K/km; the paper's 6.7 K/km is tropospheric [docs/model.md deviation 1]",
+                "L_b: USSA 20-32 km layer +1.0 K/km, the paper's 6.7 K/km is tropospheric [docs/model.md deviation 1]",
             ),
             ("base_altitude_m", D, "m", POSITIVE, "H1, bottom of the layer [P Table I]"),
             ("top_altitude_m", D, "m", POSITIVE, "H2, top of the layer [P Table I]"),

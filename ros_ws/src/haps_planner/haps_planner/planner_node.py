@@ -20,10 +20,9 @@ import threading
 import traceback
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
-from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
+from haps_interfaces.environment import run_node
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_model import schema
@@ -32,7 +31,6 @@ from haps_model.schedule import evaluate
 from haps_model.transitions import slot_start_times_s
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -233,20 +231,7 @@ class PlannerNode(Node):
 
 def main(args=None) -> None:
     """``ros2 run haps_planner planner``: plan, publish, answer ~/replan until Ctrl-C or SIGTERM."""
-    default_localhost_discovery()
-    exit_on_bad_params_files(args, "planner")
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            log_info(node, node.ledger.log_line())
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(args, "planner", PlannerNode, at_exit=lambda node: log_info(node, node.ledger.log_line()))
 
 
 if __name__ == "__main__":

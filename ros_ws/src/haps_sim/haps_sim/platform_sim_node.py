@@ -23,7 +23,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
-from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
+from haps_interfaces.environment import run_node
 from haps_interfaces.flow import FlowGate
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import link_state_to_msg
@@ -35,7 +35,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import BatteryState, JointState, PointCloud2
@@ -466,27 +466,20 @@ class PlatformSimNode(Node):
 def main(args: list[str] | None = None) -> None:
     """``ros2 run haps_sim platform_sim``: fly the plan, then exit once every flow consumer has acknowledged
     it; Ctrl-C or SIGTERM at any moment ends it cleanly (exit 0)."""
-    default_localhost_discovery()
-    exit_on_bad_params_files(args, "platform_sim")
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlatformSimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-            if not node.node_config.autostep:
-                node.step()
-        if rclpy.ok():
-            node.wait_for_delivery(5.0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            log_info(node, node.ledger.log_line())
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(
+        args, "platform_sim", PlatformSimNode, spin=_fly, at_exit=lambda node: log_info(node, node.ledger.log_line())
+    )
+
+
+def _fly(node: PlatformSimNode) -> None:
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while rclpy.ok() and not node.finished:
+        executor.spin_once(timeout_sec=0.1)
+        if not node.node_config.autostep:
+            node.step()
+    if rclpy.ok():
+        node.wait_for_delivery(5.0)
 
 
 if __name__ == "__main__":
