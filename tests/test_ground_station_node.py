@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from ground_station.config import default_scene
 from ground_station.ground_station_node import GroundStationNode
 from haps_interfaces import topics
 from haps_interfaces.echo_codec import block_to_msg
 from haps_interfaces.link_codec import LINK_STATE_NAMES, link_state_to_msg
+from haps_interfaces.stamps import seconds_to_time
 from haps_model.scene import scene_from_parameters
 from haps_sim.echo import EchoSynthesizer
 from haps_sim.synthetic import Circle, arc_blocks
@@ -22,11 +22,6 @@ from sensor_msgs.msg import Image, JointState, PointCloud2, PointField
 pytestmark = pytest.mark.ros
 
 
-def _stamp(seconds: float) -> Time:
-    ns = int(round(seconds * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
 def _link_state(slot: int, capacity: float, required: float, stamp_s: float) -> JointState:
     """A /downlink/state message through the simulator's encoder (haps_interfaces.link_codec)."""
     state = dict.fromkeys(LINK_STATE_NAMES, 0.0) | {
@@ -36,7 +31,7 @@ def _link_state(slot: int, capacity: float, required: float, stamp_s: float) -> 
         "distance_m": 3e4,
         "p_com_w": 1.0,
     }
-    return link_state_to_msg(state, _stamp(stamp_s))
+    return link_state_to_msg(state, seconds_to_time(stamp_s))
 
 
 def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_path):
@@ -80,11 +75,11 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
         assert levels[:2] == [b"\x00", b"\x02"]
         assert "C8 violated" in diagnostics[1].status[0].message
 
-        bad = block_to_msg(blocks[0], 0, 1e6, _stamp(11.0))
+        bad = block_to_msg(blocks[0], 0, 1e6, seconds_to_time(11.0))
         bad.fields[2] = PointField(name="y", offset=16, datatype=PointField.FLOAT64, count=1)
         echo_pub.publish(bad)  # malformed: rejected and counted, node keeps going
         for seq, block in enumerate(blocks):
-            echo_pub.publish(block_to_msg(block, seq, 1e6, _stamp(float(block.t_s[-1]))))
+            echo_pub.publish(block_to_msg(block, seq, 1e6, seconds_to_time(float(block.t_s[-1]))))
         assert spin_until(
             executor, lambda: len(images) >= 1 and node.station.monitor.blocks_received == len(blocks), 60.0
         )

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from haps_interfaces.stamps import time_to_seconds
 from mission_runs import PLAN_FIGURES, RUN_OUTPUTS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,10 +68,6 @@ def interface_table() -> dict[str, tuple[str, str]]:
     return rows
 
 
-def stamp_s(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 # ---------------------------------------------------------------------------------------------- plan, flight
 
 
@@ -98,7 +95,7 @@ def test_every_sweep_and_slot_was_flown_on_its_ring(messages, schedule, model):
     assert set(range(1, schedule.num_slots + 1)) <= slots
     starts = slot_start_times_s(model, schedule)
     n = schedule.slots_per_sweep
-    odom = [(stamp_s(m.header.stamp), m.pose.pose.position) for _, m in messages["/odom"]]
+    odom = [(time_to_seconds(m.header.stamp), m.pose.pose.position) for _, m in messages["/odom"]]
     for sweep in range(schedule.num_sweeps):
         t0, t1 = starts[sweep * n], starts[sweep * n] + n * schedule.slot_duration_s
         inside = [p for t, p in odom if t0 < t <= t1]
@@ -133,7 +130,7 @@ def test_recorded_battery_follows_the_plan_slot_by_slot(messages, schedule, mode
     from haps_model.transitions import slot_start_times_s, transition_battery_change_j
 
     e = model.energy
-    by_time = {round(stamp_s(m.header.stamp), 6): m.percentage for _, m in messages["/battery"]}
+    by_time = {round(time_to_seconds(m.header.stamp), 6): m.percentage for _, m in messages["/battery"]}
     legs = np.concatenate([[0.0], np.cumsum(transition_battery_change_j(model, schedule, step_s=sim_step_s))])
     ends = slot_start_times_s(model, schedule) + schedule.slot_duration_s
     n = schedule.slots_per_sweep
@@ -242,7 +239,7 @@ def test_final_image_is_published_when_the_csar_sweep_ends(messages, schedule, m
     ((_, image),) = messages["/ground_station/image"]
     assert (image.encoding, image.height, image.width) == ("32FC1", 448, 448)
     sweep2_start = slot_start_times_s(model, schedule)[schedule.slots_per_sweep]
-    assert stamp_s(image.header.stamp) < sweep2_start
+    assert time_to_seconds(image.header.stamp) < sweep2_start
 
 
 # ---------------------------------------------------------------------------------------------- recording
