@@ -1,4 +1,5 @@
-"""ROS-free: the simulator's outage and plan-adoption hooks (haps_sim.simulator.MissionSimulator)."""
+"""No graph: the simulator's outage and plan-adoption hooks (haps_sim.simulator.MissionSimulator), and the fault
+classes' state (haps_bringup.faults) against stand-in nodes."""
 
 from __future__ import annotations
 
@@ -42,3 +43,94 @@ def test_adoption_takes_p_com_from_the_next_slot_and_refuses_another_shape():
     shorter = build_schedule(params, list(schedule.sweep_altitudes_m), schedule.slots_per_sweep - 2)
     with pytest.raises(ValueError, match="cannot be mapped onto the flown slots"):
         sim.adopt_plan(shorter)
+
+
+def test_each_active_fault_is_one_class_in_summary_order():
+    from haps_bringup.faults import build_faults, parse_faults
+
+    plan = parse_faults(
+        {
+            "downlink_outage": {"start_slot": 5, "num_slots": 4},
+            "base_station_move": {"time_s": 7000.0},
+            "sim_battery_wh": 1200.0,
+            "ground_station_restart": {"stop_time_s": 1000.0, "restart_time_s": 1600.0},
+            "recorder_kill_time_s": 5000.0,
+            "bad_echo": {"time_s": 600.0, "malformed": 2},
+        }
+    )
+    faults = build_faults(plan)
+    assert sorted(f.name for f in faults) == sorted(plan.active)
+    assert [f.report_key for f in faults] == [
+        "downlink_outage",
+        "base_station_move",
+        "sim_battery_wh",
+        "ground_station_restart",
+        "recorder_kill",
+        "bad_echo",
+    ]
+    assert not any(f.holding for f in faults)  # nothing has happened yet
+    assert build_faults(parse_faults({})) == []
+
+
+class _Result:
+    def __init__(self, reason: str = "") -> None:
+        self.successful, self.reason = not reason, reason
+
+
+class _Node:
+    """Stands in for the planner and the simulator node: the public members the base-station fault uses."""
+
+    def __init__(self, refuse: str = "") -> None:
+        self.plans_received = self.solves_completed = 0
+        self.last_status = None
+        self.refuse = refuse
+        self.set: list = []
+
+    def set_parameters(self, parameters):
+        self.set += [(p.name, p.value) for p in parameters]
+        return [_Result(self.refuse)]
+
+    def is_solving(self) -> bool:
+        return False
+
+    def last_plan_adoption(self):
+        return {"slot": 7}
+
+
+class _Mission:
+    def __init__(self, sim: _Node, planner: _Node) -> None:
+        self.sim, self.nodes = sim, {"planner": planner}
+
+
+def test_base_station_move_holds_sim_time_from_the_move_until_the_new_plan_is_in():
+    from haps_bringup.faults import BaseStationMove, BaseStationMoveFault
+
+    sim, planner = _Node(), _Node()
+    mission = _Mission(sim, planner)
+    fault = BaseStationMoveFault(BaseStationMove(time_s=100.0, position_m=(1.0, 2.0, 0.0)))
+    fault.on_turn(mission, 99.0)
+    assert fault.started_s is None and not fault.holding and not sim.set
+    fault.on_turn(mission, 100.0)
+    assert fault.started_s == 100.0 and fault.holding
+    assert sim.set == planner.set == [("model.link.base_station_m", [1.0, 2.0, 0.0])]
+    fault.on_turn(mission, 100.0)  # the planner is still solving: no new plan yet
+    assert fault.holding
+    sim.plans_received = 1
+    fault.on_turn(mission, 100.0)
+    assert fault.finished and not fault.holding
+    assert fault.report(mission, None) == {
+        "time_s": 100.0,
+        "position_m": [1.0, 2.0, 0.0],
+        "replanned": True,
+        "adoption": {"slot": 7},
+    }
+
+
+def test_a_refused_base_station_move_is_reported_and_holds_nothing():
+    from haps_bringup.faults import BaseStationMove, BaseStationMoveFault
+
+    mission = _Mission(_Node(refuse="outside the map"), _Node())
+    fault = BaseStationMoveFault(BaseStationMove(time_s=100.0))
+    fault.on_turn(mission, 150.0)
+    assert fault.finished and not fault.holding
+    assert fault.report(mission, None)["error"] == "outside the map"

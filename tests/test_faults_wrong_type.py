@@ -66,7 +66,7 @@ def test_wrong_type_from_another_participant_is_never_delivered(ros_context, tmp
         recorder = Recorder(
             output_path=str(tmp_path / "wrong_type.mcap"), topics=["/downlink/echo"], context=ros_context
         )
-        assert "/downlink/echo" in recorder._warned and "/downlink/echo" not in recorder.recorded_topics
+        assert "/downlink/echo" in recorder.refused_topics and "/downlink/echo" not in recorder.recorded_topics
     finally:
         if recorder is not None:
             recorder.destroy_node()

@@ -235,7 +235,7 @@ def test_replay_reproduces_bytes_order_timing_and_latching(tmp_path: Path) -> No
             assert spin_until(
                 ex,
                 lambda: all(
-                    p.get_subscription_count() >= 1 for t, p in replayer._publishers_by_topic.items() if t != "/latched"
+                    replayer.publisher_of(t).get_subscription_count() >= 1 for t in replayer.channels if t != "/latched"
                 ),
                 10.0,
             )
@@ -302,7 +302,7 @@ def test_replay_as_fast_as_possible_keeps_order(tmp_path: Path) -> None:
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(listener)
         try:
-            pub = replayer._publishers_by_topic["/fast"]
+            pub = replayer.publisher_of("/fast")
             assert spin_until(ex, lambda: pub.get_subscription_count() >= 1, 10.0)
             t0 = time.monotonic()
             replayer.start()

@@ -121,7 +121,7 @@ def test_recorder_refuses_read_only_and_applies_discovery_period(graph, tmp_path
     nodes.append(recorder := Recorder(output_path=str(tmp_path / "r.mcap"), context=context))
     assert "read-only" in _refused(recorder, "output_path", str(tmp_path / "other.mcap"))
     _accepted(recorder, "discovery_period_s", 1.5)
-    assert recorder._discovery_timer.timer_period_ns == 1_500_000_000
+    assert recorder.discovery_period_s == pytest.approx(1.5, rel=1e-12)
     assert recorder.get_parameter("exclude_topics").value == ["/rosout", "/parameter_events"]
 
 

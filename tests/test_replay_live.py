@@ -192,7 +192,7 @@ def test_namespace_moves_the_recorded_graph(tmp_path, ros_context):
         replayer = Replayer(str(tmp_path / name), namespace=namespace, context=ros_context)
         try:
             assert replayer.topic_names == names
-            assert {t: p.topic_name for t, p in replayer._publishers_by_topic.items()} == names
+            assert {t: replayer.publisher_of(t).topic_name for t in replayer.channels} == names
             assert replayer.get_namespace() == target  # so the flow gate hears the target graph's consumers
             assert replayer.resolve_topic_name(FLOW_ACK) == f"{target.rstrip('/')}/flow/ack"
         finally:
@@ -202,7 +202,7 @@ def test_namespace_moves_the_recorded_graph(tmp_path, ros_context):
     replayer = Replayer(str(tmp_path / "no_clock.mcap"), namespace="/m2", context=ros_context)
     try:
         assert replayer.topic_names == {"/chatter": "/m2/chatter"}
-        assert replayer._clock_pub.topic_name == "/m2/clock"
+        assert replayer.clock_publisher.topic_name == "/m2/clock"
     finally:
         replayer.destroy_node()
 

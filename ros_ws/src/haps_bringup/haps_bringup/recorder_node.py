@@ -178,6 +178,16 @@ class Recorder(Node):
         """Topics subscribed so far."""
         return sorted(self._subscriptions_by_topic)
 
+    @property
+    def refused_topics(self) -> list[str]:
+        """Topics discovered but not recorded (several types, unknown type), each warned about once."""
+        return sorted(self._warned)
+
+    @property
+    def discovery_period_s(self) -> float:
+        """Period of the topic discovery timer (s), as applied (``discovery_period_s`` is dynamic)."""
+        return self._discovery_timer.timer_period_ns * 1e-9
+
     def discover(self) -> None:
         """Subscribe to every selected topic that has publishers and no subscription yet."""
         if self.writer.closed:

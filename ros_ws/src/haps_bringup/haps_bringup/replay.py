@@ -315,6 +315,15 @@ class Replayer(Node):
             if (t == clock and publish_clock) or (t != clock and (self._topics is None or t in self._topics))
         }
 
+    def publisher_of(self, recorded_topic: str) -> Any:
+        """The publisher that replays ``recorded_topic`` (under its published name, ``topic_names``)."""
+        return self._publishers_by_topic[recorded_topic]
+
+    @property
+    def clock_publisher(self) -> Any:
+        """The publisher of the synthesised /clock (None when the replay publishes no clock of its own)."""
+        return self._clock_pub
+
     def _published_publishers(self) -> dict[str, Any]:
         """Published name -> publisher (the synthesised clock included)."""
         pubs = {self.topic_names[t]: p for t, p in self._publishers_by_topic.items()}
