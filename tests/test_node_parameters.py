@@ -4,8 +4,6 @@ coerced (haps_interfaces.parameters)."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 import rclpy
 from conftest import domain_id
@@ -13,6 +11,7 @@ from haps_model import schema
 from rcl_interfaces.srv import DescribeParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_helpers import spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -33,15 +32,6 @@ def graph():
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown(context=context)
-
-
-def _spin_until(executor, predicate, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.05)
-        if predicate():
-            return True
-    return False
 
 
 def _refused(node, name: str, value) -> str:
@@ -67,7 +57,7 @@ def test_describe_battery_capacity_on_the_planner_service(graph):
     client = client_node.create_client(DescribeParameters, "/planner/describe_parameters")
     assert client.wait_for_service(timeout_sec=10.0)
     future = client.call_async(DescribeParameters.Request(names=["model.energy.battery_capacity_wh"]))
-    assert _spin_until(executor, future.done)
+    assert spin_until(executor, future.done, 10.0)
     (descriptor,) = future.result().descriptors
     assert descriptor.name == "model.energy.battery_capacity_wh"
     assert "battery capacity" in descriptor.description and "(unit: Wh)" in descriptor.description
@@ -131,7 +121,7 @@ def test_recorder_refuses_read_only_and_applies_discovery_period(graph, tmp_path
     nodes.append(recorder := Recorder(output_path=str(tmp_path / "r.mcap"), context=context))
     assert "read-only" in _refused(recorder, "output_path", str(tmp_path / "other.mcap"))
     _accepted(recorder, "discovery_period_s", 1.5)
-    assert recorder._discovery_timer.timer_period_ns == 1_500_000_000
+    assert recorder.discovery_period_s == pytest.approx(1.5, rel=1e-12)
     assert recorder.get_parameter("exclude_topics").value == ["/rosout", "/parameter_events"]
 
 

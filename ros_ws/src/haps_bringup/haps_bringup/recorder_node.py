@@ -31,15 +31,13 @@ import weakref
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
 from haps_interfaces import topics as graph_topics
-from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
+from haps_interfaces.environment import run_node
 from haps_interfaces.flow import FLOW_ACK, FlowAcknowledger
 from haps_interfaces.mcap_schema import QosSpec
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.stamps import time_to_seconds
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -180,6 +178,16 @@ class Recorder(Node):
         """Topics subscribed so far."""
         return sorted(self._subscriptions_by_topic)
 
+    @property
+    def refused_topics(self) -> list[str]:
+        """Topics discovered but not recorded (several types, unknown type), each warned about once."""
+        return sorted(self._warned)
+
+    @property
+    def discovery_period_s(self) -> float:
+        """Period of the topic discovery timer (s), as applied (``discovery_period_s`` is dynamic)."""
+        return self._discovery_timer.timer_period_ns * 1e-9
+
     def discover(self) -> None:
         """Subscribe to every selected topic that has publishers and no subscription yet."""
         if self.writer.closed:
@@ -251,19 +259,7 @@ class Recorder(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console entry ``recorder``: record until Ctrl-C / SIGTERM, then finish the file."""
-    default_localhost_discovery()
-    exit_on_bad_params_files(args, "recorder")
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Recorder()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(args, "recorder", Recorder)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Trajectory geometry and coverage: eq. (1)-(16) and constraints C1-C7 of the paper.
 
-Conventions (MODEL_NOTES resolution 3): a fixed slot length Delta and one N for all M rings, so
+Conventions (docs/model.md deviation 3): a fixed slot length Delta and one N for all M rings, so
 every revolution lasts N Delta and omega = 2 pi / (N Delta); the ring speed is V_m = omega x_m and
 the bank angle follows from C6, zeta_m = atan(V_m^2 / (g x_m)). Slots are numbered 1..MN; slot n
 belongs to sweep m = ceil(n / N) and sits at angle phi(n) = 2 pi ((n - 1) mod N) / N.
@@ -41,7 +41,7 @@ def ring_radii_m(radar: RadarParams, sweep_altitudes_m: ArrayLike) -> NDArray:
 
 
 def footprint_edges_m(radar: RadarParams, sweep_altitudes_m: ArrayLike) -> tuple[NDArray, NDArray]:
-    """Ground radii of the inner and outer beam edge of each ring (MODEL_NOTES resolution 4).
+    """Ground radii of the inner and outer beam edge of each ring (docs/model.md deviation 4).
 
     Ring m illuminates [x_m - z_m tan alpha_1, x_m - z_m tan alpha_2]; for ring 1 the inner edge is
     negative, i.e. the beam crosses the centre and the whole disc is seen.
@@ -60,7 +60,7 @@ def outer_radius_coefficients(radar: RadarParams, num_sweeps: int) -> NDArray:
 
 
 def coverage_exact_m2(radar: RadarParams, sweep_altitudes_m: ArrayLike) -> NDArray:
-    """Unique covered area pi (x_M - z_M tan alpha_2)^2 (MODEL_NOTES resolution 4).
+    """Unique covered area pi (x_M - z_M tan alpha_2)^2 (docs/model.md deviation 4).
 
     C2 makes consecutive footprints touch, so the union is the disc out to the last outer edge.
     """
@@ -95,6 +95,31 @@ def slot_angles_rad(slots_per_sweep: int, num_sweeps: int) -> NDArray:
     """phi(n) = 2 pi ((n - 1) mod N) / N for n = 1..MN: eq. (4)-(6) with start = end point."""
     n = np.arange(num_sweeps * slots_per_sweep)
     return 2.0 * math.pi * (n % slots_per_sweep) / slots_per_sweep
+
+
+def position_on_circle_m(radius_m: ArrayLike, angle_rad: ArrayLike, altitude_m: ArrayLike) -> NDArray:
+    """(x cos phi, x sin phi, z), C3-C5 (eq. 10-12): the point at angle phi on the ring of radius x at
+    altitude z (arguments broadcast; result shape (..., 3)). The one place a ring position is computed: slot
+    positions, the simulator's flight, the synthetic circles and the ground station's pulse grid use it."""
+    x, phi, z = np.broadcast_arrays(
+        np.asarray(radius_m, dtype=float), np.asarray(angle_rad, dtype=float), np.asarray(altitude_m, dtype=float)
+    )
+    return np.stack([x * np.cos(phi), x * np.sin(phi), z], axis=-1)
+
+
+def circle_motion(
+    radius_m: float, altitude_m: float, angular_rate_rad_s: float, t_s: ArrayLike, start_s: float = 0.0
+) -> tuple[NDArray, NDArray, NDArray]:
+    """Position, velocity and acceleration (each (..., 3)) of uniform flight on a ring at times t:
+    phi = omega (t - t_start), eq. (6) in continuous time, with the position of C3-C5 (eq. 10-12); velocity
+    omega e_z x p (speed V = omega x) and acceleration -omega^2 (x, y, 0) (the centripetal term of C6)."""
+    w = angular_rate_rad_s
+    phi = w * (np.asarray(t_s, dtype=float) - start_s)
+    pos = position_on_circle_m(radius_m, phi, altitude_m)
+    zero = np.zeros(phi.shape)
+    velocity = np.stack([-w * pos[..., 1], w * pos[..., 0], zero], axis=-1)
+    acceleration = np.stack([-w * w * pos[..., 0], -w * w * pos[..., 1], zero], axis=-1)
+    return pos, velocity, acceleration
 
 
 def ring_speed_mps(ring_radius_m: ArrayLike, slots_per_sweep: int, slot_duration_s: float) -> NDArray:

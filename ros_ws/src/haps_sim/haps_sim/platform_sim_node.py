@@ -16,13 +16,14 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
-from haps_interfaces.environment import default_localhost_discovery, exit_on_bad_params_files
+from haps_interfaces.environment import run_node
 from haps_interfaces.flow import FlowGate
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import link_state_to_msg
@@ -34,7 +35,7 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import BatteryState, JointState, PointCloud2
@@ -58,6 +59,18 @@ def default_synthesizer_factory(radar, scene_values: dict[str, Any], seed: int):
     from .echo import EchoSynthesizer
 
     return EchoSynthesizer(radar, scene_from_parameters(scene_values), seed=seed)
+
+
+@dataclass(frozen=True)
+class SimProgress:
+    """Where the flight is, for a progress display (the runner reads it instead of the simulator's internals)."""
+
+    time_s: float
+    end_time_s: float
+    phase: str
+    battery_ratio: float  # battery / capacity
+    min_margin_bps: float  # smallest link margin so far (inf before the first sweep)
+    echo_published: int
 
 
 class PlatformSimNode(Node):
@@ -128,6 +141,36 @@ class PlatformSimNode(Node):
         """True once the mission is over (end of plan or brown-out), every echo is published and every flow
         consumer has acknowledged the last step."""
         return self._done and not self._pending and self.flow.caught_up(self.flow.produced_s)
+
+    @property
+    def time_s(self) -> float | None:
+        """Sim time flown so far (s); None until a plan is accepted."""
+        return None if self.sim is None else self.sim.time_s
+
+    def progress(self) -> SimProgress | None:
+        """The flight's progress; None until a plan is accepted."""
+        sim = self.sim
+        if sim is None:
+            return None
+        return SimProgress(
+            time_s=sim.time_s,
+            end_time_s=sim.end_time_s,
+            phase=sim.phase_name,
+            battery_ratio=sim.battery_j / self.params.energy.battery_capacity_j,
+            min_margin_bps=sim.min_margin_bps,
+            echo_published=self.published.get("echo", 0),
+        )
+
+    def last_plan_adoption(self) -> dict[str, Any] | None:
+        """How the last plan received in flight was adopted (MissionSimulator.adopt_plan); None if none was."""
+        adoptions = self.sim.plan_adoptions if self.sim is not None else []
+        return adoptions[-1] if adoptions else None
+
+    def slot_window_s(self, first_slot: int, last_slot: int) -> tuple[float, float]:
+        """Sim time from the start of plan slot ``first_slot`` to the end of ``last_slot`` (1-based, s)."""
+        if self.sim is None:
+            raise RuntimeError("platform_sim: no plan yet, so no slot times")
+        return self.sim.slot_window_s(first_slot, last_slot)
 
     def echo_subscribers(self) -> int:
         """How many subscriptions downlink/echo has (the mission runner's faults wait for a restarted station)."""
@@ -423,27 +466,20 @@ class PlatformSimNode(Node):
 def main(args: list[str] | None = None) -> None:
     """``ros2 run haps_sim platform_sim``: fly the plan, then exit once every flow consumer has acknowledged
     it; Ctrl-C or SIGTERM at any moment ends it cleanly (exit 0)."""
-    default_localhost_discovery()
-    exit_on_bad_params_files(args, "platform_sim")
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PlatformSimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.finished:
-            executor.spin_once(timeout_sec=0.1)
-            if not node.node_config.autostep:
-                node.step()
-        if rclpy.ok():
-            node.wait_for_delivery(5.0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            log_info(node, node.ledger.log_line())
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(
+        args, "platform_sim", PlatformSimNode, spin=_fly, at_exit=lambda node: log_info(node, node.ledger.log_line())
+    )
+
+
+def _fly(node: PlatformSimNode) -> None:
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while rclpy.ok() and not node.finished:
+        executor.spin_once(timeout_sec=0.1)
+        if not node.node_config.autostep:
+            node.step()
+    if rclpy.ok():
+        node.wait_for_delivery(5.0)
 
 
 if __name__ == "__main__":
