@@ -91,6 +91,11 @@ def angular_rate_rad_s(slots_per_sweep: int, slot_duration_s: float) -> float:
     return 2.0 * math.pi / (slots_per_sweep * slot_duration_s)
 
 
+def slot_arc_rad(slots_per_sweep: int) -> float:
+    """omega Delta = 2 pi / N: the angle flown in one slot, from phi(n) to phi(n + 1) (eq. 4-6)."""
+    return 2.0 * math.pi / slots_per_sweep
+
+
 def slot_angles_rad(slots_per_sweep: int, num_sweeps: int) -> NDArray:
     """phi(n) = 2 pi ((n - 1) mod N) / N for n = 1..MN: eq. (4)-(6) with start = end point."""
     n = np.arange(num_sweeps * slots_per_sweep)

@@ -112,12 +112,14 @@ def least_powers(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sw
     """The least powers meeting C8 and C12 at given altitudes, per slot (closed forms).
 
     P_Rad of sweep m is the C12 minimum (constant within the sweep, C10); P_Com(n) is the C8
-    minimum at the rate (1 + rate_margin) D_min. Batch-capable over leading axes.
+    minimum at the rate (1 + rate_margin) D_min and the slot's largest distance to the base station
+    (``link.slot_worst_distance_m``), so C8 holds over the whole slot. Batch-capable over leading axes.
     """
     z = np.asarray(sweep_altitudes_m, dtype=float)
     kin = sweep_kinematics(params, z, slots_per_sweep)
     m = geometry.sweep_of_slot(slots_per_sweep, z.shape[-1])
-    distance = link.distance_to_base_station_m(params.link, slot_positions_batch(params, z, slots_per_sweep))
+    positions = slot_positions_batch(params, z, slots_per_sweep)
+    distance = link.slot_worst_distance_m(params.link, positions, geometry.slot_arc_rad(slots_per_sweep))
     rate = (1.0 + params.link.rate_margin) * kin["data_rate_bps"][..., m]
     return {
         "p_rad_w": kin["p_rad_min_w"][..., m],
@@ -261,7 +263,7 @@ def evaluate(params: ModelParams, schedule: Schedule) -> ConstraintReport:
     rep.add("C7", s.speed_mps[inner] - s.speed_mps[inner - 1], v_scale, equality=True)
 
     positions = np.stack([s.x_m, s.y_m, s.z_m], axis=-1)
-    distance = link.distance_to_base_station_m(p.link, positions)
+    distance = link.slot_worst_distance_m(p.link, positions, geometry.slot_arc_rad(big_n))  # C8 over the whole slot
     required = radar.raw_data_rate_bps(p.radar, s.z_m)
     rep.add("C8", link.capacity_bps(p.link, s.p_com_w, distance) - required, float(np.max(required)))
 

@@ -7,10 +7,12 @@ evaluates the constraints of such plans for batches of altitude vectors, shape (
 building the per-slot arrays, so that the exact solver can afford millions of evaluations.
 
 Per-slot quantities only enter through the downlink distance d(n). The least P_Com(n) is
-proportional to d(n)^2 (``haps_model.link.min_comm_power_w``), so the sweep's energy uses the
-mean of d^2 over the sweep's slot angles and C11 uses the largest d^2, both of which are exact:
-on a circle of radius x about the scene centre, d^2(n) = x^2 - 2 x (x_s cos phi_n + y_s sin phi_n)
-+ x_s^2 + y_s^2 + (z - z_s)^2, and the slot angles phi_n do not depend on the altitudes. The
+proportional to d(n)^2 (``haps_model.link.min_comm_power_w``), where d(n) is the slot's largest
+distance over the arc it flies (``haps_model.link.slot_worst_distance_m``, so that C8 holds at every
+instant), so the sweep's energy uses the mean of d^2 over the sweep's slots and C11 uses the largest
+d^2, both of which are exact: on a circle of radius x about the scene centre, d^2(n) = x^2 - 2 x
+(x_s cos psi_n + y_s sin psi_n) + x_s^2 + y_s^2 + (z - z_s)^2 with psi_n the angle of slot n's arc
+farthest from the base station, which does not depend on the altitudes. The
 battery (C9 with resolution 7) is booked through ``haps_model.energy.battery_step_j``; when some
 slot could charge, the full per-slot trajectory of ``haps_model`` is used instead.
 """
@@ -66,7 +68,9 @@ class SweepEvaluator:
         self.m = params.mission.num_sweeps
         self.policy = policy or PowerPolicy()
         bs = np.asarray(params.link.base_station_m, dtype=float)
-        phi = geometry.slot_angles_rad(self.n, 1)
+        # each slot's farthest point from the base station on its arc: C8 over the whole slot
+        starts = geometry.slot_angles_rad(self.n, 1)
+        phi = link.farthest_arc_angles_rad(params.link, starts, geometry.slot_arc_rad(self.n))
         projection = bs[0] * np.cos(phi) + bs[1] * np.sin(phi)  # x_s cos phi_n + y_s sin phi_n
         self._proj_mean = float(np.mean(projection))
         self._proj_min = float(np.min(projection))

@@ -5,8 +5,9 @@ non-convex constraint is replaced by a convex one whose feasible set lies inside
 one and touches it at z^k (docs/planner.md gives each bound and why it holds):
 
 * C8 (paper eq. 52-59): h_i = g1 g_i with g1 = 2^{(1+mu) D_min(z)/B_c} - 1 and g_i the squared
-  coordinate offsets to the base station, written as h_i = 1/2 (s g1 + g_i/s)^2 - 1/2 ((s g1)^2 +
-  (g_i/s)^2) with slacks p, q, r >= s g1 + g_i/s; the concave part is replaced by its tangent
+  coordinate offsets to the base station (at the point of the slot's arc farthest from it, so that C8
+  holds over the whole slot), written as h_i = 1/2 (s g1 + g_i/s)^2 - 1/2 ((s g1)^2 + (g_i/s)^2) with slacks
+  p, q, r >= s g1 + g_i/s; the concave part is replaced by its tangent
   (a convex function lies above its tangent). s > 0 is a balancing scale (g1 g_i = (s g1)(g_i/s)):
   without it the two squares differ by 6 orders of magnitude and the difference drowns in round-off.
 * C9 (eq. 63-69): P_Mot = h4 + h5 with the paper's g5..g8, the bank factor 1/cos^2 zeta = 1 +
@@ -228,9 +229,13 @@ class P5Problem:
         self._build()
 
     def _offset_quadratics(self) -> dict[str, tuple[_Quadratic, str]]:
-        """Sum over a sweep's slots, and worst slot, of each squared offset to the base station (ZU^2)."""
+        """Sum over a sweep's slots, and worst slot, of each squared offset to the base station (ZU^2).
+
+        Each slot's offsets are taken at its arc's point farthest from the base station (C8 over the whole
+        slot, ``haps_model.link.farthest_arc_angles_rad``); that angle does not depend on the altitudes.
+        """
         n = self.n
-        phi = geometry.slot_angles_rad(n, 1)
+        phi = link.farthest_arc_angles_rad(self.params.link, geometry.slot_angles_rad(n, 1), geometry.slot_arc_rad(n))
         bs = np.asarray(self.params.link.base_station_m) / ZU
         cos, sin = np.cos(phi), np.sin(phi)
         worst = int(np.argmin(bs[0] * cos + bs[1] * sin))  # farthest slot from the base station

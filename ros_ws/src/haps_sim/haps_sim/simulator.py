@@ -122,7 +122,11 @@ class MissionSimulator:
         self.brownout: dict[str, Any] | None = None
         self.finished = False
         self.books = {p.name: dict.fromkeys(ENERGY_KEYS, 0.0) for p in self.flight.phases}
-        self.min_margin_bps = math.inf
+        self.min_margin_bps = math.inf  # C8 at every step end of the sweeps (every telemetry instant among them)
+        self.min_margin_fraction = math.inf
+        self.c8_samples = 0
+        self.c8_violations = 0
+        self.c8_slots_in_violation: set[int] = set()
         self.max_latency_s = 0.0
         self.undelivered_blocks = 0
         self._specs: dict[int, BlockSpec] = {}
@@ -186,12 +190,16 @@ class MissionSimulator:
             self.battery_j = result.level_j
             self.battery_min_j = min(self.battery_min_j, self.battery_j)
         t_stop = t0 + flown
-        capacity, distance = self.flight.link_capacity_bps(mid, powers.p_com_w)  # P_Com = 0 in the lead-in
+        # The queue drains at the step's midpoint capacity; C8 is checked, and reported in the telemetry, at the
+        # step's end instant (the telemetry stamp) with the true distance there. P_Com = 0 in the lead-in.
+        capacity, _ = self.flight.link_capacity_bps(mid, powers.p_com_w)
+        state = self.flight.state_at(t_stop, phase)
+        capacity_now, distance_now = self.flight.link_capacity_bps(state, powers.p_com_w)
         if self._in_outage(phase.kind, powers.slot):
-            capacity = 0.0  # link lost (fault injection): P_Com is still drawn, nothing is carried
+            capacity = capacity_now = 0.0  # link lost (fault injection): P_Com is still drawn, nothing is carried
         required = float(self.raw_rate_bps[phase.index]) if phase.kind == SWEEP else 0.0
         if phase.kind == SWEEP:
-            self.min_margin_bps = min(self.min_margin_bps, capacity - required)
+            self._check_c8(capacity_now, required, powers.slot)
         events = self.queue.advance(t_stop, required, capacity)
         for block in events.completed:
             self._synthesize(block)
@@ -200,7 +208,6 @@ class MissionSimulator:
             self._specs.pop(block.seq, None)
         if self.history is not None:
             self._record(t0, t_stop, powers, curtailed, capacity, required)
-        state = self.flight.state_at(t_stop, phase)
         brownout = None
         self.step_index += 1
         if exhausted:
@@ -210,9 +217,9 @@ class MissionSimulator:
             self.undelivered_blocks = len(self.queue.abandon())
         link_state = {
             "slot": float(powers.slot + 1),
-            "capacity_bps": capacity,
+            "capacity_bps": capacity_now,
             "required_bps": required,
-            "distance_m": distance,
+            "distance_m": distance_now,
             "p_com_w": powers.p_com_w,
             "buffer_bits": self.queue.backlog_bits,
             "delivered_bits": self.queue.delivered_bits,
@@ -238,6 +245,16 @@ class MissionSimulator:
         while (report := self.step()) is not None:
             reports.append(report)
         return reports
+
+    def _check_c8(self, capacity_bps: float, required_bps: float, slot: int) -> None:
+        """C8 (D_c >= D_min) at one instant of a sweep; counted per step, so at least at the telemetry rate."""
+        margin = capacity_bps - required_bps
+        self.c8_samples += 1
+        self.min_margin_bps = min(self.min_margin_bps, margin)
+        self.min_margin_fraction = min(self.min_margin_fraction, margin / required_bps)
+        if margin < 0.0:
+            self.c8_violations += 1
+            self.c8_slots_in_violation.add(slot + 1)
 
     # ------------------------------------------------------------------ faults and re-planning
 
@@ -446,6 +463,10 @@ class MissionSimulator:
             "transitions": self.transition_checks(),
             "link": {
                 "min_margin_bps": self.min_margin_bps if math.isfinite(self.min_margin_bps) else None,
+                "min_margin_fraction": self.min_margin_fraction if math.isfinite(self.min_margin_fraction) else None,
+                "c8_samples": self.c8_samples,
+                "c8_violations": self.c8_violations,
+                "c8_slots_in_violation": sorted(self.c8_slots_in_violation),
                 "delivered_bits": self.queue.delivered_bits,
                 "dropped_bits": self.queue.dropped_bits,
                 "dropped_blocks": self.queue.dropped_blocks,
