@@ -109,6 +109,7 @@ def write_summary(
         "coverage_paper_km2": result.coverage_paper_km2,
         "energy_Wh": energy_summary(result, sim_summary),
         "battery_final_ratio": sim_summary["battery"]["final_ratio"],
+        "battery_min_ratio": sim_summary["battery"]["min_j"] / sim_summary["battery"]["capacity_j"],
         "battery_plan_final_ratio": sim_summary["battery"]["plan_final_j"] / sim_summary["battery"]["capacity_j"],
         "link": {
             "min_margin_bps": sim_summary["link"]["min_margin_bps"],
