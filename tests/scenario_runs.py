@@ -83,8 +83,8 @@ def capacity_bps(params, p_com_w, distance_m) -> np.ndarray:
 
 
 def in_slot_rate_margins(params, schedule, comm_power_w=None, instants: int = INSTANTS_PER_SLOT) -> np.ndarray:
-    """D_c / D_min - 1 at ``instants`` instants of every slot (MN, instants), from the link equations written out
-    out here and in test_sim_helpers (eq. 24-27, 17-18), with the plan's P_Com (or ``comm_power_w``) held over each slot."""
+    """D_c / D_min - 1 at ``instants`` instants of every slot (MN, instants), from the link equations written
+    out here and in test_sim_helpers (eq. 24-27, 17-18), the plan's P_Com (or ``comm_power_w``) held per slot."""
     p_com = schedule.p_com_w if comm_power_w is None else np.asarray(comm_power_w, dtype=float)
     bs = np.asarray(params.link.base_station_m, dtype=float)
     distance = np.linalg.norm(dense_arc_positions_m(schedule, instants) - bs, axis=-1)

@@ -57,10 +57,8 @@ def off_default_run(tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("offdefault_flight")
     merged = deep_merge(normalise_node_keys(read_yaml(REDUCED_PARAMS)), normalise_node_keys(read_yaml(OFF_DEFAULT)))
-    merged = deep_merge(
-        merged,
-        normalise_node_keys({"platform_sim": {"ros__parameters": {"platform_sim": {"telemetry_period_s": 10.0}}}}),
-    )
+    telemetry = {"platform_sim": {"ros__parameters": {"platform_sim": {"telemetry_period_s": TELEMETRY_PERIOD_S}}}}
+    merged = deep_merge(merged, normalise_node_keys(telemetry))
     params_path = folder / "offdefault_reduced.yaml"
     params_path.write_text(yaml.safe_dump(merged, sort_keys=False))
     out_dir = folder / "run"

@@ -22,7 +22,7 @@ def test_plan_meets_every_constraint_in_every_slot(name):
     params, schedule = planned.params, planned.schedule
     assert schedule.num_sweeps == params.mission.num_sweeps
     report = evaluate(params, schedule)
-    for constraint, slack in report.slack.items():
+    for constraint in report.slack:
         relative = report.relative(constraint)
         assert relative.size, constraint
         if constraint in report.equality:
