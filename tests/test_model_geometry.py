@@ -73,6 +73,22 @@ def test_paper_coverage_two_rings_by_hand(model_params):
     assert geometry.coverage_paper_m2(model_params.radar, z, 50) == pytest.approx(expected, rel=1e-12)
 
 
+def test_paper_coverage_three_rings_follows_the_annulus_recursion(model_params):
+    """docs/model.md deviation 4a: ring m's annulus starts where ring m-1's ends, r~_m = r~_{m-1} + 2 r_{m-1} from
+    r~_2 = r_1; the formula as printed (r~_3 = r_2 + 2 r_1) gives less, by the r_2 - r_1 shortfall of r~_3."""
+    z = np.array([20_000.0, 26_189.0, 32_000.0])
+    half = 0.5 * (math.tan(math.radians(32.5)) - math.tan(math.radians(17.5)))
+    r = half * z
+    n = 152
+    step = 2 * math.pi / n
+    inner = [None, r[0], r[0] + 2 * r[1]]  # the recursion
+    corrected = (n - 1) * step * (r[0] ** 2 + sum(2 * (r[m] ** 2 + r[m] * inner[m]) for m in (1, 2)))
+    printed = (n - 1) * step * (r[0] ** 2 + 2 * (r[1] ** 2 + r[1] * r[0]) + 2 * (r[2] ** 2 + r[2] * (r[1] + 2 * r[0])))
+    assert geometry.coverage_paper_m2(model_params.radar, z, n) == pytest.approx(corrected, rel=1e-12)
+    assert corrected - printed == pytest.approx((n - 1) * step * 2 * r[2] * (r[1] - r[0]), rel=1e-9)
+    assert corrected / 1e6 == pytest.approx(1534.79, abs=0.01) and printed / 1e6 == pytest.approx(1470.80, abs=0.01)
+
+
 def test_slot_angles_close_each_revolution():
     phi = geometry.slot_angles_rad(8, 2)
     np.testing.assert_allclose(phi[:8], np.arange(8) * math.pi / 4)

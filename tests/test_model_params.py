@@ -48,6 +48,12 @@ def test_unknown_key(tmp_path):
         load_params(override(tmp_path, "platform", "mass_lb", "165"))
 
 
+def test_removed_coverage_form_is_refused_by_name(tmp_path):
+    """The objective is always the exact covered area; a file still setting the old key is told so."""
+    with pytest.raises(ParameterError, match=r"model\.mission\.coverage_form: unknown parameter \(value 'paper'\)"):
+        load_params(override(tmp_path, "mission", "coverage_form", "paper"))
+
+
 def test_unknown_section(tmp_path):
     path = write(tmp_path, "/**:\n  ros__parameters:\n    model:\n      engine: {power_w: 1.0}\n")
     with pytest.raises(ParameterError, match=r"model\.engine: unknown parameter section"):
@@ -60,7 +66,6 @@ def test_unknown_section(tmp_path):
         ("platform", "mass_kg", "'heavy'", r"model\.platform\.mass_kg: expected a number, got 'heavy'"),
         ("mission", "num_sweeps", "3.5", r"model\.mission\.num_sweeps: expected an integer, got 3\.5"),
         ("link", "base_station_m", "[1.0, 2.0]", r"model\.link\.base_station_m: expected a list of 3 finite numbers"),
-        ("mission", "coverage_form", "area", r"model\.mission\.coverage_form: must be one of"),
     ],
 )
 def test_wrong_type(tmp_path, section, key, value, message):

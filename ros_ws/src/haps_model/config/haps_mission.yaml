@@ -13,7 +13,6 @@
         altitude_min_m: 20000.0         # z_min, C15 [P Table I H1]
         altitude_max_m: 32000.0         # z_max, C15 [P Table I H2]
         start_time_s: 10.0              # sim time (s) at the start of slot 1; /clock starts at 0 (rclpy treats 0 as unset)
-        coverage_form: exact            # exact: pi (x_M - z_M tan a2)^2 [N res. 4]; paper: eq. (13)-(16) sum
       platform:
         mass_kg: 75.0                   # Zephyr-class [N]
         wing_area_m2: 35.0              # S~ [N default set]

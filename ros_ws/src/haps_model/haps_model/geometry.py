@@ -72,8 +72,11 @@ def coverage_paper_m2(radar: RadarParams, sweep_altitudes_m: ArrayLike, slots_pe
     """The paper's area sum, eq. (13)-(16), reported beside the exact area.
 
     S_1 = omega Delta r^2 per CSAR slot (n = 2..N), S_2 = 2 (r^2 + r r~) omega Delta per CTSSAR slot
-    not in A, with r~ of ring m = r_1 + 2 (r_2 + ... + r_{m-1}). omega Delta = 2 pi / N. The sum double
-    counts the centre disc and carries an (N - 1)/N artefact; it is not the optimised objective.
+    not in A, with r~ of ring m = r_1 + 2 (r_2 + ... + r_{m-1}): the inner edge of ring m where ring m-1 ends,
+    as S_2 (an annulus from r~ to r~ + 2 r) and r~_2 = r_1 require. Eq. (15) as printed gives r_{m-1} + 2 (r_{m-2}
+    + ... + r_1), which swaps the first and the previous ring's weights (docs/model.md deviation 4a).
+    omega Delta = 2 pi / N. The sum double counts the centre disc and carries an (N - 1)/N artefact; it is
+    reported, not the optimised objective.
     """
     z = np.asarray(sweep_altitudes_m, dtype=float)
     r = swath_half_width_m(radar, z)

@@ -28,7 +28,6 @@ class MissionParams:
     slot_duration_s: float
     altitude_min_m: float
     altitude_max_m: float
-    coverage_form: str
     start_time_s: float
 
 

@@ -231,13 +231,6 @@ _FIELDS: tuple[Field, ...] = (
                 POSITIVE,
                 "sim time at the start of slot 1; /clock starts at 0 (rclpy treats 0 as unset)",
             ),
-            (
-                "coverage_form",
-                S,
-                "",
-                ("exact", "paper"),
-                "exact: pi (x_M - z_M tan a2)^2 [N res. 4]; paper: eq. (13)-(16) sum",
-            ),
         ],
     ),
     *_model(
