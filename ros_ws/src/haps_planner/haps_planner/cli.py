@@ -99,7 +99,7 @@ def write_plan_outputs(out_dir: Path, params, settings, result, figures_too: boo
     stderr_progress("second solve with the base station at (20 km, 20 km, 0)")
     moved = None
     try:
-        moved = plan(params.replace(link={"base_station_m": (2e4, 2e4, 0.0)}), settings)
+        moved = plan(params.replace(link={"base_station_m": figures.MOVED_BASE_STATION_M}), settings)
     except PlanInfeasibleError as exc:
         stderr_progress(f"moved base station: infeasible: {exc}")
     doc = plan_to_json(result, benchmarks, moved)

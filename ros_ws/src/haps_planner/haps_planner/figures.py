@@ -14,6 +14,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from haps_model.schedule import Schedule  # noqa: E402
 
+#: The second base-station position of Figs. 6-7 (the paper's): haps-plan solves the plan again with it.
+MOVED_BASE_STATION_M = (20_000.0, 20_000.0, 0.0)
+
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
@@ -85,6 +88,54 @@ def per_slot(
     return _save(fig, path)
 
 
+def _bs_label(base_station_m) -> str:
+    x, y, z = (float(v) / 1e3 for v in base_station_m)
+    return f"BS ({x:g} km, {y:g} km, {z:g} km)"
+
+
+def base_station_effect_caption(reference: Schedule, moved: Schedule, moved_label: str) -> str:
+    """Why the base station hardly moves P_Rad: it enters only through the energy budget, via P_Com."""
+    dt = reference.slot_duration_s / 3600.0
+    extra_wh = float(np.sum(moved.p_com_w) - np.sum(reference.p_com_w)) * dt
+    drawn_wh = float(np.sum(reference.p_mot_w + reference.p_rad_w + reference.p_com_w)) * dt
+    dz = float(np.max(np.abs(moved.sweep_altitudes_m - reference.sweep_altitudes_m)))
+    if moved.num_slots != reference.num_slots:
+        return f"{moved_label}: a different N ({moved.slots_per_sweep}), so the slots do not line up"
+    dp = float(np.max(np.abs(moved.p_rad_w / reference.p_rad_w - 1.0)))
+    return (
+        "The base station acts on P_Rad only through the energy budget. With it at "
+        f"{moved_label} the link needs {extra_wh:+.2f} Wh of P_Com\n"
+        f"({abs(extra_wh) / drawn_wh:.2%} of the {drawn_wh:.0f} Wh drawn), which moves the sweep altitudes by at most "
+        f"{dz:.0f} m and P_Rad by at most {dp:.2%}:\n"
+        "invisible at the scale of (a), shown as differences in (b)."
+    )
+
+
+def sar_power(reference: tuple[str, Schedule], others: dict[str, Schedule], caption: str, path: Path) -> Path:
+    """Fig. 7: (a) P_Rad per slot; (b) each other curve minus the reference, in mW, where the effect shows."""
+    ref_label, ref = reference
+    fig, (ax_a, ax_b) = plt.subplots(2, 1, figsize=(7.5, 6.6), sharex=True, height_ratios=[3, 2])
+    slots = np.arange(1, ref.num_slots + 1)
+    ax_a.plot(slots, ref.p_rad_w, "-", color="C0", label=f"proposed, {ref_label}")
+    for k, (label, schedule) in enumerate(others.items(), start=1):
+        ax_a.plot(np.arange(1, schedule.num_slots + 1), schedule.p_rad_w, "--", color=f"C{k}", label=label)
+        if schedule.num_slots == ref.num_slots:
+            ax_b.plot(slots, 1e3 * (schedule.p_rad_w - ref.p_rad_w), "--", color=f"C{k}", label=label)
+    ax_a.set_ylabel("P_Rad [W]")
+    ax_a.set_title("SAR power per slot")
+    ax_b.axhline(0.0, color="0.5", lw=0.8)
+    ax_b.set_ylabel(f"P_Rad minus {ref_label} [mW]", fontsize=8)
+    ax_b.set_xlabel("time slot n")
+    for ax in (ax_a, ax_b):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.text(0.01, 0.005, caption, fontsize=7, va="bottom")
+    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def all_figures(out_dir: Path, result, moved_bs_result, benchmarks: dict, base_station_m) -> list[Path]:
     """Figs. 4-9 from a plan, the plan with the base station moved, and the benchmarks."""
     out_dir = Path(out_dir)
@@ -98,18 +149,22 @@ def all_figures(out_dir: Path, result, moved_bs_result, benchmarks: dict, base_s
     ]
     b1 = benchmarks.get("benchmark1_constant_radar")
     b2 = benchmarks.get("benchmark2_constant_comm")
-    com = {"proposed, BS (0, 0, 0)": s.p_com_w}
+    here = _bs_label(base_station_m)
+    moved_label = f"proposed, {_bs_label(MOVED_BASE_STATION_M)}"
+    com = {f"proposed, {here}": s.p_com_w}
     if moved_bs_result is not None:
-        com["proposed, BS (20 km, 20 km, 0)"] = moved_bs_result.schedule.p_com_w
+        com[moved_label] = moved_bs_result.schedule.p_com_w
     if b1 is not None and b1.schedule is not None:
         com["Benchmark 1 (constant P_Rad)"] = b1.schedule.p_com_w
     paths.append(per_slot(com, "P_Com [W]", "Communication power per slot", out_dir / "fig6_comm_power.png"))
-    rad = {"proposed, BS (0, 0, 0)": s.p_rad_w}
+    others: dict[str, Schedule] = {}
+    caption = "No second base-station position was solved, so the base station's effect on P_Rad is not shown."
     if moved_bs_result is not None:
-        rad["proposed, BS (20 km, 20 km, 0)"] = moved_bs_result.schedule.p_rad_w
+        others[moved_label] = moved_bs_result.schedule
+        caption = base_station_effect_caption(s, moved_bs_result.schedule, _bs_label(MOVED_BASE_STATION_M))
     if b2 is not None and b2.schedule is not None:
-        rad["Benchmark 2 (constant P_Com)"] = b2.schedule.p_rad_w
-    paths.append(per_slot(rad, "P_Rad [W]", "SAR power per slot", out_dir / "fig7_sar_power.png"))
+        others["Benchmark 2 (constant P_Com)"] = b2.schedule
+    paths.append(sar_power((here, s), others, caption, out_dir / "fig7_sar_power.png"))
     paths.append(
         per_slot(
             {"P_Mot": s.p_mot_w, "P_Har": s.p_har_w},
