@@ -62,8 +62,8 @@ def test_distances_use_the_new_position_after_the_move(run):
         t = round(state["stamp_s"], 6)
         if t in positions and state["slot"] >= 1:
             station = np.array(spec["position_m"]) if t > spec["time_s"] else np.zeros(3)
-            # the sim takes the distance at the step midpoint; the odometry is at the step end: 20 s x 70 m/s
-            assert abs(state["distance_m"] - np.linalg.norm(positions[t] - station)) < 20.0 * 70.0
+            # the telemetry's distance is the true one at the sample's instant, where /odom has the position
+            assert state["distance_m"] == pytest.approx(float(np.linalg.norm(positions[t] - station)), rel=1e-9)
             checked += 1
     assert checked > 100
 
