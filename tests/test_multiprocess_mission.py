@@ -130,6 +130,8 @@ def test_three_graphs_at_once_each_complete_with_exact_counts(runs):
         assert summary["messages"]["echo_received_by_ground_station"] == summary["messages"]["echo_generated"] > 0
     assert counts["a"] == counts["b"]
     assert len(runs["c"][1]["image"]["targets"]) == 5  # its own scene, not the other domain's
+    # off-centre base station: C8 holds at every telemetry sample (P_Com for each slot's farthest point)
+    assert runs["c"][1]["link"]["c8_violations"] == 0 and runs["c"][1]["link"]["c8"]["telemetry_samples"] > 400
     assert runs["a"][1]["domain_id"] == runs["b"][1]["domain_id"] != runs["c"][1]["domain_id"]
 
 
