@@ -128,7 +128,8 @@ def sar_power(reference: tuple[str, Schedule], others: dict[str, Schedule], capt
     ax_b.set_xlabel("time slot n")
     for ax in (ax_a, ax_b):
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.text(0.01, 0.005, caption, fontsize=7, va="bottom")
     fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
     fig.savefig(path, dpi=120)
