@@ -356,6 +356,7 @@ def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
                 facts["min_margin_bps"] = min(facts["min_margin_bps"], state["capacity_bps"] - state["required_bps"])
         elif m.topic == name[topics.BATTERY]:
             facts["battery_ratio"] = float(msg.percentage)
+            facts["battery_min_ratio"] = min(facts.get("battery_min_ratio", 1.0), float(msg.percentage))
         elif m.topic == name[topics.PLAN_SCHEDULE]:
             facts["schedule_msg"] = msg
         else:
@@ -440,6 +441,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         coverage_paper_km2=float(status["coverage_paper_km2"]) if "coverage_paper_km2" in status else None,
         energy_Wh={"planned": float(status["energy_used_wh"]) if "energy_used_wh" in status else None},
         battery_final_ratio=facts.get("battery_ratio"),
+        battery_min_ratio=facts.get("battery_min_ratio"),
         battery_plan_final_ratio=battery_plan_final_ratio,
         link=LinkSummary(
             min_margin_bps=facts.get("min_margin_bps"),

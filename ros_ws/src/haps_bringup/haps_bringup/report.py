@@ -58,6 +58,7 @@ class MissionSummary:
     coverage_paper_km2: float | None
     energy_Wh: dict[str, Any]
     battery_final_ratio: float | None
+    battery_min_ratio: float | None  # the lowest battery fraction flown (telemetry in the process runner)
     battery_plan_final_ratio: float | None
     link: LinkSummary
     image: dict[str, Any]
@@ -209,6 +210,7 @@ def write_summary(
         coverage_paper_km2=result.coverage_paper_km2,
         energy_Wh=energy_summary(result, sim_summary),
         battery_final_ratio=battery["final_ratio"],
+        battery_min_ratio=battery["min_j"] / battery["capacity_j"],
         battery_plan_final_ratio=battery["plan_final_j"] / battery["capacity_j"],
         link=LinkSummary(
             min_margin_bps=sim_summary["link"]["min_margin_bps"],
