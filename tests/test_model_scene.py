@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from haps_model.params import ParameterError, load_document, ros_parameters
-from haps_model.scene import REQUIRED_KEYS, scene_from_parameters
+from haps_model.scene import CLUTTER_KEYS, REQUIRED_KEYS, scene_from_parameters
 
 
 def default_section() -> dict:
@@ -14,9 +14,10 @@ def default_section() -> dict:
 
 def test_default_scene_is_the_nine_target_lattice():
     section = default_section()
-    assert set(section) == set(REQUIRED_KEYS)
+    assert set(section) == set(REQUIRED_KEYS) | set(CLUTTER_KEYS)
     scene = scene_from_parameters(section)
     assert scene.num_targets == 9 and scene.positions_m.shape == (9, 3) and scene.diameter_m == 220.0
+    assert scene.clutter is None  # clutter_enabled: false
     np.testing.assert_array_equal(scene.positions_m[:, 2], 0.0)  # no target_up_m: the ground plane
 
 
@@ -59,3 +60,12 @@ def test_missing_key_and_non_mapping():
         scene_from_parameters(section)
     with pytest.raises(ParameterError, match="scene: expected a mapping"):
         scene_from_parameters([1.0])
+
+
+def test_clutter_section_is_read_and_checked():
+    scene = scene_from_parameters(default_section() | {"clutter_enabled": True, "clutter_diameter_m": 150.0})
+    assert scene.clutter is not None and scene.clutter.diameter_m == 150.0 and scene.clutter_radius_m == 75.0
+    with pytest.raises(ParameterError, match=r"scene.clutter_diameter_m: 300.0 m exceeds scene_diameter_m 220.0"):
+        scene_from_parameters(default_section() | {"clutter_enabled": True, "clutter_diameter_m": 300.0})
+    with pytest.raises(ParameterError, match=r"scene.clutter_cell_m: must be a positive number, got -1.0"):
+        scene_from_parameters(default_section() | {"clutter_enabled": True, "clutter_cell_m": -1.0})

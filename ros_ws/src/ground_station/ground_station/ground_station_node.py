@@ -47,6 +47,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Image, JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
+from . import quality
 from .c8_monitor import C8Status
 from .config import NODE_SECTION, GroundStationConfig, config_from_parameters
 from .station import GroundStation, StationResult
@@ -241,7 +242,7 @@ class GroundStationNode(Node):
             if not self._closing:
                 self.subaperture_pub.publish(self._image_msg(np.abs(result.image), stamp))
                 self.subapertures_published += 1
-            passes = all(all(t.checks.values()) for t in result.targets)
+            passes = quality.all_pass(result.targets)
             log_info(
                 self,
                 f"sub-aperture {result.index} formed from {result.num_pulses} pulses "

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from haps_model import radar as radar_model
 from haps_model import schema
 from haps_model.echo_block import EchoBlock
 from haps_model.params import RadarParams
@@ -96,10 +97,12 @@ class SubapertureResult:
     t_start_s: float
     t_end_s: float
     coverage: float = 1.0  # pulses received in the arc / nominal pulses of the arc
+    background: quality.Background | None = None  # noise and clutter power measured in the image
 
     def summary(self) -> dict[str, Any]:
         out = quality.summary(self.targets, self.theory)
         out.update(
+            background=None if self.background is None else self.background.as_dict(),
             index=self.index,
             centre_azimuth_deg=math.degrees(self.centre_azimuth_rad),
             num_pulses=self.num_pulses,
@@ -250,6 +253,11 @@ class ImageFormer:
         self.scene = scene
         self.config = config or ImagingConfig()
         self.grid = self.config.grid
+        try:  # a target off the map grid would be measured as nothing (NaN): refuse at start
+            quality.check_on_grid(self.grid, scene.positions_m)
+        except ValueError as exc:
+            raise ValueError(f"scene.target_east_m/target_north_m vs the map grid: {exc}") from None
+        self.clutter_prediction: dict[str, float] | None = None  # set_radar_plan
         self.arc = math.radians(self.config.subaperture_arc_deg)
         self.band = (
             radar.carrier_frequency_hz - radar.pulse_bandwidth_hz / 2.0,
@@ -525,12 +533,13 @@ class ImageFormer:
             self.radar.pulse_bandwidth_hz,
             self.radar.wavelength_m,
         )
-        targets = quality.measure_targets(
+        targets, background = quality.measure_subaperture(
             pfa.image,
             self.grid,
             self.scene.positions_m,
             theory,
             expected_level_db=self.expected_levels_db(ph.apc_m[ph.num_pulses // 2]),
+            clutter_radius_m=self.scene.clutter_radius_m,
         )
         result = SubapertureResult(
             j,
@@ -544,6 +553,7 @@ class ImageFormer:
             float(pulses.t_s[0]),
             float(pulses.t_s[-1]),
             float(coverage),
+            background,
         )
         self._intensity += np.abs(pfa.image) ** 2
         self.supports.append(pfa.support)
@@ -629,6 +639,55 @@ class ImageFormer:
         first, last = (math.degrees(track.predict(t0_s + s * self.pulse_interval_s)) for s in (start, stop - 1))
         return {"pulses": stop - start, "from_azimuth_deg": first, "to_azimuth_deg": last}
 
+    def set_radar_plan(self, radar_power_w: float, altitude_m: float, speed_mps: float) -> None:
+        """The planned P_Rad, altitude and speed of the imaged sweep: the clutter-to-noise ratio to expect."""
+        paper = float(radar_model.echo_snr(self.radar, radar_power_w, altitude_m, speed_mps))
+        image = float(radar_model.image_clutter_to_noise(self.radar, radar_power_w, altitude_m, speed_mps))
+        self.clutter_prediction = {
+            "radar_power_w": float(radar_power_w),
+            "altitude_m": float(altitude_m),
+            "speed_mps": float(speed_mps),
+            "eq25_snr_db": 10.0 * math.log10(paper),
+            "predicted_db": 10.0 * math.log10(image),
+        }
+
+    def clutter_report(self) -> dict[str, Any] | None:
+        """Clutter-to-noise ratio measured over the sub-apertures (ratio of mean powers) against eq. (25)."""
+        if self.scene.clutter is None:
+            return None
+        usable = [
+            r.background
+            for r in self.results
+            if r.background is not None and r.background.noise_w and r.background.clutter_plus_noise_w
+        ]
+        out: dict[str, Any] = {
+            "sigma0_db": self.radar.sigma0_db,
+            "clutter_diameter_m": self.scene.clutter.diameter_m,
+            "cell_m": self.scene.clutter.cell_m,
+            "subapertures_measured": len(usable),
+            "measured_db": None,
+            "prediction": self.clutter_prediction,
+            "measured_minus_predicted_db": None,
+            "measured_minus_eq25_db": None,
+            "reason": None,
+        }
+        if not usable:
+            out["reason"] = "no sub-aperture with both a noise and a clutter region (see subapertures[].background)"
+            return out
+        noise = float(np.mean([b.noise_w for b in usable]))
+        both = float(np.mean([b.clutter_plus_noise_w for b in usable]))
+        ratio = (both - noise) / noise
+        if ratio <= 0.0:
+            out["reason"] = f"clutter region not above the noise (ratio {ratio:.3g})"
+            return out
+        out["measured_db"] = 10.0 * math.log10(ratio)
+        if self.clutter_prediction is not None:
+            out["measured_minus_predicted_db"] = out["measured_db"] - self.clutter_prediction["predicted_db"]
+            out["measured_minus_eq25_db"] = out["measured_db"] - self.clutter_prediction["eq25_snr_db"]
+        else:
+            out["reason"] = "no plan received: no P_Rad to predict from"
+        return out
+
     def report(self) -> dict[str, Any]:
         """Quality of every sub-aperture and of the combined image, what is missing, JSON-ready."""
         subs = [r.summary() for r in self.results]
@@ -655,4 +714,5 @@ class ImageFormer:
             "sweep_coverage": self.sweep_coverage(),
             "subapertures": subs,
             "combined": combined,
+            "clutter": self.clutter_report(),
         }

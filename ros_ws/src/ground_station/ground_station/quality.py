@@ -4,6 +4,22 @@ A sub-aperture image is measured along its own range (u, toward the platform) an
 through the interpolated peak of each known target; the theory is the SAR_NOTES table evaluated for the
 actual geometry (incidence, arc) and, for the thresholds, for the processed k-space rectangle (whose range
 extent is a few per cent below B because the rectangle is inscribed in the annular sector).
+
+Thresholds depend on each target's measured peak-to-background ratio rho (background = noise + clutter,
+measured in the same image): the strict SAR_NOTES tolerance (the processor's own error) plus the error the
+background alone causes at the false-fail probability ``FALSE_FAIL`` per check (docs/imaging.md "Quality"):
+
+* position: 0.1 + z c_pos / sqrt(rho) cells, c_pos = sqrt(<w^2 k^2> / <w^2>) / (sqrt(2) <w k^2> / <w>)
+  (the linearised peak-finder error; for rect it is the Cramer-Rao bound 1 / (sqrt(2 rho) k_rms));
+* -3 dB width: 0.05 + z c_w / sqrt(rho) (relative), c_w from the linearised half-power crossings;
+* PSLR: ((sqrt(L) + sqrt(ln(M / a) / rho)) / (1 - sqrt(ln(1 / a) / rho)))^2, L the strict bound, M the
+  independent background samples in the sidelobe windows of both cuts (a sidelobe phasor plus the largest
+  background phasor, over the peak lowered by the background);
+* ISLR: ((sqrt(I) + sqrt(g L_side / (E_main rho))) / (1 - sqrt(ln(1 / a) / rho)))^2, g the upper-a quantile
+  of the background energy (chi-square over the window) relative to its mean.
+
+A check whose relaxed threshold is no longer meaningful (``JUDGE_LIMITS``) is not judged (None) and says why;
+a noise-free image (rho infinite) is held to the strict values.
 """
 
 from __future__ import annotations
@@ -17,7 +33,7 @@ from typing import Any
 import numpy as np
 from haps_model.params import SPEED_OF_LIGHT_MPS
 from numpy.typing import NDArray
-from scipy import ndimage
+from scipy import ndimage, stats
 
 from .grid import ImageGrid, KSupport, window_samples
 
@@ -33,7 +49,14 @@ THRESHOLDS: dict[str, Any] = {
     "islr_db": {"rect": -9.0},
     "level_spread_db": 0.5,
 }
-ISLR_HALF_WINDOW_CELLS = 10.0
+ISLR_HALF_WINDOW_CELLS = 10.0  # sidelobes measured to +-10 cells (the lattice spacing is >= 20 cells)
+FALSE_FAIL = 1.0e-3  # probability that background alone fails one judged check of a correct target
+JUDGE_LIMITS = {"position_cells": 0.5, "width_rel": 0.25, "pslr_db": -6.0, "islr_db": -3.0}
+SEARCH_CELLS = 1.5  # the peak is searched within +-1.5 cells of the true position
+NOISE_FLAT_FRACTION = 0.45  # |u|, |v| <= this x grid extent: PFA noise flat within 0.1 dB (decimation folds beyond)
+CLUTTER_GUARD_CELLS = 4.0  # range cells between the clutter disc edge and the regions measured either side
+LEAKAGE_FRACTION = 0.05  # background pixels where the targets' sidelobe envelope exceeds this x background are left out
+MIN_BACKGROUND_CELLS = 50.0  # independent resolution cells a background region needs to be measured
 
 
 @functools.lru_cache(maxsize=8)
@@ -46,6 +69,124 @@ def window_broadening(window: str, samples: int = 512) -> float:
     x0, x1 = first - 1, first  # linear interpolation of the half-power crossing
     cross = x0 + (spectrum[x0] - 0.5) / (spectrum[x0] - spectrum[x1])
     return float(2.0 * cross / 64.0 / 0.886)
+
+
+@dataclass(frozen=True)
+class PsfConstants:
+    """1-D properties of the window's PSF in cells of its -3 dB width (ideal, noise-free)."""
+
+    null_cells: float  # first null (or minimum) of |h|
+    main_energy: float  # integral of |h|^2 between the first nulls (peak 1, cells)
+    tail_energy: float  # integral of |h|^2 beyond +-ISLR_HALF_WINDOW_CELLS
+    pslr_db: float
+    islr_db: float  # standard: all sidelobe energy over the main-lobe energy between the first nulls
+    position_coefficient: float  # c_pos: std of the peak position = c_pos / sqrt(rho) cells
+    width_coefficient: float  # c_w: relative std of the -3 dB width = c_w / sqrt(rho)
+    samples_per_cell: float  # independent background samples per cell along a cut
+
+
+@functools.lru_cache(maxsize=8)
+def psf_constants(window: str, samples: int = 4096) -> PsfConstants:
+    """Ideal PSF h(x) = sum w_m exp(j k_m x) / sum w and noise autocorrelation r(x) = sum w^2 exp(j k_m x) /
+    sum w^2, with the k extent scaled so that the -3 dB width is one cell; constants of the docstring.
+    Both by one zero-padded FFT (x step about 1/57 cell, period 4,600 cells: no aliasing within +-200)."""
+    w = window_samples(window, samples)
+    extent = 0.886 * 2.0 * math.pi * window_broadening(window)  # rad per cell
+    k = (np.arange(samples) - (samples - 1) / 2.0) * extent / samples
+    nfft = 1 << 18
+    step = 2.0 * math.pi * samples / (nfft * extent)  # x spacing in cells
+    count = int(200.0 / step)
+    shift = np.exp(-1j * math.pi * (samples - 1) * np.arange(nfft) / nfft)  # centre the k samples on 0
+
+    def transform(weights: NDArray) -> NDArray:
+        values = np.real(np.fft.ifft(weights, nfft) * nfft * shift) / weights.sum()
+        return np.concatenate([values[-count:], values[: count + 1]])
+
+    h, r = transform(w), transform(w**2)
+    x = np.arange(-count, count + 1) * step
+    power = h**2
+    dx = step
+    centre = count
+    right = centre
+    while np.abs(h[right + 1]) <= np.abs(h[right]):
+        right += 1
+    null = float(x[right])
+    main = float(np.sum(power[np.abs(x) <= null]) * dx)
+    far = np.abs(x) > 190.0
+    remainder = 2.0 * float(np.mean(power[far])) * float(x[-1])  # |h|^2 ~ c / x^2 beyond 200 cells: c / 200 per side
+    total = float(np.sum(power) * dx) + remainder
+    tail = float(np.sum(power[np.abs(x) > ISLR_HALF_WINDOW_CELLS]) * dx) + remainder
+    pslr = 10.0 * math.log10(float(np.max(power[np.abs(x) > null])))
+    islr = 10.0 * math.log10((total - main) / main)
+    k_cells = k  # rad per cell
+    c_pos = math.sqrt(np.sum(w**2 * k_cells**2) / np.sum(w**2)) / (math.sqrt(2.0) * np.sum(w * k_cells**2) / w.sum())
+    half = float(np.interp(0.5, power[centre:right][::-1], x[centre:right][::-1]))  # +x of the half-power point
+    slope = abs(float(np.interp(half, x, np.gradient(power, dx))))
+
+    def corr(offset: float) -> float:
+        return float(np.interp(offset, x, r))
+
+    # width error = (dp(+x_h) + dp(-x_h)) / slope, dp(x) = 2 h Re eta(x) - 2 h^2 Re eta(0), Var(Re eta) = r / (2 rho)
+    hh = math.sqrt(0.5)
+    a, b = 2.0 * hh, -2.0 * 0.5
+    variance = 0.5 * (2 * a * a + b * b * 4 + 2 * a * a * corr(2 * half) + 2 * 2 * a * (2 * b) * corr(half))
+    c_w = math.sqrt(max(variance, 0.0)) / slope / (2.0 * half)
+    return PsfConstants(
+        null_cells=null,
+        main_energy=main,
+        tail_energy=tail,
+        pslr_db=pslr,
+        islr_db=islr,
+        position_coefficient=float(c_pos),
+        width_coefficient=float(c_w),
+        samples_per_cell=extent / (2.0 * math.pi),
+    )
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Tolerances for one target at peak-to-background ratio ``rho`` (linear; inf = noise-free)."""
+
+    rho: float
+    position_cells: float
+    width_rel: float
+    pslr_db: float | None  # None: not meaningful at this rho
+    islr_db: float | None
+    level_db: float  # +- perturbation of the peak level by the background
+
+    @classmethod
+    def at(cls, rho: float, window: str) -> Thresholds:
+        psf = psf_constants(window)
+        z = float(stats.norm.isf(FALSE_FAIL / 2.0))
+        inv = 0.0 if not math.isfinite(rho) else 1.0 / max(rho, 1e-30)
+        position = THRESHOLDS["peak_error_cells"] + z * psf.position_coefficient * math.sqrt(inv)
+        width = THRESHOLDS["width_rel"] + z * psf.width_coefficient * math.sqrt(inv)
+        peak_drop = 1.0 - math.sqrt(math.log(1.0 / FALSE_FAIL) * inv)
+        side_cells = 2.0 * (ISLR_HALF_WINDOW_CELLS - psf.null_cells)  # per cut
+        samples = 2.0 * side_cells * psf.samples_per_cell  # both cuts
+        pslr = islr = None
+        if peak_drop > 0.0:
+            strict = 10.0 ** (THRESHOLDS["pslr_db"][window] / 10.0)
+            bound = ((math.sqrt(strict) + math.sqrt(math.log(samples / FALSE_FAIL) * inv)) / peak_drop) ** 2
+            pslr = 10.0 * math.log10(bound)
+            if window in THRESHOLDS["islr_db"]:
+                dof = 2.0 * side_cells * psf.samples_per_cell  # one cut, complex samples
+                quantile = float(stats.chi2.isf(FALSE_FAIL, 2.0 * dof) / (2.0 * dof))
+                strict_i = 10.0 ** (THRESHOLDS["islr_db"][window] / 10.0)
+                excess = quantile * side_cells * inv / psf.main_energy
+                islr = 10.0 * math.log10(((math.sqrt(strict_i) + math.sqrt(excess)) / peak_drop) ** 2)
+        level = 20.0 * math.log10(1.0 + z * math.sqrt(inv / 2.0))
+        return cls(rho, position, width, pslr, islr, level)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "peak_to_background_db": 10.0 * math.log10(self.rho) if self.rho > 0 else None,
+            "position_cells": self.position_cells,
+            "width_rel": self.width_rel,
+            "pslr_db": self.pslr_db,
+            "islr_db": self.islr_db,
+            "level_db": self.level_db,
+        }
 
 
 @dataclass(frozen=True)
@@ -95,7 +236,18 @@ class TargetQuality:
     islr_cross_db: float
     peak_db: float
     level_corrected_db: float = 0.0
-    checks: dict[str, bool] = field(default_factory=dict)
+    checks: dict[str, bool | None] = field(default_factory=dict)  # None: not judged (see ``reasons``)
+    background_db: float | None = None  # noise + clutter power at the target (dB, image units), None: unknown
+    peak_to_background_db: float | None = None  # rho of the thresholds; None: noise-free or unmeasured
+    thresholds: dict[str, Any] = field(default_factory=dict)
+    reasons: list[str] = field(default_factory=list)  # why a check was not judged
+
+    @property
+    def status(self) -> str:
+        """'pass' (every check judged and met), 'fail' (a judged check failed), 'not judged' (some not judged)."""
+        if any(v is False for v in self.checks.values()):
+            return "fail"
+        return "pass" if self.checks and all(v is True for v in self.checks.values()) else "not judged"
 
 
 class SplineImage:
@@ -138,12 +290,23 @@ def find_peak(
     return centre
 
 
-def cut_metrics(values: NDArray, offsets_cells: NDArray, cell_m: float) -> tuple[float, float, float]:
-    """(-3 dB width m, PSLR dB, ISLR dB) of a 1-D cut through the peak (offsets in cells, 0 = peak)."""
+def cut_metrics(
+    values: NDArray, offsets_cells: NDArray, cell_m: float, window: str = "rect"
+) -> tuple[float, float, float]:
+    """(-3 dB width m, PSLR dB, ISLR dB) of a 1-D cut through the peak (offsets in cells, 0 = peak).
+
+    PSLR: highest sidelobe outside the first nulls within +-ISLR_HALF_WINDOW_CELLS. ISLR: standard definition,
+    main lobe between the first nulls, all sidelobe energy: the energy measured to +-ISLR_HALF_WINDOW_CELLS
+    plus the ideal PSF's energy beyond (``psf_constants(window).tail_energy``), so the ideal rect value is
+    -9.68 dB (SAR_NOTES -9.70); the +-10 cell window alone would give -10.22 dB.
+    """
     power = np.abs(values) ** 2
     peak = int(np.argmin(np.abs(offsets_cells)))
+    if not (np.isfinite(power[peak]) and power[peak] > 0.0):
+        raise ValueError("no signal at the target's peak (zero or non-finite image value)")
     power = power / power[peak]
-    step = float(offsets_cells[1] - offsets_cells[0]) * cell_m
+    step_cells = float(offsets_cells[1] - offsets_cells[0])
+    step = step_cells * cell_m
 
     def crossing(direction: int) -> float:
         i = peak
@@ -164,11 +327,121 @@ def cut_metrics(values: NDArray, offsets_cells: NDArray, cell_m: float) -> tuple
     left, right = null(-1), null(1)
     mainlobe = np.zeros(power.size, dtype=bool)
     mainlobe[left : right + 1] = True
-    window = np.abs(offsets_cells) <= ISLR_HALF_WINDOW_CELLS
-    side = ~mainlobe & window
+    window_mask = np.abs(offsets_cells) <= ISLR_HALF_WINDOW_CELLS
+    side = ~mainlobe & window_mask
     pslr = 10.0 * math.log10(max(float(np.max(power[side])) if side.any() else 1e-30, 1e-30))
-    islr = 10.0 * math.log10(max(float(np.sum(power[side])), 1e-30) / float(np.sum(power[mainlobe])))
+    side_energy = float(np.sum(power[side])) * step_cells + psf_constants(window).tail_energy
+    islr = 10.0 * math.log10(max(side_energy, 1e-30) / (float(np.sum(power[mainlobe])) * step_cells))
     return width, pslr, islr
+
+
+@dataclass(frozen=True)
+class Background:
+    """Mean background power of one image (image units |I|^2): noise outside the clutter disc, noise + clutter
+    inside it; None with a reason when a region has too few target-free resolution cells."""
+
+    noise_w: float | None
+    clutter_plus_noise_w: float | None
+    noise_cells: float
+    clutter_cells: float
+    reason: str | None = None
+    floor_w: float | None = None  # median / ln 2 of the least target-lit pixels: an upper bound on the background
+
+    def at(self, east_m: float, north_m: float, clutter_radius_m: float) -> float | None:
+        """Background at a point: the region's mean, else the floor (an upper bound: thresholds err loose)."""
+        inside = clutter_radius_m > 0.0 and math.hypot(east_m, north_m) <= clutter_radius_m
+        value = self.clutter_plus_noise_w if inside else self.noise_w
+        return self.floor_w if value is None else value
+
+    @property
+    def clutter_to_noise(self) -> float | None:
+        if self.noise_w is None or self.clutter_plus_noise_w is None or self.noise_w <= 0.0:
+            return None
+        return (self.clutter_plus_noise_w - self.noise_w) / self.noise_w
+
+    def as_dict(self) -> dict[str, Any]:
+        cnr = self.clutter_to_noise
+        return {
+            "noise_db": _db(self.noise_w),
+            "clutter_plus_noise_db": _db(self.clutter_plus_noise_w),
+            "clutter_to_noise_db": _db(cnr) if cnr is not None and cnr > 0 else None,
+            "noise_cells": self.noise_cells,
+            "clutter_cells": self.clutter_cells,
+            "floor_db": _db(self.floor_w),
+            "reason": self.reason,
+        }
+
+
+def _db(value: float | None) -> float | None:
+    return None if value is None or not value > 0.0 else 10.0 * math.log10(value)
+
+
+def estimate_background(
+    image: NDArray,
+    grid: ImageGrid,
+    theory: SubapertureTheory,
+    peaks_en: NDArray,
+    peak_powers: NDArray,
+    clutter_radius_m: float = 0.0,
+    decimate: int = 2,
+) -> Background:
+    """Mean |I|^2 over target-free pixels: outside the clutter disc (+ guard) = noise, inside it (- guard) =
+    noise + clutter; both within the flat-noise part of the grid (|u|, |v| <= NOISE_FLAT_FRACTION x extent).
+
+    Target-free: the separable sidelobe envelope of every target, P_t min(1, e(du)) min(1, e(dv)) with
+    e(x) = 1 / (pi 0.886 x)^2, is below LEAKAGE_FRACTION x a first, robust background estimate (median / ln 2,
+    exact for exponential |I|^2). Every ``decimate``-th pixel in both axes (pixels are 4x finer than a cell).
+    """
+    east, north = grid.east_north()
+    east, north = east[::decimate, ::decimate], north[::decimate, ::decimate]
+    power = np.abs(np.asarray(image)[::decimate, ::decimate]) ** 2
+    u_hat, v_hat = _axes(theory.azimuth_rad)
+    u = east * u_hat[0] + north * u_hat[1]
+    v = east * v_hat[0] + north * v_hat[1]
+    limit = NOISE_FLAT_FRACTION * grid.extent_m
+    flat = (np.abs(u) <= limit) & (np.abs(v) <= limit)
+    cell_area = theory.width_range_m * theory.width_cross_m / (0.886**2)  # one independent sample
+    pixel_area = (grid.spacing_m * decimate) ** 2
+    leakage = np.zeros(power.shape)
+    for (pe, pn), peak in zip(np.asarray(peaks_en, dtype=float), np.asarray(peak_powers, dtype=float)):
+        du = ((east - pe) * u_hat[0] + (north - pn) * u_hat[1]) / theory.width_range_m
+        dv = ((east - pe) * v_hat[0] + (north - pn) * v_hat[1]) / theory.width_cross_m
+        leakage += peak * np.minimum(1.0, _envelope(du)) * np.minimum(1.0, _envelope(dv))
+    if not flat.any():
+        return Background(None, None, 0.0, 0.0, f"no pixel within |u|, |v| <= {limit:.1f} m")
+    # floor from the tenth of the flat pixels least lit by the targets: the noise there, or (noise-free) an
+    # upper bound set by the far sidelobes and the processor's own errors
+    quiet = flat & (leakage <= np.quantile(leakage[flat], 0.1))
+    rough = float(np.median(power[quiet])) / math.log(2.0)
+    free = flat & (leakage <= LEAKAGE_FRACTION * rough)
+    radius = np.hypot(east, north)
+    guard = CLUTTER_GUARD_CELLS * theory.width_range_m
+    if clutter_radius_m > 0.0:
+        noise_mask = free & (radius > clutter_radius_m + guard)
+        clutter_mask = free & (radius < clutter_radius_m - guard)
+    else:
+        noise_mask, clutter_mask = free, np.zeros_like(free)
+    noise_cells = float(np.count_nonzero(noise_mask)) * pixel_area / cell_area
+    clutter_cells = float(np.count_nonzero(clutter_mask)) * pixel_area / cell_area
+    reasons = []
+    noise = float(np.mean(power[noise_mask])) if noise_cells >= MIN_BACKGROUND_CELLS else None
+    if noise is None:
+        reasons.append(
+            f"noise region: {noise_cells:.0f} target-free cells outside the clutter disc (+{guard:.1f} m) within "
+            f"|u|, |v| <= {limit:.1f} m, fewer than {MIN_BACKGROUND_CELLS:.0f}"
+        )
+    clutter = None
+    if clutter_radius_m > 0.0:
+        clutter = float(np.mean(power[clutter_mask])) if clutter_cells >= MIN_BACKGROUND_CELLS else None
+        if clutter is None:
+            reasons.append(f"clutter region: {clutter_cells:.0f} target-free cells, fewer than {MIN_BACKGROUND_CELLS:.0f}")
+    if reasons:
+        reasons.append(f"using the floor {_db(rough)} dB (an upper bound) instead")
+    return Background(noise, clutter, noise_cells, clutter_cells, "; ".join(reasons) or None, rough)
+
+
+def _envelope(cells: NDArray) -> NDArray:
+    return 1.0 / np.maximum((math.pi * 0.886 * cells) ** 2, 1e-12)
 
 
 def measure_targets(
@@ -178,21 +451,43 @@ def measure_targets(
     theory: SubapertureTheory,
     carrier: NDArray | None = None,
     expected_level_db: NDArray | None = None,
+    clutter_radius_m: float = 0.0,
 ) -> list[TargetQuality]:
-    """Quality of every known target of a sub-aperture image (map grid, complex)."""
+    """Quality of every known target of a sub-aperture image (map grid, complex), judged at its SNR."""
+    return measure_subaperture(image, grid, targets_en, theory, carrier, expected_level_db, clutter_radius_m)[0]
+
+
+def measure_subaperture(
+    image: NDArray,
+    grid: ImageGrid,
+    targets_en: NDArray,
+    theory: SubapertureTheory,
+    carrier: NDArray | None = None,
+    expected_level_db: NDArray | None = None,
+    clutter_radius_m: float = 0.0,
+) -> tuple[list[TargetQuality], Background]:
+    """Targets measured, the image's background estimated, every check judged at the target's SNR."""
+    targets = np.asarray(targets_en, dtype=float)[:, :2]
+    check_on_grid(grid, targets)
     spline = SplineImage(image, grid, carrier)
     u_hat, v_hat = _axes(theory.azimuth_rad)
     cu, cv = theory.width_range_m, theory.width_cross_m
     offsets = np.arange(-12.0, 12.0 + 1e-9, 1.0 / 32.0)
     results = []
-    for i, target in enumerate(np.asarray(targets_en, dtype=float)[:, :2]):
+    for i, target in enumerate(targets):
         peak = find_peak(spline, target, u_hat, v_hat, cu, cv)
         error = peak - target
         cut_u = spline(peak[0] + offsets * cu * u_hat[0], peak[1] + offsets * cu * u_hat[1])
         cut_v = spline(peak[0] + offsets * cv * v_hat[0], peak[1] + offsets * cv * v_hat[1])
-        wu, pu, iu = cut_metrics(cut_u, offsets, cu)
-        wv, pv, iv = cut_metrics(cut_v, offsets, cv)
-        level = 20.0 * math.log10(max(float(np.abs(spline(peak[0:1], peak[1:2]))[0]), 1e-300))
+        magnitude = float(np.abs(spline(peak[0:1], peak[1:2]))[0])
+        reasons: list[str] = []
+        try:
+            wu, pu, iu = cut_metrics(cut_u, offsets, cu, theory.window)
+            wv, pv, iv = cut_metrics(cut_v, offsets, cv, theory.window)
+        except ValueError as exc:
+            wu = pu = iu = wv = pv = iv = float("nan")
+            reasons.append(f"not measurable: {exc}")
+        level = 20.0 * math.log10(max(magnitude, 1e-300))
         results.append(
             TargetQuality(
                 index=i,
@@ -210,40 +505,150 @@ def measure_targets(
                 islr_cross_db=iv,
                 peak_db=level,
                 level_corrected_db=level - (0.0 if expected_level_db is None else float(expected_level_db[i])),
+                reasons=reasons,
             )
         )
-    apply_checks(results, theory)
-    return results
-
-
-def apply_checks(results: list[TargetQuality], theory: SubapertureTheory) -> None:
-    """Fill ``checks`` of every target with the SAR_NOTES thresholds."""
-    levels = np.array([r.level_corrected_db for r in results])
-    spread_ok = bool(levels.max() - levels.min() <= THRESHOLDS["level_spread_db"]) if levels.size else True
-    pslr_max = THRESHOLDS["pslr_db"][theory.window]
-    islr_max = THRESHOLDS["islr_db"].get(theory.window)
+    peaks = np.array([[r.peak_east_m, r.peak_north_m] for r in results])
+    background = estimate_background(
+        image, grid, theory, peaks, np.array([10.0 ** (r.peak_db / 10.0) for r in results]), clutter_radius_m
+    )
     for r in results:
-        r.checks = {
-            "position": abs(r.error_range_cells) <= THRESHOLDS["peak_error_cells"]
-            and abs(r.error_cross_cells) <= THRESHOLDS["peak_error_cells"],
-            "width_range": bool(abs(r.width_range_m / theory.width_range_m - 1.0) <= THRESHOLDS["width_rel"]),
-            "width_cross": bool(abs(r.width_cross_m / theory.width_cross_m - 1.0) <= THRESHOLDS["width_rel"]),
-            "pslr": max(r.pslr_range_db, r.pslr_cross_db) <= pslr_max,
-            "islr": True if islr_max is None else max(r.islr_range_db, r.islr_cross_db) <= islr_max,
-            "level_spread": spread_ok,
-        }
+        level_w = background.at(r.true_east_m, r.true_north_m, clutter_radius_m)
+        r.background_db = _db(level_w)
+    apply_checks(results, theory, background)
+    return results, background
+
+
+def check_on_grid(grid: ImageGrid, targets_en: NDArray, margin_cells: float = 0.0, cell_m: float = 0.0) -> None:
+    """ValueError naming the target and the grid when a target (plus a margin) lies outside the map grid."""
+    half = grid.axis_m[-1] - margin_cells * cell_m
+    for i, (east, north) in enumerate(np.asarray(targets_en, dtype=float)[:, :2]):
+        if not (abs(east) <= half and abs(north) <= half):
+            raise ValueError(
+                f"target {i} at ({east:.2f}, {north:.2f}) m lies outside the map grid "
+                f"(ground_station.image_size_px {grid.size_px} x pixel_spacing_m {grid.spacing_m} = "
+                f"{grid.extent_m:.1f} m square, |east|, |north| <= {half:.2f} m)"
+            )
+
+
+def _rho(r: TargetQuality, background: Background) -> tuple[float, str | None]:
+    """Peak-to-background ratio (linear) of a target, inf when noise-free, and why it is unknown."""
+    level_db = r.background_db
+    if level_db is None:
+        if background.noise_w == 0.0 or background.floor_w == 0.0:
+            return math.inf, None  # an exactly zero background: noise-free
+        return math.nan, f"background unknown ({background.reason})"
+    excess = 10.0 ** (r.peak_db / 10.0) / 10.0 ** (level_db / 10.0) - 1.0  # E|A + n|^2 = |A|^2 + B
+    return max(excess, 0.0), None
+
+
+def apply_checks(results: list[TargetQuality], theory: SubapertureTheory, background: Background | None = None) -> None:
+    """Fill ``checks`` of every target: SAR_NOTES tolerances widened by the background at the target's SNR."""
+    background = background or Background(0.0, None, math.inf, 0.0)
+    psf = psf_constants(theory.window)
+    detection = math.log((2.0 * SEARCH_CELLS * psf.samples_per_cell) ** 2 / FALSE_FAIL)  # rho a peak needs
+    limits: dict[int, Thresholds] = {}
+    for r in results:
+        rho, unknown = _rho(r, background)
+        judge = math.isfinite(rho) or rho == math.inf
+        r.peak_to_background_db = 10.0 * math.log10(rho) if math.isfinite(rho) and rho > 0 else None
+        checks: dict[str, bool | None] = {}
+        if r.reasons:  # not measurable at all
+            r.checks = dict.fromkeys(("position", "width_range", "width_cross", "pslr", "islr", "level_spread"))
+            continue
+        if not judge:
+            r.reasons.append(f"not judged: {unknown}")
+            r.checks = dict.fromkeys(("position", "width_range", "width_cross", "pslr", "islr", "level_spread"))
+            continue
+        if rho < detection:
+            r.reasons.append(
+                f"not judged: peak-to-background {10 * math.log10(max(rho, 1e-30)):.1f} dB below the "
+                f"{10 * math.log10(detection):.1f} dB a peak needs to be found at false-fail {FALSE_FAIL:g}"
+            )
+            r.checks = dict.fromkeys(("position", "width_range", "width_cross", "pslr", "islr", "level_spread"))
+            continue
+        t = Thresholds.at(rho, theory.window)
+        limits[r.index] = t
+        r.thresholds = t.as_dict()
+        snr_text = f"at {10 * math.log10(rho):.1f} dB peak-to-background"
+        checks["position"] = _judged(
+            r,
+            "position",
+            t.position_cells <= JUDGE_LIMITS["position_cells"],
+            f"tolerance {t.position_cells:.2f} cells {snr_text} exceeds {JUDGE_LIMITS['position_cells']}",
+            lambda: abs(r.error_range_cells) <= t.position_cells and abs(r.error_cross_cells) <= t.position_cells,
+        )
+        for axis, measured, ideal in (
+            ("width_range", r.width_range_m, theory.width_range_m),
+            ("width_cross", r.width_cross_m, theory.width_cross_m),
+        ):
+            checks[axis] = _judged(
+                r,
+                axis,
+                t.width_rel <= JUDGE_LIMITS["width_rel"],
+                f"tolerance {100 * t.width_rel:.0f} % {snr_text} exceeds {100 * JUDGE_LIMITS['width_rel']:.0f} %",
+                lambda m=measured, i=ideal: abs(m / i - 1.0) <= t.width_rel,
+            )
+        checks["pslr"] = _judged(
+            r,
+            "pslr",
+            t.pslr_db is not None and t.pslr_db <= JUDGE_LIMITS["pslr_db"],
+            f"background alone reaches {_fmt_db(t.pslr_db)} dB of the peak {snr_text} (limit {JUDGE_LIMITS['pslr_db']} dB)",
+            lambda: t.pslr_db is not None and max(r.pslr_range_db, r.pslr_cross_db) <= t.pslr_db,
+        )
+        if theory.window in THRESHOLDS["islr_db"]:
+            checks["islr"] = _judged(
+                r,
+                "islr",
+                t.islr_db is not None and t.islr_db <= JUDGE_LIMITS["islr_db"],
+                f"background alone gives {_fmt_db(t.islr_db)} dB ISLR {snr_text} (limit {JUDGE_LIMITS['islr_db']} dB)",
+                lambda: t.islr_db is not None and max(r.islr_range_db, r.islr_cross_db) <= t.islr_db,
+            )
+        else:
+            checks["islr"] = True  # no ISLR bound for this window (SAR_NOTES gives one for rect only)
+        r.checks = checks
+    _check_levels(results, limits)
+
+
+def _judged(r: TargetQuality, name: str, meaningful: bool, why_not: str, test: Any) -> bool | None:
+    if not meaningful:
+        r.reasons.append(f"{name} not judged: {why_not}")
+        return None
+    return bool(test())
+
+
+def _fmt_db(value: float | None) -> str:
+    return "+inf" if value is None else f"{value:.1f}"
+
+
+def _check_levels(results: list[TargetQuality], limits: dict[int, Thresholds]) -> None:
+    """Corrected levels within THRESHOLDS['level_spread_db'] of each other, each widened by its own background
+    perturbation: max(L_i - d_i) - min(L_j + d_j) <= 0.5 dB over the targets judged."""
+    judged = [r for r in results if r.index in limits]
+    if not judged:
+        return
+    high = max(r.level_corrected_db - limits[r.index].level_db for r in judged)
+    low = min(r.level_corrected_db + limits[r.index].level_db for r in judged)
+    ok = bool(high - low <= THRESHOLDS["level_spread_db"])
+    for r in judged:
+        r.checks["level_spread"] = ok
 
 
 def all_pass(results: list[TargetQuality]) -> bool:
-    return bool(results) and all(all(r.checks.values()) for r in results)
+    """No judged check failed, and at least one target was judged on every check."""
+    judged = [r for r in results if r.status == "pass"]
+    return bool(judged) and not any(r.status == "fail" for r in results)
 
 
 def summary(results: list[TargetQuality], theory: SubapertureTheory | None = None) -> dict:
     """JSON-ready dict: per-target metrics, theory, pass/fail."""
     levels = [r.level_corrected_db for r in results]
     out = {
-        "targets": [asdict(r) for r in results],
+        "targets": [dict(asdict(r), status=r.status) for r in results],
         "pass": all_pass(results),
+        "targets_passing": [r.index for r in results if r.status == "pass"],
+        "targets_failing": [r.index for r in results if r.status == "fail"],
+        "targets_not_judged": [r.index for r in results if r.status == "not judged"],
         "level_spread_db": (max(levels) - min(levels)) if levels else None,
     }
     if theory is not None:

@@ -77,6 +77,12 @@ class GroundStation:
             raise ValueError(f"ground_station.csar_sweep: {sweep} exceeds the plan's {schedule.num_sweeps} sweeps")
         starts = slot_start_times_s(self.params, schedule)
         first = starts[(sweep - 1) * schedule.slots_per_sweep]
+        slots = slice((sweep - 1) * schedule.slots_per_sweep, sweep * schedule.slots_per_sweep)
+        self.former.set_radar_plan(
+            float(np.mean(schedule.p_rad_w[slots])),
+            float(np.mean(schedule.z_m[slots])),
+            float(np.mean(schedule.speed_mps[slots])),
+        )
         self.sweep_window_s = (float(first), float(first + schedule.slots_per_sweep * schedule.slot_duration_s))
 
     # -------------------------------------------------------------- messages

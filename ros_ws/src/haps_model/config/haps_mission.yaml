@@ -86,6 +86,14 @@
       # Imaged scene diameter D (m): sets the range gate and the presum (4 pi D sin(theta) / lambda pulses per
       # circle [S]); 220 m keeps the lattice corners (99.6 m from the centre) inside with a margin.
       scene_diameter_m: 220.0
+      # Distributed clutter of sigma_0 = model.radar.sigma0_db (docs/imaging.md "Clutter"): one complex Gaussian
+      # scatterer per cell of the square lattice inside the disc, far-field phase-history synthesis (one 2-D FFT
+      # of the field, interpolated onto every pulse's k-space line). Off by default: the calibration lattice
+      # needs no clutter; tests/data/weak_targets_clutter.yaml turns it on.
+      clutter_enabled: false
+      clutter_seed: 1                   # seed of the reflectivity field (the same field for every pulse)
+      clutter_cell_m: 0.5               # lattice cell (m); below 1 m the mean power of every 10 deg sub-aperture image is uniform
+      clutter_diameter_m: 180.0         # clutter disc (m) <= scene_diameter_m; the map grid outside it measures the noise
     # ---- platform_sim node (parameters prefixed 'platform_sim.', so a plain -p overrides them)
     platform_sim:
       step_s: 1.0                       # fixed sim step (s); slot length, start time and transition duration must be whole multiples

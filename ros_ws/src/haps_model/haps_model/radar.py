@@ -69,6 +69,21 @@ def echo_snr(radar: RadarParams, radar_power_w: ArrayLike, altitude_m: ArrayLike
     return snr_coefficient(radar) * np.asarray(radar_power_w, dtype=float) / (z**3 * np.asarray(speed_mps, dtype=float))
 
 
+def image_clutter_to_noise(
+    radar: RadarParams, radar_power_w: ArrayLike, altitude_m: ArrayLike, speed_mps: ArrayLike
+) -> NDArray:
+    """Clutter-to-noise ratio of a focused image: eq. (23) with the ground-range cell at the incidence angle.
+
+    Eq. (23) divides by R_0^3 sin(delta), delta = pi/2 - beta (the grazing angle). The distributed-target
+    radar equation it comes from (Curlander & McDonough 1991, eq. 2.8.8: SNR = P G^2 lambda^3 sigma_0 c tau
+    PRF / (256 pi^3 R^3 k T F B L V sin eta)) has the ground-range cell c / (2 B sin eta) with eta the
+    incidence angle, here beta on flat ground. So the image ratio is eq. (23) x sin(delta) / sin(beta) =
+    eq. (23) / tan(beta) (+3.31 dB at beta = 25 deg); it does not depend on the resolution or the window.
+    C12 itself keeps eq. (23) as printed (MODEL_NOTES resolution 6).
+    """
+    return echo_snr(radar, radar_power_w, altitude_m, speed_mps) / math.tan(radar.look_angle_rad)
+
+
 def min_radar_power_w(radar: RadarParams, altitude_m: ArrayLike, speed_mps: ArrayLike) -> NDArray:
     """The least P_Rad meeting C12, SNR >= SNR_min: P = SNR_min z^3 V / k (eq. 23 inverted)."""
     z = np.asarray(altitude_m, dtype=float)

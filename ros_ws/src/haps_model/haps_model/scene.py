@@ -17,8 +17,19 @@ from numpy.typing import NDArray
 from .params import ParameterError
 
 REQUIRED_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
-OPTIONAL_KEYS = ("target_up_m",)  # ground plane (0) when absent
+CLUTTER_KEYS = ("clutter_enabled", "clutter_seed", "clutter_cell_m", "clutter_diameter_m")
+OPTIONAL_KEYS = ("target_up_m", *CLUTTER_KEYS)  # ground plane (0) / no clutter when absent
 TARGET_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "target_up_m")
+
+
+@dataclass(frozen=True)
+class ClutterSpec:
+    """Distributed clutter over a disc of ``diameter_m`` around the scene centre: one complex Gaussian
+    scatterer per square cell of ``cell_m`` (mean power sigma_0 x cell area), seeded by ``seed``."""
+
+    seed: int
+    cell_m: float
+    diameter_m: float
 
 
 @dataclass(frozen=True)
@@ -28,6 +39,12 @@ class Scene:
     positions_m: NDArray  # (K, 3)
     rcs_m2: NDArray  # (K,)
     diameter_m: float
+    clutter: ClutterSpec | None = None  # distributed clutter (sigma_0 of model.radar), None = none
+
+    @property
+    def clutter_radius_m(self) -> float:
+        """Radius of the clutter disc around the scene centre (0 without clutter)."""
+        return 0.0 if self.clutter is None else self.clutter.diameter_m / 2.0
 
     @property
     def num_targets(self) -> int:
@@ -49,7 +66,34 @@ def scene_from_parameters(scene: Mapping[str, Any]) -> Scene:
     up = arrays.get("target_up_m", np.zeros(count))
     positions = np.stack([arrays["target_east_m"], arrays["target_north_m"], up], axis=-1)
     _check_inside(positions, diameter_m)
-    return Scene(positions_m=positions, rcs_m2=rcs.copy(), diameter_m=diameter_m)
+    return Scene(positions_m=positions, rcs_m2=rcs.copy(), diameter_m=diameter_m, clutter=_clutter(scene, diameter_m))
+
+
+def _clutter(scene: Mapping[str, Any], diameter_m: float) -> ClutterSpec | None:
+    enabled = scene.get("clutter_enabled", False)
+    if not isinstance(enabled, bool):
+        raise ParameterError(f"scene.clutter_enabled: expected true or false, got {enabled!r}")
+    if not enabled:
+        return None
+    seed = scene.get("clutter_seed", 1)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"scene.clutter_seed: must be a non-negative integer, got {seed!r}")
+    cell = _positive("clutter_cell_m", scene.get("clutter_cell_m", 0.5))
+    disc = _positive("clutter_diameter_m", scene.get("clutter_diameter_m", diameter_m))
+    if disc > diameter_m:
+        raise ParameterError(
+            f"scene.clutter_diameter_m: {disc!r} m exceeds scene_diameter_m {diameter_m!r} m "
+            "(the range gate and the presum cover the scene only)"
+        )
+    if cell > disc / 4.0:
+        raise ParameterError(f"scene.clutter_cell_m: {cell!r} m is coarser than a quarter of clutter_diameter_m {disc!r}")
+    return ClutterSpec(seed=int(seed), cell_m=cell, diameter_m=disc)
+
+
+def _positive(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ParameterError(f"scene.{key}: must be a positive number, got {value!r}")
+    return float(value)
 
 
 def _check_keys(scene: Mapping[str, Any]) -> None:

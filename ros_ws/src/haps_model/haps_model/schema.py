@@ -394,6 +394,16 @@ _FIELDS: tuple[Field, ...] = (
                 {"nonempty": True},
             ),
             ("scene_diameter_m", D, "m", POSITIVE, "imaged scene diameter D: range gate and presum [S]"),
+            ("clutter_enabled", B, "", None, "synthesise distributed clutter of model.radar.sigma0_db (docs/imaging.md)"),
+            ("clutter_seed", I, "", NON_NEGATIVE, "seed of the clutter reflectivity field (fixed over the mission)"),
+            (
+                "clutter_cell_m",
+                D,
+                "m",
+                POSITIVE,
+                "clutter cell (one complex Gaussian scatterer each); finer than the 0.92 m cross-range cell",
+            ),
+            ("clutter_diameter_m", D, "m", POSITIVE, "diameter of the clutter disc around the scene centre (<= D)"),
         ],
     ),
     *_prefixed(

@@ -10,7 +10,11 @@ Echo model (docs/imaging.md):
 * Antenna pattern: one-way power pattern sinc^2(0.886 psi / alpha) of the angle psi off boresight, with
   alpha the -3 dB beamwidth (15 deg), boresight from the antenna to ``aim_m`` (the scene centre for
   CSAR); the two-way power pattern is its square, so the echo amplitude carries one factor of it.
-* Noise: circular complex Gaussian, E|n|^2 = k T F_n B_w per raw sample (the receiver noise of eq. 23).
+* Noise: circular complex Gaussian, band-limited to |f| <= B_w / 2 with the in-band density k T F_n of the
+  receiver noise of eq. 23 (so E|n|^2 = k T F_n B_w per raw sample, all of it in the band the ground station
+  compresses), divided by the presum factor.
+* Clutter (``scene.clutter``): a seeded sigma_0 reflectivity field over a disc, synthesised in the phase-history
+  domain and band-limited to B_w (haps_sim.clutter); added to the exact point-target echoes.
 * Fast time: sample n of pulse p is at t = 2 range_start_m[p] / c + n / f_s, f_s = oversampling B_w; the
   gate start is quantised to multiples of c / (2 f_s) and placed so that the window covers the scene
   (slant extent of its diameter) plus one pulse length plus a margin on both sides.
@@ -34,8 +38,12 @@ from haps_model.echo_block import EchoBlock
 from haps_model.params import SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
 from haps_model.scene import Scene, scene_from_parameters
 from numpy.typing import ArrayLike, NDArray
+from scipy import fft as sfft
+
+from .clutter import ClutterField, chirp_spectrum, fft_length
 
 C = SPEED_OF_LIGHT_MPS
+CLUTTER_CHUNK_PULSES = 64
 
 
 def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:
@@ -74,6 +82,7 @@ class EchoSynthesizer:
         self.sample_rate_hz = self.oversampling * radar.pulse_bandwidth_hz
         self.chirp_rate_hz_per_s = radar.pulse_bandwidth_hz / radar.pulse_duration_s
         self.range_bin_m = C / (2.0 * self.sample_rate_hz)
+        self.clutter_field = None if scene.clutter is None else ClutterField(scene.clutter)
 
     # ----------------------------------------------------------------- sizes
     @property
@@ -160,6 +169,8 @@ class EchoSynthesizer:
             iq = self._fast(apc, vel, acc, aim, gate, ns, radar_power_w, presum)
             if noise:
                 iq += self._noise(t, (t.size, ns), self.noise_power_w / presum)
+        if self.clutter_field is not None:
+            iq += self._clutter(apc, aim, gate, ns, radar_power_w)
         return EchoBlock(
             t_s=t,
             apc_m=apc,
@@ -289,14 +300,59 @@ class EchoSynthesizer:
                 )
             if noise:
                 total += self._noise(t + tau, total.shape, self.noise_power_w)
-        return total / presum
+        return total / presum  # clutter (if any) is added by synthesize at the presummed pulse
 
     def _noise(self, t: NDArray, shape: tuple[int, int], power_w: float) -> NDArray:
-        """Circular Gaussian noise, E|n|^2 = power_w, seeded by (seed, first pulse time in ns): reproducible."""
+        """Circular Gaussian noise with density power_w / B_w over |f| <= B_w / 2 and none outside (a receiver
+        filter), so the in-band power is power_w; seeded by (seed, first pulse time in ns): reproducible."""
         key = int(round(float(t[0]) * 1e9)) % (2**63)
         rng = np.random.default_rng([self.seed, key])
-        scale = math.sqrt(power_w / 2.0)
-        return scale * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
+        bandwidth = self.radar.pulse_bandwidth_hz
+        scale = math.sqrt(power_w * self.sample_rate_hz / bandwidth / 2.0)  # white over f_s at that density
+        white = scale * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
+        spectrum = sfft.fft(white, axis=-1)
+        spectrum[..., np.abs(sfft.fftfreq(shape[-1], 1.0 / self.sample_rate_hz)) > bandwidth / 2.0] = 0.0
+        return sfft.ifft(spectrum, axis=-1)
+
+    def clutter_amplitude(self, apc_m: NDArray, aim_m: NDArray, radar_power_w: float) -> NDArray:
+        """Echo amplitude (sqrt W) of one clutter cell (RCS sigma_0 d^2) at the scene centre, per pulse."""
+        assert self.scene.clutter is not None, "no clutter in the scene"
+        r = self.radar
+        slant = np.linalg.norm(apc_m, axis=-1)
+        boresight = aim_m - apc_m
+        cos_off = np.sum(-apc_m * boresight, axis=-1) / (slant * np.linalg.norm(boresight, axis=-1))
+        off = np.arccos(np.clip(cos_off, -1.0, 1.0))
+        rcs = db_to_linear(r.sigma0_db) * self.scene.clutter.cell_m**2
+        gains = db_to_linear(r.tx_gain_db + r.rx_gain_db - r.system_loss_db)
+        power = radar_power_w * gains * r.wavelength_m**2 * rcs / ((4.0 * math.pi) ** 3 * slant**4)
+        return np.sqrt(power) * one_way_pattern(off, math.radians(r.beamwidth_deg))
+
+    def _clutter(self, apc: NDArray, aim: NDArray, gate: NDArray, ns: int, radar_power_w: float) -> NDArray:
+        """Clutter echoes (haps_sim.clutter): far-field phase history of the field on each pulse's k-space line,
+        times the chirp spectrum and the range delay of the scene centre, over |f| <= B / 2, to fast time."""
+        field = self.clutter_field
+        assert field is not None, "no clutter in the scene"
+        r, fs = self.radar, self.sample_rate_hz
+        length = fft_length(ns, r.pulse_duration_s, fs)
+        freqs = sfft.fftfreq(length, 1.0 / fs)
+        band = np.flatnonzero(np.abs(freqs) <= r.pulse_bandwidth_hz / 2.0)
+        f = freqs[band]
+        chirp = chirp_spectrum(r.pulse_duration_s, self.chirp_rate_hz_per_s, fs, length)[band]
+        rf = r.carrier_frequency_hz + f
+        slant = np.linalg.norm(apc, axis=-1)
+        unit = apc / slant[:, None]
+        amplitude = self.clutter_amplitude(apc, aim, radar_power_w)
+        out = np.empty((apc.shape[0], ns), dtype=complex)
+        for first in range(0, apc.shape[0], CLUTTER_CHUNK_PULSES):
+            rows = slice(first, first + CLUTTER_CHUNK_PULSES)
+            k = 4.0 * math.pi * rf[None, :] / C
+            history = field.spectrum_at(k * unit[rows, 0, None], k * unit[rows, 1, None])
+            delay = 2.0 * slant[rows, None] / C
+            phase = -2.0 * math.pi * (rf[None, :] * delay - f[None, :] * 2.0 * gate[rows, None] / C)
+            spectrum = np.zeros((history.shape[0], length), dtype=complex)
+            spectrum[:, band] = amplitude[rows, None] * chirp[None, :] * history * np.exp(1j * phase)
+            out[rows] = fs * sfft.ifft(spectrum, axis=-1)[:, :ns]
+        return out
 
 
 def synthesizer_from_parameters(
