@@ -20,7 +20,9 @@ def _defaults_document() -> dict:
 
 def test_the_yaml_of_defaults_has_exactly_the_schema_keys_and_types():
     assert schema.yaml_mismatches(_defaults_document()) == []
-    assert len(schema.node_fields("planner")) == 70 and len(schema.node_fields("platform_sim")) == 82  # + scene.clutter_{enabled,seed,cell_m,diameter_m}
+    assert (
+        len(schema.node_fields("planner")) == 70 and len(schema.node_fields("platform_sim")) == 82
+    )  # + scene.clutter_{enabled,seed,cell_m,diameter_m}
     assert schema.field("model.energy.battery_capacity_wh").default == 1800.0
     assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder")
 

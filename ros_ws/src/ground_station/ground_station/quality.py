@@ -52,6 +52,7 @@ THRESHOLDS: dict[str, Any] = {
 ISLR_HALF_WINDOW_CELLS = 10.0  # sidelobes measured to +-10 cells (the lattice spacing is >= 20 cells)
 FALSE_FAIL = 1.0e-3  # probability that background alone fails one judged check of a correct target
 JUDGE_LIMITS = {"position_cells": 0.5, "width_rel": 0.25, "pslr_db": -6.0, "islr_db": -3.0}
+CHECK_NAMES = ("position", "width_range", "width_cross", "pslr", "islr", "level_spread")
 SEARCH_CELLS = 1.5  # the peak is searched within +-1.5 cells of the true position
 NOISE_FLAT_FRACTION = 0.45  # |u|, |v| <= this x grid extent: PFA noise flat within 0.1 dB (decimation folds beyond)
 CLUTTER_GUARD_CELLS = 4.0  # range cells between the clutter disc edge and the regions measured either side
@@ -434,7 +435,9 @@ def estimate_background(
     if clutter_radius_m > 0.0:
         clutter = float(np.mean(power[clutter_mask])) if clutter_cells >= MIN_BACKGROUND_CELLS else None
         if clutter is None:
-            reasons.append(f"clutter region: {clutter_cells:.0f} target-free cells, fewer than {MIN_BACKGROUND_CELLS:.0f}")
+            reasons.append(
+                f"clutter region: {clutter_cells:.0f} target-free cells, fewer than {MIN_BACKGROUND_CELLS:.0f}"
+            )
     if reasons:
         reasons.append(f"using the floor {_db(rough)} dB (an upper bound) instead")
     return Background(noise, clutter, noise_cells, clutter_cells, "; ".join(reasons) or None, rough)
@@ -552,69 +555,71 @@ def apply_checks(results: list[TargetQuality], theory: SubapertureTheory, backgr
         rho, unknown = _rho(r, background)
         judge = math.isfinite(rho) or rho == math.inf
         r.peak_to_background_db = 10.0 * math.log10(rho) if math.isfinite(rho) and rho > 0 else None
-        checks: dict[str, bool | None] = {}
         if r.reasons:  # not measurable at all
-            r.checks = dict.fromkeys(("position", "width_range", "width_cross", "pslr", "islr", "level_spread"))
+            r.checks = dict.fromkeys(CHECK_NAMES)
             continue
         if not judge:
             r.reasons.append(f"not judged: {unknown}")
-            r.checks = dict.fromkeys(("position", "width_range", "width_cross", "pslr", "islr", "level_spread"))
+            r.checks = dict.fromkeys(CHECK_NAMES)
             continue
         if rho < detection:
             r.reasons.append(
                 f"not judged: peak-to-background {10 * math.log10(max(rho, 1e-30)):.1f} dB below the "
                 f"{10 * math.log10(detection):.1f} dB a peak needs to be found at false-fail {FALSE_FAIL:g}"
             )
-            r.checks = dict.fromkeys(("position", "width_range", "width_cross", "pslr", "islr", "level_spread"))
+            r.checks = dict.fromkeys(CHECK_NAMES)
             continue
         t = Thresholds.at(rho, theory.window)
         limits[r.index] = t
         r.thresholds = t.as_dict()
-        snr_text = f"at {10 * math.log10(rho):.1f} dB peak-to-background"
-        checks["position"] = _judged(
+        r.checks = _target_checks(r, theory, t, f"at {10 * math.log10(rho):.1f} dB peak-to-background")
+    _check_levels(results, limits)
+
+
+def _target_checks(r: TargetQuality, theory: SubapertureTheory, t: Thresholds, snr_text: str) -> dict[str, bool | None]:
+    """Each check judged against ``t``, or None with its reason appended to ``r.reasons``."""
+    rel_u, rel_v = r.width_range_m / theory.width_range_m - 1.0, r.width_cross_m / theory.width_cross_m - 1.0
+    width_why = f"tolerance {100 * t.width_rel:.0f} % {snr_text} exceeds {100 * JUDGE_LIMITS['width_rel']:.0f} %"
+    checks = {
+        "position": _judged(
             r,
             "position",
             t.position_cells <= JUDGE_LIMITS["position_cells"],
             f"tolerance {t.position_cells:.2f} cells {snr_text} exceeds {JUDGE_LIMITS['position_cells']}",
-            lambda: abs(r.error_range_cells) <= t.position_cells and abs(r.error_cross_cells) <= t.position_cells,
-        )
-        for axis, measured, ideal in (
-            ("width_range", r.width_range_m, theory.width_range_m),
-            ("width_cross", r.width_cross_m, theory.width_cross_m),
-        ):
-            checks[axis] = _judged(
-                r,
-                axis,
-                t.width_rel <= JUDGE_LIMITS["width_rel"],
-                f"tolerance {100 * t.width_rel:.0f} % {snr_text} exceeds {100 * JUDGE_LIMITS['width_rel']:.0f} %",
-                lambda m=measured, i=ideal: abs(m / i - 1.0) <= t.width_rel,
-            )
-        checks["pslr"] = _judged(
+            max(abs(r.error_range_cells), abs(r.error_cross_cells)) <= t.position_cells,
+        ),
+        "width_range": _judged(
+            r, "width_range", t.width_rel <= JUDGE_LIMITS["width_rel"], width_why, abs(rel_u) <= t.width_rel
+        ),
+        "width_cross": _judged(
+            r, "width_cross", t.width_rel <= JUDGE_LIMITS["width_rel"], width_why, abs(rel_v) <= t.width_rel
+        ),
+        "pslr": _judged(
             r,
             "pslr",
             t.pslr_db is not None and t.pslr_db <= JUDGE_LIMITS["pslr_db"],
-            f"background alone reaches {_fmt_db(t.pslr_db)} dB of the peak {snr_text} (limit {JUDGE_LIMITS['pslr_db']} dB)",
-            lambda: t.pslr_db is not None and max(r.pslr_range_db, r.pslr_cross_db) <= t.pslr_db,
+            f"background alone reaches {_fmt_db(t.pslr_db)} dB of the peak {snr_text} "
+            f"(limit {JUDGE_LIMITS['pslr_db']} dB)",
+            t.pslr_db is not None and max(r.pslr_range_db, r.pslr_cross_db) <= t.pslr_db,
+        ),
+        "islr": True,  # no ISLR bound for a window SAR_NOTES gives none for (rect only)
+    }
+    if theory.window in THRESHOLDS["islr_db"]:
+        checks["islr"] = _judged(
+            r,
+            "islr",
+            t.islr_db is not None and t.islr_db <= JUDGE_LIMITS["islr_db"],
+            f"background alone gives {_fmt_db(t.islr_db)} dB ISLR {snr_text} (limit {JUDGE_LIMITS['islr_db']} dB)",
+            t.islr_db is not None and max(r.islr_range_db, r.islr_cross_db) <= t.islr_db,
         )
-        if theory.window in THRESHOLDS["islr_db"]:
-            checks["islr"] = _judged(
-                r,
-                "islr",
-                t.islr_db is not None and t.islr_db <= JUDGE_LIMITS["islr_db"],
-                f"background alone gives {_fmt_db(t.islr_db)} dB ISLR {snr_text} (limit {JUDGE_LIMITS['islr_db']} dB)",
-                lambda: t.islr_db is not None and max(r.islr_range_db, r.islr_cross_db) <= t.islr_db,
-            )
-        else:
-            checks["islr"] = True  # no ISLR bound for this window (SAR_NOTES gives one for rect only)
-        r.checks = checks
-    _check_levels(results, limits)
+    return checks
 
 
-def _judged(r: TargetQuality, name: str, meaningful: bool, why_not: str, test: Any) -> bool | None:
+def _judged(r: TargetQuality, name: str, meaningful: bool, why_not: str, passed: bool) -> bool | None:
     if not meaningful:
         r.reasons.append(f"{name} not judged: {why_not}")
         return None
-    return bool(test())
+    return bool(passed)
 
 
 def _fmt_db(value: float | None) -> str:

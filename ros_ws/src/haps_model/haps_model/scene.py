@@ -86,7 +86,9 @@ def _clutter(scene: Mapping[str, Any], diameter_m: float) -> ClutterSpec | None:
             "(the range gate and the presum cover the scene only)"
         )
     if cell > disc / 4.0:
-        raise ParameterError(f"scene.clutter_cell_m: {cell!r} m is coarser than a quarter of clutter_diameter_m {disc!r}")
+        raise ParameterError(
+            f"scene.clutter_cell_m: {cell!r} m is coarser than a quarter of clutter_diameter_m {disc!r}"
+        )
     return ClutterSpec(seed=int(seed), cell_m=cell, diameter_m=disc)
 
 

@@ -394,7 +394,13 @@ _FIELDS: tuple[Field, ...] = (
                 {"nonempty": True},
             ),
             ("scene_diameter_m", D, "m", POSITIVE, "imaged scene diameter D: range gate and presum [S]"),
-            ("clutter_enabled", B, "", None, "synthesise distributed clutter of model.radar.sigma0_db (docs/imaging.md)"),
+            (
+                "clutter_enabled",
+                B,
+                "",
+                None,
+                "synthesise distributed clutter of model.radar.sigma0_db (docs/imaging.md)",
+            ),
             ("clutter_seed", I, "", NON_NEGATIVE, "seed of the clutter reflectivity field (fixed over the mission)"),
             (
                 "clutter_cell_m",
