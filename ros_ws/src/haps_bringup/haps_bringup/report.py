@@ -56,7 +56,10 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
             "width_cross_m_mean": _mean([r["width_cross_m"] for r in rows]),
             "pslr_db_max": max(max(r["pslr_range_db"], r["pslr_cross_db"]) for r in rows),
             "islr_db_max": max(max(r["islr_range_db"], r["islr_cross_db"]) for r in rows),
-            "subapertures_passing": sum(all(r["checks"].values()) for r in rows),
+            "subapertures_passing": sum(r.get("status") == "pass" for r in rows),
+            "subapertures_failing": sum(r.get("status") == "fail" for r in rows),
+            "subapertures_not_judged": sum(r.get("status") == "not judged" for r in rows),
+            "peak_to_background_db_mean": _mean([r.get("peak_to_background_db") for r in rows]),
         }
         if index in combined:
             c = combined[index]
@@ -69,6 +72,7 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
         "subapertures_passing": imaging.get("subapertures_passing"),
         "theory": theory,
         "combined_theory_width_m": imaging.get("combined", {}).get("theory_width_east_m"),
+        "clutter": imaging.get("clutter"),
         "targets": targets,
     }
 
