@@ -191,3 +191,16 @@ def test_weak_targets_over_clutter_are_judged_by_their_snr(model_params, circle)
         assert all(t["status"] == "pass" for t in strong)
         weakest = next(t for t in sub["targets"] if t["index"] == 3)  # 1e2 m^2 in clutter: position and widths only
         assert weakest["status"] == "not judged" and weakest["checks"]["position"] is True
+
+
+def test_the_mission_refuses_a_scene_the_map_grid_does_not_hold(tmp_path):
+    from haps_bringup.mission import validate_parameters
+    from haps_model.params import ParameterError
+
+    path = tmp_path / "off_grid.yaml"
+    path.write_text(
+        "/**:\n  ros__parameters:\n    scene:\n      target_east_m: [0.0, 140.0]\n      target_north_m: [0.0, 20.0]\n"
+        "      target_rcs_m2: [1.0e+4, 1.0e+4]\n      scene_diameter_m: 300.0\n"
+    )
+    with pytest.raises(ParameterError, match=r"target 1 at \(140.00, 20.00\) m lies outside the map grid"):
+        validate_parameters(path)

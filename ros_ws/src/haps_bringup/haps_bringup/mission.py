@@ -79,7 +79,7 @@ def validate_parameters(path: Path) -> None:
     own_section = {
         "planner": lambda v: settings_from_values(schema.subtree(v, "planner")),
         "platform_sim": split_parameters,
-        "ground_station": lambda v: config_from_parameters(schema.subtree(v, "ground_station")),
+        "ground_station": lambda v: _check_station(v, config_from_parameters, scene_from_parameters),
     }
     for node, check in own_section.items():  # what each node gets: /** with its own section merged over it
         values = schema.node_values(document, node)
@@ -88,6 +88,18 @@ def validate_parameters(path: Path) -> None:
             scene_from_parameters(schema.subtree(values, "scene"))
         check(values)
     faults_from_document(document)
+
+
+def _check_station(values, config_from_parameters, scene_from_parameters) -> None:
+    """The station's own section, and its scene against its map grid (a target off the grid is an error)."""
+    from ground_station.quality import check_on_grid
+
+    config = config_from_parameters(schema.subtree(values, "ground_station"))
+    scene = scene_from_parameters(schema.subtree(values, "scene"))
+    try:
+        check_on_grid(config.imaging.grid, scene.positions_m)
+    except ValueError as exc:
+        raise ParameterError(f"scene.target_east_m/target_north_m vs the map grid: {exc}") from None
 
 
 class Mission:
