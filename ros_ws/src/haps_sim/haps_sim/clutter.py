@@ -38,10 +38,22 @@ KERNEL_TAPS = 6  # per axis; on the 2x oversampled spectrum the interpolation er
 KERNEL_BETA = 6.0
 
 
-def _kernel(offset: NDArray) -> NDArray:
+def _kaiser_sinc(offset: NDArray) -> NDArray:
     half = KERNEL_TAPS / 2.0
     arg = np.clip(1.0 - (offset / half) ** 2, 0.0, None)
     return np.sinc(offset) * special.i0(KERNEL_BETA * np.sqrt(arg)) / special.i0(KERNEL_BETA)
+
+
+_TAPS = np.arange(-KERNEL_TAPS // 2 + 1, KERNEL_TAPS // 2 + 1)
+_STEPS = 2048  # fractional positions tabulated per sample: the weights are off by at most 1/4096 sample
+_TABLE = _kaiser_sinc(np.arange(_STEPS + 1)[:, None] / _STEPS - _TAPS[None, :])  # (steps + 1, taps)
+
+
+def _weights(position: NDArray) -> tuple[NDArray, NDArray]:
+    """(first tap index, kernel weights (Q, taps)) at fractional sample positions, from the table."""
+    base = np.floor(position)
+    row = np.rint((position - base) * _STEPS).astype(np.int64)
+    return base.astype(np.int64), _TABLE[row]
 
 
 class ClutterField:
@@ -83,19 +95,12 @@ class ClutterField:
         """sum_i a_i exp(+j k . x_i) at arbitrary k (rad/m), by interpolation of the periodic FFT spectrum."""
         shape = np.shape(k_east)
         ke, kn = np.ravel(k_east), np.ravel(k_north)
-        pos_e, pos_n = ke / self.dk, kn / self.dk
-        base_e = np.floor(pos_e).astype(np.int64)
-        base_n = np.floor(pos_n).astype(np.int64)
-        taps = np.arange(-KERNEL_TAPS // 2 + 1, KERNEL_TAPS // 2 + 1)
-        weight_e = _kernel(pos_e[:, None] - (base_e[:, None] + taps))  # (Q, T)
-        weight_n = _kernel(pos_n[:, None] - (base_n[:, None] + taps))
-        index_e = (base_e[:, None] + taps) % self.size
-        index_n = (base_n[:, None] + taps) % self.size
-        flat = self.spectrum.ravel()
-        out = np.zeros(ke.size, dtype=complex)
-        for a in range(KERNEL_TAPS):  # one east tap at a time keeps the gathered array at (Q, T)
-            values = flat[(index_e[:, a, None] * self.size) + index_n]
-            out += weight_e[:, a] * np.einsum("qt,qt->q", values, weight_n)
+        base_e, weight_e = _weights(ke / self.dk)  # (Q,), (Q, T)
+        base_n, weight_n = _weights(kn / self.dk)
+        index_e = (base_e[:, None] + _TAPS) % self.size
+        index_n = (base_n[:, None] + _TAPS) % self.size
+        values = self.spectrum.ravel()[index_e[:, :, None] * self.size + index_n[:, None, :]]  # (Q, T, T)
+        out = np.einsum("qab,qa,qb->q", values, weight_e, weight_n, optimize=True)
         # the lattice point at index c sits offset_m from the origin in both axes: a linear phase in k
         return (out * np.exp(1j * (ke + kn) * self.offset_m)).reshape(shape)
 
