@@ -204,3 +204,20 @@ def test_the_mission_refuses_a_scene_the_map_grid_does_not_hold(tmp_path):
     )
     with pytest.raises(ParameterError, match=r"target 1 at \(140.00, 20.00\) m lies outside the map grid"):
         validate_parameters(path)
+
+
+def test_a_noise_free_lattice_is_held_to_the_strict_values(model_params, circle):
+    from ground_station.config import default_scene
+
+    scene = scene_from_parameters(default_scene())
+    former = ImageFormer(model_params.radar, scene, ImagingConfig(image_size_px=512, pixel_spacing_m=0.35))
+    syn = EchoSynthesizer(model_params.radar, scene)
+    results = []
+    for block in arc_blocks(syn, circle, 0.0, 11.0, 2.0, pulses_per_block=256, noise=False):
+        results += former.ingest(block)
+    assert len(results) == 1 and results[0].background is not None
+    assert results[0].background.noise_w == 0.0, results[0].background  # the floor is the targets' sidelobes
+    for target in results[0].targets:
+        assert target.status == "pass" and target.peak_to_background_db is None, target
+        assert target.thresholds["pslr_db"] == quality.THRESHOLDS["pslr_db"]["rect"]
+        assert target.thresholds["position_cells"] == quality.THRESHOLDS["peak_error_cells"]

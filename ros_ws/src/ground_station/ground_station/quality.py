@@ -57,7 +57,8 @@ SEARCH_CELLS = 1.5  # the peak is searched within +-1.5 cells of the true positi
 NOISE_FLAT_FRACTION = 0.45  # |u|, |v| <= this x grid extent: PFA noise flat within 0.1 dB (decimation folds beyond)
 CLUTTER_GUARD_CELLS = 4.0  # range cells between the clutter disc edge and the regions measured either side
 LEAKAGE_FRACTION = 0.05  # background pixels where the targets' sidelobe envelope exceeds this x background are left out
-MIN_BACKGROUND_CELLS = 50.0  # independent resolution cells a background region needs to be measured
+MIN_BACKGROUND_CELLS = 50.0
+SIDELOBE_EXPLAINED = 2.0  # a floor at most this x the targets' sidelobe envelope is no background (noise-free)  # independent resolution cells a background region needs to be measured
 
 
 @functools.lru_cache(maxsize=8)
@@ -414,6 +415,17 @@ def estimate_background(
     # upper bound set by the far sidelobes and the processor's own errors
     quiet = flat & (leakage <= np.quantile(leakage[flat], 0.1))
     rough = float(np.median(power[quiet])) / math.log(2.0)
+    lit = float(np.median(leakage[quiet]))  # the sidelobe envelope there (an upper envelope: twice the mean)
+    if rough <= SIDELOBE_EXPLAINED * lit:
+        return Background(
+            0.0,
+            0.0 if clutter_radius_m > 0.0 else None,
+            0.0,
+            0.0,
+            f"no background above the targets' own sidelobes (floor {_db(rough):.1f} dB <= "
+            f"{SIDELOBE_EXPLAINED:g} x their envelope {_db(lit):.1f} dB): noise-free, strict thresholds",
+            0.0,
+        )
     free = flat & (leakage <= LEAKAGE_FRACTION * rough)
     radius = np.hypot(east, north)
     guard = CLUTTER_GUARD_CELLS * theory.width_range_m
