@@ -57,8 +57,8 @@ SEARCH_CELLS = 1.5  # the peak is searched within +-1.5 cells of the true positi
 NOISE_FLAT_FRACTION = 0.45  # |u|, |v| <= this x grid extent: PFA noise flat within 0.1 dB (decimation folds beyond)
 CLUTTER_GUARD_CELLS = 4.0  # range cells between the clutter disc edge and the regions measured either side
 LEAKAGE_FRACTION = 0.05  # background pixels where the targets' sidelobe envelope exceeds this x background are left out
-MIN_BACKGROUND_CELLS = 50.0
-SIDELOBE_EXPLAINED = 2.0  # a floor at most this x the targets' sidelobe envelope is no background (noise-free)  # independent resolution cells a background region needs to be measured
+MIN_BACKGROUND_CELLS = 50.0  # independent resolution cells a background region needs to be measured
+SIDELOBE_EXPLAINED = 2.0  # a floor at most this x the targets' sidelobe envelope is no background (noise-free)
 
 
 @functools.lru_cache(maxsize=8)
