@@ -451,7 +451,7 @@ def estimate_background(
                 f"clutter region: {clutter_cells:.0f} target-free cells, fewer than {MIN_BACKGROUND_CELLS:.0f}"
             )
     if reasons:
-        reasons.append(f"using the floor {_db(rough)} dB (an upper bound) instead")
+        reasons.append(f"using the floor {10.0 * math.log10(rough):.1f} dB (an upper bound) instead")
     return Background(noise, clutter, noise_cells, clutter_cells, "; ".join(reasons) or None, rough)
 
 
