@@ -191,7 +191,8 @@ def worst_pslr_db(spacing_m: float, band_cell_m: float, image_snr_db: float) -> 
 
 def test_every_subaperture_images_the_lattice_to_theory(run, model):
     """36 sub-apertures of 10 deg; every target in each: peak within 0.1 cell, -3 dB widths within 5 %,
-    standard ISLR below its bound at the measured SNR, level spread <= 0.5 dB (SAR_NOTES). PSLR: median within 0.5 dB of the rect -13.26 dB
+    standard ISLR below its bound at the measured SNR, level spread <= 0.5 dB (SAR_NOTES). PSLR: median within
+    0.5 dB of the rect -13.26 dB
     (noise and neighbours average out), worst below :func:`worst_pslr_db` for the nominal 70 m lattice and the
     scene's ~42 dB image SNR (haps_mission.yaml, scene comment)."""
     quality = _quality(run)
