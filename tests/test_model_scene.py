@@ -69,3 +69,5 @@ def test_clutter_section_is_read_and_checked():
         scene_from_parameters(default_section() | {"clutter_enabled": True, "clutter_diameter_m": 300.0})
     with pytest.raises(ParameterError, match=r"scene.clutter_cell_m: must be a positive number, got -1.0"):
         scene_from_parameters(default_section() | {"clutter_enabled": True, "clutter_cell_m": -1.0})
+    with pytest.raises(ParameterError, match=r"scene.clutter_cell_m: 0.01 m gives 18000 cells across"):
+        scene_from_parameters(default_section() | {"clutter_enabled": True, "clutter_cell_m": 0.01})

@@ -18,6 +18,7 @@ from .params import ParameterError
 
 REQUIRED_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "scene_diameter_m")
 CLUTTER_KEYS = ("clutter_enabled", "clutter_seed", "clutter_cell_m", "clutter_diameter_m")
+MAX_CLUTTER_CELLS_ACROSS = 2048
 OPTIONAL_KEYS = ("target_up_m", *CLUTTER_KEYS)  # ground plane (0) / no clutter when absent
 TARGET_KEYS = ("target_east_m", "target_north_m", "target_rcs_m2", "target_up_m")
 
@@ -84,6 +85,11 @@ def _clutter(scene: Mapping[str, Any], diameter_m: float) -> ClutterSpec | None:
         raise ParameterError(
             f"scene.clutter_diameter_m: {disc!r} m exceeds scene_diameter_m {diameter_m!r} m "
             "(the range gate and the presum cover the scene only)"
+        )
+    if disc / cell > MAX_CLUTTER_CELLS_ACROSS:  # the synthesiser's 2x padded FFT grid: 4096^2 complex = 268 MB
+        raise ParameterError(
+            f"scene.clutter_cell_m: {cell!r} m gives {disc / cell:.0f} cells across clutter_diameter_m {disc!r}, "
+            f"more than {MAX_CLUTTER_CELLS_ACROSS}"
         )
     if cell > disc / 4.0:
         raise ParameterError(
