@@ -398,21 +398,27 @@ def measure_target(
     to_db = lambda a: 20.0 * np.log10(np.maximum(a, 1e-30) / peak)  # noqa: E731
     width_e, pslr_e = _cut_width_and_pslr(to_db(east_cut), CUT_STEP_M)
     width_n, pslr_n = _cut_width_and_pslr(to_db(north_cut), CUT_STEP_M)
-    area_axis = np.arange(-AREA_HALF_CELLS, AREA_HALF_CELLS + 1e-9, 1.0 / 40.0) * theory.width_m
-    patch = np.abs(interpolate(image, grid, pe + area_axis, pn + area_axis))
-    area = np.count_nonzero(patch**2 >= 0.5 * peak**2) * (area_axis[1] - area_axis[0]) ** 2
+    diameter = equivalent_diameter(image, grid, (pe, pn), AREA_HALF_CELLS * theory.width_m, theory.width_m / 40.0)
     error = math.hypot(pe - e0, pn - n0)
     pslr = max(pslr_e, pslr_n)
-    width = 0.5 * (width_e + width_n)
     checks = {
         "position": error <= 0.1 * theory.width_m,
         "width": abs(width_e / theory.width_m - 1.0) <= 0.1 and abs(width_n / theory.width_m - 1.0) <= 0.1,
         "pslr": abs(pslr - theory.pslr_db) <= 1.0,
     }
-    del width
     return CoherentTarget(
-        index, error, width_e, width_n, pslr, 20.0 * math.log10(max(peak, 1e-30)), 2.0 * math.sqrt(area / math.pi), checks
+        index, error, width_e, width_n, pslr, 20.0 * math.log10(max(peak, 1e-30)), diameter, checks
     )
+
+
+def equivalent_diameter(
+    image: NDArray, grid: ImageGrid, peak_m: tuple[float, float], half_m: float, step_m: float
+) -> float:
+    """2 sqrt(A / pi), A the area within +-half_m of the peak where |I|^2 is at least half the peak's."""
+    axis = np.arange(-half_m, half_m + 1e-12, step_m)
+    patch = np.abs(interpolate(image, grid, peak_m[0] + axis, peak_m[1] + axis)) ** 2
+    area = np.count_nonzero(patch >= 0.5 * patch.max()) * step_m**2
+    return 2.0 * math.sqrt(area / math.pi)
 
 
 def normalised_difference_db(image: NDArray, reference: NDArray) -> float:
@@ -427,3 +433,144 @@ def bp_weights(ph: PhaseHistory, carrier_hz: float, bandwidth_hz: float) -> NDAr
     sin_theta = np.hypot(ph.apc_m[:, 0], ph.apc_m[:, 1]) / np.linalg.norm(ph.apc_m, axis=-1)
     k = ph.freq_hz[None, :] * sin_theta[:, None]
     return np.where(inside[None, :], k / np.mean(k[:, inside]), 0.0)
+
+
+# --------------------------------------------------------------------------- streaming
+class CoherentFormer:
+    """The coherent image of a circle, sub-aperture by sub-aperture (the hook of imaging.ImageFormer)."""
+
+    def __init__(self, grid: ImageGrid, arc_rad: float, carrier_hz: float, bandwidth_hz: float, taps: int = 8):
+        self.map_grid = grid
+        self.half_arc_rad = arc_rad / 2.0
+        self.carrier_hz, self.bandwidth_hz, self.taps = carrier_hz, bandwidth_hz, taps
+        self.accumulator: CoherentAccumulator | None = None
+        self.theory: CoherentTheory | None = None
+        self._image: NDArray | None = None
+
+    @property
+    def grid(self) -> CoherentGrid | None:
+        return None if self.accumulator is None else self.accumulator.grid
+
+    @property
+    def count(self) -> int:
+        return 0 if self.accumulator is None else len(self.accumulator.indices)
+
+    def add(self, index: int, ph: PhaseHistory, centre_azimuth_rad: float) -> SectorImage:
+        """Form sub-aperture ``index``'s sector image from its (regularised) phase history and add it."""
+        if self.accumulator is None:
+            band = in_band_edges(ph.freq_hz, self.carrier_hz, self.bandwidth_hz)
+            sin_theta = float(np.mean(np.hypot(ph.apc_m[:, 0], ph.apc_m[:, 1]) / np.linalg.norm(ph.apc_m, axis=-1)))
+            self.theory = CoherentTheory.from_band(band, sin_theta)
+            grid = CoherentGrid.for_band(self.map_grid, self.theory.k_outer_rad_m)
+            self.accumulator = CoherentAccumulator(grid, band, self.half_arc_rad, sin_theta)
+        acc = self.accumulator
+        sector = form_sector_image(ph, self.map_grid, index, centre_azimuth_rad, self.half_arc_rad, acc.band_hz, self.taps)
+        acc.add(sector)
+        self._image = None
+        return sector
+
+    def image(self) -> NDArray | None:
+        """The coherent complex image so far on the fine grid (None before the first sub-aperture)."""
+        if self.accumulator is None:
+            return None
+        if self._image is None:
+            self._image = self.accumulator.image()
+        return self._image
+
+    def display(self) -> NDArray | None:
+        """|image| on the map grid (max over each map pixel's fine pixels), for a viewer."""
+        image, grid = self.image(), self.grid
+        return None if image is None or grid is None else display_magnitude(image, grid.factor)
+
+    def measure(self, positions_m: NDArray) -> list[dict[str, Any]]:
+        """Each target against the full-annulus theory; a target too near the grid edge says so."""
+        image, grid, theory = self.image(), self.grid, self.theory
+        if image is None or grid is None or theory is None:
+            return []
+        out: list[dict[str, Any]] = []
+        for i, position in enumerate(np.asarray(positions_m)):
+            try:
+                out.append(measure_target(image, grid.fine, position, theory, i).as_dict())
+            except ValueError as exc:
+                out.append({"index": i, "checks": {"measurable": False}, "reason": str(exc)})
+        return out
+
+    def report(self, positions_m: NDArray) -> dict[str, Any] | None:
+        acc, theory = self.accumulator, self.theory
+        if acc is None or theory is None:
+            return None
+        targets = self.measure(positions_m)
+        full = len(acc.indices) * 2.0 * self.half_arc_rad >= 2.0 * math.pi - 1e-6
+        return {
+            "subapertures": sorted(acc.indices),
+            "full_circle": full,
+            "grid": self.geometry(),
+            "theory": {
+                "width_m": theory.width_m,
+                "pslr_db": theory.pslr_db,
+                "first_null_m": theory.first_null_m,
+                "k_inner_rad_m": theory.k_inner_rad_m,
+                "k_outer_rad_m": theory.k_outer_rad_m,
+                "source": "uniform k-space annulus, 2 [k2 J1(k2 r) - k1 J1(k1 r)] / (r (k2^2 - k1^2))",
+            },
+            "thresholds": {"width_rel": 0.1, "pslr_db": 1.0, "position_widths": 0.1},
+            "phase_residual_rad": acc.phase_residual_rad,
+            "targets": targets,
+            "targets_passing": sum(1 for t in targets if all(t["checks"].values())),
+            "pass": bool(targets) and full and all(all(t["checks"].values()) for t in targets),
+        }
+
+    def geometry(self) -> dict[str, Any]:
+        grid = self.grid
+        assert grid is not None and self.accumulator is not None, "no sub-aperture added yet"
+        fine = grid.fine
+        return {
+            "size_px": fine.size_px,
+            "pixel_spacing_m": fine.spacing_m,
+            "factor": grid.factor,
+            "map_size_px": self.map_grid.size_px,
+            "map_pixel_spacing_m": self.map_grid.spacing_m,
+            "band_hz": list(self.accumulator.band_hz),
+            "sin_theta": self.accumulator.sin_theta,
+            "convention": "rows north to south (row 0 = north edge), columns west to east, centred on the map "
+            "origin: east = (col - (n - 1) / 2) d, north = ((n - 1) / 2 - row) d",
+            "normalisation": "a point target's peak equals its mean phase-history amplitude (sqrt(W))",
+        }
+
+
+CHIP_HALF_M, CHIP_STEP_M = 0.25, 0.004  # chips of the PNG: +-0.25 m at 4 mm
+
+
+def write_chips_png(path: str, former: CoherentFormer, positions_m: NDArray) -> None:
+    """Each target's neighbourhood of the coherent image (dB, 4 mm, 40 dB range) with the -3 dB contour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    image, grid = former.image(), former.grid
+    if image is None or grid is None:
+        raise ValueError("coherent chips: no sub-aperture added yet")
+    positions = np.asarray(positions_m)
+    cols = int(math.ceil(math.sqrt(len(positions))))
+    rows = int(math.ceil(len(positions) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 3 * rows), dpi=100, squeeze=False)
+    axis = np.arange(-CHIP_HALF_M, CHIP_HALF_M + 1e-12, CHIP_STEP_M)
+    for ax, (i, position) in zip(axes.ravel(), enumerate(positions)):
+        try:
+            chip = np.abs(interpolate(image, grid.fine, position[0] + axis, position[1] + axis[::-1]))
+        except ValueError:
+            ax.set_title(f"T{i}: outside the grid", fontsize=8)
+            continue
+        db = 20.0 * np.log10(np.maximum(chip, 1e-300) / chip.max())
+        extent = (-CHIP_HALF_M, CHIP_HALF_M, -CHIP_HALF_M, CHIP_HALF_M)
+        ax.imshow(db, cmap="gray", vmin=-40.0, vmax=0.0, extent=extent, origin="upper")
+        ax.contour(axis, axis[::-1], db, levels=[-3.0103], colors="tab:red", linewidths=0.6)
+        ax.set_title(f"T{i} ({position[0]:.1f}, {position[1]:.1f}) m", fontsize=8)
+        ax.tick_params(labelsize=6)
+    for ax in axes.ravel()[len(positions) :]:
+        ax.axis("off")
+    fig.suptitle("coherent CSAR image around each target (offset from truth, m; red: -3 dB)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -24,6 +24,7 @@ IMAGING_KEYS = (
     "interpolation_taps",
     "min_coverage",
     "guard_pulses",
+    "coherent_image",
 )
 
 

@@ -3,8 +3,10 @@
 Subscribes downlink/echo (PointCloud2 echo blocks, decoded and validated by haps_interfaces.echo_codec;
 a malformed or oversized block is logged with the reason, counted and skipped), downlink/state (link
 telemetry), plan/schedule (latched) and clock. Publishes diagnostics (C8 level per slot), each sub-aperture
-image as soon as it is formed on ground_station/subaperture_image and the non-coherent combination on
-ground_station/image (latched) when the CSAR sweep is over or on ``finalize()``.
+image as soon as it is formed on ground_station/subaperture_image, the coherent image of the sub-apertures
+formed so far on ground_station/coherent_image (after each one: the resolution sharpens as the circle is
+flown) and the non-coherent combination on ground_station/image (latched) when the CSAR sweep is over or on
+``finalize()``.
 
 Threads: the executor thread only decodes, does the link accounting (cheap) and queues each block; one
 worker thread images the queue (range compression, PFA, the final combination and the output files), so
@@ -14,6 +16,8 @@ a sub-aperture that takes a second never holds up the link telemetry. The node a
 Images: sensor_msgs/Image 32FC1, magnitude (linear, sqrt(W) echo-amplitude units), header.frame_id 'map';
 a square grid of ``ground_station.image_size_px`` pixels of ``ground_station.pixel_spacing_m`` centred on
 the map origin, row 0 = north edge (rows run north to south), column 0 = west edge (columns run east).
+The coherent image is shown on the same map grid, each pixel the largest magnitude of its factor x factor
+pixels of the fine coherent grid (every peak kept); the complex images go to files (docs/imaging.md).
 """
 
 from __future__ import annotations
@@ -92,6 +96,9 @@ class GroundStationNode(Node):
             Image, topics.SUBAPERTURE_IMAGE, topics.QOS[topics.SUBAPERTURE_IMAGE]
         )
         self.final_pub = self.ledger.publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
+        self.coherent_pub = self.ledger.publisher(
+            Image, topics.COHERENT_IMAGE, topics.QOS[topics.COHERENT_IMAGE]
+        )
         self._subs = [
             self.create_subscription(
                 PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO]
@@ -108,6 +115,7 @@ class GroundStationNode(Node):
         self._last_diag_s: float | None = None
         self._last_level: int | None = None
         self.subapertures_published = 0
+        self.coherent_published = 0
         self.result: StationResult | None = None
         self.blocks_received = 0
         self._finalize_queued = False
@@ -247,6 +255,12 @@ class GroundStationNode(Node):
                 f"sub-aperture {result.index} formed from {result.num_pulses} pulses "
                 f"({result.missing_pulses} missing); quality {'passes' if passes else 'fails'}",
             )
+        coherent = self.station.former.coherent
+        if any(r.sector is not None for r in results) and coherent is not None and not self._closing:
+            display = coherent.display()
+            assert display is not None  # a sub-aperture was added
+            self.coherent_pub.publish(self._image_msg(display, stamp))
+            self.coherent_published += 1
 
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
         """Until the worker has imaged every queued block (tests, the in-process runner)."""

@@ -50,6 +50,7 @@ from haps_model.scene import Scene
 from numpy.typing import NDArray
 
 from . import quality
+from .coherent import CoherentFormer, SectorImage
 from .grid import ImageGrid, KSupport
 from .pfa import form_pfa
 from .rangecomp import PhaseHistory, phase_history
@@ -67,6 +68,7 @@ class ImagingConfig:
     interpolation_taps: int = 8
     min_coverage: float = 0.5
     guard_pulses: int = 32
+    coherent_image: bool = True
 
     def __post_init__(self) -> None:
         values = {f"ground_station.{name}": getattr(self, name) for name in self.__dataclass_fields__}
@@ -96,6 +98,7 @@ class SubapertureResult:
     t_start_s: float
     t_end_s: float
     coverage: float = 1.0  # pulses received in the arc / nominal pulses of the arc
+    sector: SectorImage | None = None  # its part of the coherent image (None once released, or coherent off)
 
     def summary(self) -> dict[str, Any]:
         out = quality.summary(self.targets, self.theory)
@@ -275,6 +278,13 @@ class ImageFormer:
         self.duplicate_pulses = 0
         self.late_pulses = 0
         self.last_image: SubapertureResult | None = None
+        self.coherent = (
+            CoherentFormer(
+                self.grid, self.arc, radar.carrier_frequency_hz, radar.pulse_bandwidth_hz, self.config.interpolation_taps
+            )
+            if self.config.coherent_image
+            else None
+        )
 
     @property
     def buffered_pulses(self) -> int:
@@ -545,6 +555,8 @@ class ImageFormer:
             float(pulses.t_s[-1]),
             float(coverage),
         )
+        if self.coherent is not None:  # the same pulses, added coherently (coherent.py)
+            result.sector = self.coherent.add(j, ph, centre)
         self._intensity += np.abs(pfa.image) ** 2
         self.supports.append(pfa.support)
         self.last_image = result
@@ -556,6 +568,7 @@ class ImageFormer:
         for result in self._holding:
             if result is not self.last_image:
                 result.image = None
+            result.sector = None
         self._holding = [] if self.last_image is None else [self.last_image]
 
     def _keep(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
@@ -655,4 +668,5 @@ class ImageFormer:
             "sweep_coverage": self.sweep_coverage(),
             "subapertures": subs,
             "combined": combined,
+            "coherent": None if self.coherent is None else self.coherent.report(self.scene.positions_m),
         }

@@ -27,10 +27,17 @@ from haps_model.schedule import Schedule
 from haps_model.transitions import slot_start_times_s
 from numpy.typing import NDArray
 
-from . import quality
+from . import coherent, quality
+from .products import write_complex
 from .c8_monitor import C8Monitor, C8Status
 from .config import GroundStationConfig
 from .imaging import ImageFormer, SubapertureResult
+
+
+MAP_CONVENTION = (
+    "rows north to south (row 0 = north edge), columns west to east, centred on the map origin: "
+    "east = (col - (n - 1) / 2) d, north = ((n - 1) / 2 - row) d"
+)
 
 
 @dataclass
@@ -66,6 +73,7 @@ class GroundStation:
         self._imaging_lock = threading.Lock()  # image_block vs finalize (worker vs executor thread)
         self._reject_lock = threading.Lock()  # reject is called from both threads
         self._monitor_lock = threading.Lock()  # account_block / on_link_state vs the summary in finalize
+        self.subaperture_files: list[dict[str, Any]] = []  # complex products written so far (output_dir)
 
     # ------------------------------------------------------------------ plan
     def set_plan(self, schedule: Schedule) -> None:
@@ -135,10 +143,11 @@ class GroundStation:
             if inside is None:
                 return []
             try:
-                return self.former.ingest(inside)
+                results = self.former.ingest(inside)
             except ValueError as exc:
                 self.reject(f"echo block {block_seq}: {exc}")
                 return []
+            return self._save_subapertures(results)
 
     def _inside_sweep(self, block: EchoBlock) -> EchoBlock | None:
         """The block's pulses within the CSAR sweep's time window (all without a plan), None if none;
@@ -168,7 +177,7 @@ class GroundStation:
         """Form the sub-apertures still buffered (end of the sweep), so the caller can publish them before
         ``finalize`` combines; a second call forms nothing more."""
         with self._imaging_lock:
-            return [] if self._result is not None else self.former.flush()
+            return [] if self._result is not None else self._save_subapertures(self.former.flush())
 
     def finalize(self) -> StationResult:
         """Form what is left, combine, measure, write outputs (once; later calls return the same images and
@@ -186,7 +195,7 @@ class GroundStation:
                 if self.config.output_dir:
                     self._write_quality(Path(self.config.output_dir))
             return self._result
-        self.former.flush()
+        self._save_subapertures(self.former.flush())
         report = self.former.report()
         report["pulses_outside_csar_sweep"] = self.outside_sweep_pulses
         last = self.former.last_image
@@ -204,6 +213,45 @@ class GroundStation:
         if self.config.output_dir:
             self._result.outputs = self.write_outputs(Path(self.config.output_dir))
         return self._result
+
+    def _save_subapertures(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
+        """Write each new sub-aperture's complex images (while the former still holds them) to output_dir."""
+        if not self.config.output_dir:
+            return results
+        directory = Path(self.config.output_dir) / "subapertures"
+        grid = self.former.grid
+        for result in results:
+            assert result.image is not None  # valid until the former's next call
+            entry: dict[str, Any] = {
+                "index": result.index,
+                "centre_azimuth_deg": math.degrees(result.centre_azimuth_rad),
+                "t_start_s": result.t_start_s,
+                "t_end_s": result.t_end_s,
+                "num_pulses": result.num_pulses,
+            }
+            base = {"size_px": grid.size_px, "pixel_spacing_m": grid.spacing_m, "convention": MAP_CONVENTION}
+            pfa_geometry = {
+                **base,
+                **entry,
+                "product": "PFA sub-aperture image, inscribed k-space rectangle, baseband (as published)",
+                "k_support_centre_rad_m": list(result.support.centre),
+                "support_azimuth_deg": math.degrees(result.support.azimuth_rad),
+            }
+            entry["pfa_file"] = write_complex(directory / f"subaperture_{result.index:03d}.npy", result.image, pfa_geometry)[0]
+            if result.sector is not None:
+                sector_geometry = {
+                    **base,
+                    **entry,
+                    **result.sector.geometry(),
+                    "product": "sector sub-aperture image for the coherent sum: backprojection-convention image "
+                    "= array x exp(j (carrier_east x east + carrier_north x north)); upsampled (band-limited) "
+                    "and summed with weights k_samples it gives coherent_image.npy",
+                }
+                entry["sector_file"] = write_complex(
+                    directory / f"sector_{result.index:03d}.npy", result.sector.image, sector_geometry
+                )[0]
+            self.subaperture_files.append(entry)
+        return results
 
     def _write_quality(self, directory: Path) -> str:
         path = directory / "quality.json"
@@ -224,6 +272,7 @@ class GroundStation:
         assert result is not None, "finalize() first"
         grid = self.former.grid
         paths = {"quality_json": self._write_quality(directory)}
+        paths.update(self._write_coherent(directory))
         if self.former.results:
             paths["final_image_png"] = str(directory / "final_image.png")
             quality.write_png(
@@ -243,4 +292,31 @@ class GroundStation:
                 self.scene.positions_m,
                 f"sub-aperture {last.index} (azimuth {math.degrees(last.centre_azimuth_rad):.0f} deg, PFA)",
             )
+        return paths
+
+    def _write_coherent(self, directory: Path) -> dict[str, str]:
+        """coherent_image.npy + .json + .png, and subapertures.json listing the sub-aperture files."""
+        paths: dict[str, str] = {}
+        if self.subaperture_files:
+            paths["subapertures_json"] = str(directory / "subapertures.json")
+            write_json(paths["subapertures_json"], {"subapertures": self.subaperture_files}, indent=2)
+        former = self.former.coherent
+        image = None if former is None else former.image()
+        if former is None or image is None:
+            return paths
+        report = self._result.quality.get("coherent") if self._result is not None else None
+        geometry = {**former.geometry(), "product": "coherent full-circle CSAR image", "report": report}
+        paths["coherent_npy"], paths["coherent_json"] = write_complex(directory / "coherent_image.npy", image, geometry)
+        paths["coherent_png"] = str(directory / "coherent_image.png")
+        display = former.display()
+        assert display is not None
+        quality.write_png(
+            paths["coherent_png"],
+            display,
+            self.former.grid,
+            self.scene.positions_m,
+            f"coherent CSAR image of {former.count} sub-apertures (max over {former.grid.factor}^2 fine pixels)",
+        )
+        paths["coherent_chips_png"] = str(directory / "coherent_chips.png")
+        coherent.write_chips_png(paths["coherent_chips_png"], former, self.scene.positions_m)
         return paths

@@ -32,6 +32,7 @@ DOWNLINK_ECHO = "downlink/echo"
 DIAGNOSTICS = "diagnostics"
 SUBAPERTURE_IMAGE = "ground_station/subaperture_image"
 FINAL_IMAGE = "ground_station/image"
+COHERENT_IMAGE = "ground_station/coherent_image"
 
 #: The remap every node of the project adds for itself: rclpy's time source subscribes the absolute /clock;
 #: this points it at ``<namespace>/clock``, where the graph's simulator publishes (a no-op in the root
@@ -108,6 +109,7 @@ def _qos_table() -> dict[str, QoSProfile]:
         DIAGNOSTICS: kept(5000),  # one C8 status per telemetry sample: 1927 by default
         SUBAPERTURE_IMAGE: kept(40),  # 36 of 10 deg per CSAR circle (4 MB each at the default grid)
         FINAL_IMAGE: latched(),
+        COHERENT_IMAGE: kept(40),  # the coherent image after each sub-aperture (4 MB each at the default grid)
     }
 
 

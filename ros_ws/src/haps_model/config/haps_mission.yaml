@@ -125,6 +125,7 @@
       interpolation_taps: 8             # Kaiser-windowed sinc taps of each PFA interpolation stage (even, >= 8) [S]
       guard_pulses: 32                  # pulses kept beyond each end of a sub-aperture arc: >= half the decimating azimuth kernel (~25)
       min_coverage: 0.5                 # least fraction of a sub-aperture's pulses present to form it (gaps are zero-filled)
+      coherent_image: true              # also form the coherent full-circle CSAR image (J0 PSF, 0.064 m; docs/imaging.md)
       warn_fraction: 5.0e-4             # C8 WARN when the margin (D_c - D_min) / D_min is below this (plans keep 1e-3: model.link.rate_margin)
       backlog_growth_slots: 3           # C8 WARN when the on-board backlog has grown over this many consecutive slots
       max_echo_bytes: 67108864          # an /downlink/echo message above this size (bytes) is rejected

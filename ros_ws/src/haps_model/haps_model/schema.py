@@ -557,6 +557,13 @@ _FIELDS: tuple[Field, ...] = (
                 "least fraction of a sub-aperture's pulses present to form it (gaps zero-filled)",
             ),
             (
+                "coherent_image",
+                B,
+                "",
+                None,
+                "form the coherent full-circle CSAR image (sector PFA summed in k-space, docs/imaging.md)",
+            ),
+            (
                 "warn_fraction",
                 D,
                 "",
