@@ -113,3 +113,54 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
         executor.shutdown()
         node.destroy_node()
         peer.destroy_node()
+
+
+def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, model_params, tmp_path):
+    """Three sub-apertures, the last formed only at finalize: all three on the topic, a coherent image after
+    each, and the complex products on disk with their geometry."""
+    from ground_station.products import read_complex
+
+    scene = scene_from_parameters(default_scene())
+    circle = Circle.csar(model_params, 22000.0, 2600.0)
+    blocks = arc_blocks(EchoSynthesizer(model_params.radar, scene), circle, 0.0, 30.0, 3.0, pulses_per_block=256)
+    overrides = [
+        Parameter("ground_station.image_size_px", value=200),
+        Parameter("ground_station.pixel_spacing_m", value=0.9),
+        Parameter("ground_station.output_dir", value=str(tmp_path)),
+    ]
+    node = GroundStationNode(context=ros_context, parameter_overrides=overrides)
+    peer = __import__("rclpy").create_node("gs_test_peer_coherent", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    images, coherent_images = [], []
+    peer.create_subscription(Image, topics.SUBAPERTURE_IMAGE, images.append, topics.QOS[topics.SUBAPERTURE_IMAGE])
+    peer.create_subscription(Image, topics.COHERENT_IMAGE, coherent_images.append, topics.QOS[topics.COHERENT_IMAGE])
+    echo_pub = peer.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
+    try:
+        assert spin_until(executor, lambda: echo_pub.get_subscription_count() > 0, 10.0)
+        spin_until(executor, lambda: False, 0.3)
+        for seq, block in enumerate(blocks):
+            echo_pub.publish(block_to_msg(block, seq, 1e6, _stamp(float(block.t_s[-1]))))
+        assert spin_until(executor, lambda: node.station.monitor.blocks_received == len(blocks), 60.0)
+        result = node.finalize()
+        formed = result.quality["subapertures_formed"]
+        assert formed == 3
+        assert spin_until(executor, lambda: len(images) == formed and len(coherent_images) == formed, 20.0)
+        assert node.subapertures_published == node.coherent_published == formed
+        last = np.frombuffer(bytes(coherent_images[-1].data), dtype="<f4").reshape(200, 200)
+        assert coherent_images[-1].header.frame_id == "map"
+        np.testing.assert_array_equal(last, node.station.former.coherent.display())
+        for j in range(formed):
+            for name in (f"subaperture_{j:03d}.npy", f"sector_{j:03d}.npy"):
+                array, geometry = read_complex(tmp_path / "subapertures" / name)
+                assert array.shape == (200, 200) and geometry["pixel_spacing_m"] == 0.9 and geometry["index"] == j
+        array, geometry = read_complex(tmp_path / "coherent_image.npy")
+        factor = geometry["factor"]
+        assert array.shape == (200 * factor, 200 * factor) and geometry["pixel_spacing_m"] == pytest.approx(0.9 / factor)
+        assert geometry["report"]["subapertures"] == [0, 1, 2] and not geometry["report"]["full_circle"]
+        assert (tmp_path / "coherent_image.png").exists() and (tmp_path / "subapertures.json").exists()
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()

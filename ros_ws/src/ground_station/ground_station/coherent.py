@@ -362,6 +362,8 @@ def _cut_width_and_pslr(profile_db: NDArray, step_m: float) -> tuple[float, floa
     """-3 dB width (linear interpolation of the crossings) and highest sidelobe beyond the first nulls."""
     peak = int(np.argmax(profile_db))
     below = profile_db < -3.0103
+    if not (below[:peak].any() and below[peak:].any()):  # main lobe wider than the cut (partial circle)
+        return float("nan"), float("nan")
     left = peak - int(np.argmax(below[peak::-1]))
     right = peak + int(np.argmax(below[peak:]))
 
@@ -400,7 +402,7 @@ def measure_target(
     width_n, pslr_n = _cut_width_and_pslr(to_db(north_cut), CUT_STEP_M)
     diameter = equivalent_diameter(image, grid, (pe, pn), AREA_HALF_CELLS * theory.width_m, theory.width_m / 40.0)
     error = math.hypot(pe - e0, pn - n0)
-    pslr = max(pslr_e, pslr_n)
+    pslr = float(np.nanmax([pslr_e, pslr_n])) if np.isfinite([pslr_e, pslr_n]).any() else float("nan")
     checks = {
         "position": error <= 0.1 * theory.width_m,
         "width": abs(width_e / theory.width_m - 1.0) <= 0.1 and abs(width_n / theory.width_m - 1.0) <= 0.1,
