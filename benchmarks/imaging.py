@@ -2,9 +2,13 @@
 
 Writes benchmarks/results/imaging.json: wall times (pfa_s, bp_s, speedup = bp_s / pfa_s), pixels per second,
 peak traced memory of each, the quality metrics of both images against the SAR_NOTES thresholds, and the
-wall time to synthesise the echoes of a whole CSAR sweep.
+wall time to synthesise the echoes of a whole CSAR sweep. The ``coherent`` section: the whole-scene
+coherent full-circle image (``coherent_s``: 36 sector PFA images, their k-space sum and the inverse FFT on
+the fine grid), backprojection chips at 4 mm around the centre and a corner target of the same data
+(``bp_chip_s``), both rates per pixel-pulse and their ratio (``coherent_vs_bp_pixel_rate``), the measured
+J0 width and PSLR of every target and the normalised difference energy against the chips.
 
-    python benchmarks/imaging.py [--size 1024] [--spacing 0.25] [--skip-sweep]
+    python benchmarks/imaging.py [--size 1024] [--spacing 0.25] [--skip-sweep] [--skip-coherent]
 """
 
 from __future__ import annotations
@@ -18,12 +22,12 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
-from ground_station import quality
+from ground_station import coherent, quality
 from ground_station.backprojection import backproject, support_weights
 from ground_station.config import default_scene
 from ground_station.grid import ImageGrid
 from ground_station.pfa import form_pfa
-from ground_station.rangecomp import phase_history
+from ground_station.rangecomp import PhaseHistory, phase_history
 from haps_model import load_params
 from haps_model.jsonio import write_json
 from haps_model.scene import scene_from_parameters
@@ -32,6 +36,8 @@ from haps_sim.echo import EchoSynthesizer
 from haps_sim.synthetic import Circle, arc_blocks, merge_blocks
 
 ALTITUDE_M, SLOTS, CENTRE_DEG, ARC_DEG = 20000.0, 130, 35.0, 10.0
+GUARD_PULSES, CHIP_PX, CHIP_SPACING_M = 32, 64, 0.004
+CENTRE_TARGET, CORNER_TARGET = 4, 0  # indices in the default lattice
 
 
 def timed(function, *args, **kwargs):
@@ -76,11 +82,85 @@ def metrics(targets):
     }
 
 
+def coherent_benchmark(radar, scene, syn, circle, power, presum, grid) -> dict:
+    """The whole-scene coherent image of a full circle against backprojection chips (module docstring)."""
+    arc = math.radians(ARC_DEG)
+    step = circle.rate_rad_s * presum / radar.prf_hz
+    margin_deg = math.degrees(2 * GUARD_PULSES * step)  # guards for the first and last sub-aperture
+    blocks = arc_blocks(syn, circle, -margin_deg, 360.0 + 2 * margin_deg, power, 512, noise=True)
+    block = merge_blocks(blocks)
+    del blocks
+    ph = phase_history(radar, block.iq, block.range_start_m, block.apc_m, block.t_s, block.sample_rate_hz)
+    del block
+    azimuth = np.unwrap(np.arctan2(ph.apc_m[:, 1], ph.apc_m[:, 0]))
+    band = coherent.in_band_edges(ph.freq_hz, radar.carrier_frequency_hz, radar.pulse_bandwidth_hz)
+    sin_theta = float(np.mean(np.hypot(ph.apc_m[:, 0], ph.apc_m[:, 1]) / np.linalg.norm(ph.apc_m, axis=-1)))
+    theory = coherent.CoherentTheory.from_band(band, sin_theta)
+    cgrid = coherent.CoherentGrid.for_band(grid, theory.k_outer_rad_m)
+    start = time.perf_counter()
+    accumulator = coherent.CoherentAccumulator(cgrid, band, arc / 2.0, sin_theta)
+    sector_s = []
+    for j in range(int(round(360.0 / ARC_DEG))):
+        rows = (azimuth >= j * arc - GUARD_PULSES * step) & (azimuth <= (j + 1) * arc + GUARD_PULSES * step)
+        part = PhaseHistory(ph.freq_hz, ph.data[rows], ph.apc_m[rows], ph.t_s[rows])
+        t0 = time.perf_counter()
+        accumulator.add(coherent.form_sector_image(part, grid, j, (j + 0.5) * arc, arc / 2.0, band))
+        sector_s.append(time.perf_counter() - t0)
+    image, ifft_s = timed(accumulator.image)
+    coherent_s = time.perf_counter() - start
+    display_s = timed(coherent.display_magnitude, image, cgrid.factor)[1] + ifft_s
+    circle_rows = (azimuth >= 0.0) & (azimuth < 2.0 * math.pi)
+    full = PhaseHistory(ph.freq_hz, ph.data[circle_rows], ph.apc_m[circle_rows], ph.t_s[circle_rows])
+    del ph
+    weights = coherent.bp_weights(full, radar.carrier_frequency_hz, radar.pulse_bandwidth_hz)
+    targets = [coherent.measure_target(image, cgrid.fine, p, theory, i) for i, p in enumerate(scene.positions_m)]
+    chips, chip_times = {}, []
+    axis = (np.arange(CHIP_PX) - (CHIP_PX - 1) / 2.0) * CHIP_SPACING_M
+    for name, index in (("centre", CENTRE_TARGET), ("corner", CORNER_TARGET)):
+        east, north = scene.positions_m[index, :2]
+        e, n = np.meshgrid(east + axis, north + axis[::-1])
+        reference, bp_s = timed(backproject, full, e, n, weights)
+        chip_times.append(bp_s)
+        ours = coherent.interpolate(image, cgrid.fine, east + axis, north + axis[::-1])
+        chips[name] = {
+            "target": index,
+            "bp_s": bp_s,
+            "normalised_difference_db": coherent.normalised_difference_db(ours, reference),
+            "peak_ratio_db": float(20.0 * np.log10(np.abs(ours).max() / np.abs(reference).max())),
+        }
+    pulses = int(full.num_pulses)
+    coherent_rate = cgrid.fine.size_px**2 * pulses / coherent_s
+    bp_rate = CHIP_PX**2 * pulses / float(np.mean(chip_times))
+    widths = [w for t in targets for w in (t.width_east_m, t.width_north_m)]
+    return {
+        "pulses": pulses,
+        "fine_grid": {"size_px": cgrid.fine.size_px, "pixel_spacing_m": cgrid.fine.spacing_m, "factor": cgrid.factor},
+        "theory": theory.__dict__,
+        "coherent_s": coherent_s,
+        "sector_s_median": float(np.median(sector_s)),
+        "final_ifft_s": ifft_s,
+        "display_update_s": display_s,
+        "bp_chip_s": float(np.mean(chip_times)),
+        "bp_chip": {"size_px": CHIP_PX, "pixel_spacing_m": CHIP_SPACING_M},
+        "coherent_pixel_pulses_per_s": coherent_rate,
+        "bp_pixel_pulses_per_s": bp_rate,
+        "coherent_vs_bp_pixel_rate": coherent_rate / bp_rate,
+        "phase_residual_rad": accumulator.phase_residual_rad,
+        "j0_width_m": {"min": min(widths), "max": max(widths)},
+        "pslr_db": {"min": min(t.pslr_db for t in targets), "max": max(t.pslr_db for t in targets)},
+        "max_position_error_m": max(t.error_m for t in targets),
+        "targets": [t.as_dict() for t in targets],
+        "all_pass": all(all(t.checks.values()) for t in targets),
+        "vs_bp": chips,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--spacing", type=float, default=0.25)
     parser.add_argument("--skip-sweep", action="store_true", help="skip the full-sweep echo synthesis timing")
+    parser.add_argument("--skip-coherent", action="store_true", help="skip the coherent full-circle image")
     args = parser.parse_args()
     params = load_params()
     radar = params.radar
@@ -194,6 +274,11 @@ def main() -> None:
             syn.synthesize(t[rows], pos[rows], power, presum, velocity_mps=vel[rows], acceleration_mps2=acc[rows])
         result["echo_sweep_s"] = time.perf_counter() - start
         result["echo_sweep_pulses"] = int(t.size)
+    if not args.skip_coherent:
+        result["coherent"] = coherent_benchmark(radar, scene, syn, circle, power, presum, grid)
+        for key in ("coherent_s", "bp_chip_s", "coherent_vs_bp_pixel_rate"):
+            result[key] = result["coherent"][key]
+        print(json.dumps({k: v for k, v in result["coherent"].items() if k not in ("targets", "theory")}, indent=2))
     out = Path(__file__).resolve().parent / "results" / "imaging.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     write_json(out, result, indent=2)

@@ -25,7 +25,7 @@ from haps_sim.synthetic import Circle, arc_blocks, merge_blocks
 from scipy import integrate, optimize, special
 
 C = 299792458.0
-TARGETS = np.array([[0.13, -0.09, 0.0], [11.3, 10.7, 0.0]])  # centre and a corner of the 48 m grid
+TARGETS = np.array([[0.13, -0.09, 0.0], [11.3, -10.1, 0.0]])  # centre and a corner of the 48 m grid (off the diagonal)
 CHECKPOINTS = (1, 4, 9, 18, 36)
 
 

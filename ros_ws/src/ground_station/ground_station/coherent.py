@@ -264,8 +264,12 @@ class CoherentAccumulator:
     phase_residual_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        n_fine = self.grid.fine.size_px
+        fine = self.grid.fine
+        n_fine = fine.size_px
+        # stored times the fine grid's centring ramp exp(j k x_0) (one inverse FFT gives the image)
         self.spectrum = np.zeros((n_fine, n_fine), dtype=np.complex64)
+        m = np.rint(sfft.fftfreq(n_fine) * n_fine).astype(np.int64)
+        self._fine_ramp = np.exp(1j * m * self.grid.dk * fine.axis_m[0]).astype(np.complex64)
 
     def add(self, sector: SectorImage) -> None:
         """Add one sub-aperture's Q coherently (its spectrum at its carrier)."""
@@ -279,18 +283,33 @@ class CoherentAccumulator:
         q = sector.image[::-1] * np.exp(1j * rest[1] * axis)[:, None] * np.exp(1j * rest[0] * axis)[None, :]
         spectrum = sfft.fft2(q.astype(np.complex64), workers=-1)
         m = np.rint(sfft.fftfreq(n) * n).astype(np.int64)  # signed bin numbers
-        # spectrum referenced to the grid centre (x_0 = axis[0]): multiply by exp(-j k x_0)
-        ramp = np.exp(-1j * m * dk * axis[0]).astype(np.complex64)
-        spectrum *= ramp[:, None] * ramp[None, :]
-        my = m[:, None] + int(whole[1])
-        mx = m[None, :] + int(whole[0])
+        # only the block of bins that can hold the (dilated) sector
+        my_all, mx_all = m + int(whole[1]), m + int(whole[0])
+        lo, hi = self._sector_box(sector.centre_azimuth_rad)
+        ry = np.flatnonzero((my_all * dk >= lo[1]) & (my_all * dk <= hi[1]))
+        rx = np.flatnonzero((mx_all * dk >= lo[0]) & (mx_all * dk <= hi[0]))
+        my, mx = my_all[ry][:, None], mx_all[rx][None, :]
         keep = self._keep_mask(mx * dk, my * dk, sector.centre_azimuth_rad)
-        n_fine = self.grid.fine.size_px
         rows, cols = np.nonzero(keep)
-        self.spectrum[my[rows, 0] % n_fine, mx[0, cols] % n_fine] += spectrum[rows, cols] * np.float32(sector.samples)
+        # referenced to the map grid's centre (x_0 = axis[0]): exp(-j k x_0) per axis
+        ramp = np.exp(-1j * m * dk * axis[0]).astype(np.complex64)
+        values = spectrum[ry[rows], rx[cols]] * ramp[ry[rows]] * ramp[rx[cols]] * np.float32(sector.samples)
+        n_fine = self.grid.fine.size_px
+        fy, fx = my[rows, 0] % n_fine, mx[0, cols] % n_fine
+        self.spectrum[fy, fx] += values * self._fine_ramp[fy] * self._fine_ramp[fx]
         self.samples += sector.samples
         self.indices.append(sector.index)
         self.phase_residual_rad = max(self.phase_residual_rad, sector.phase_residual_rad)
+
+    def _sector_box(self, centre_azimuth_rad: float) -> tuple[NDArray, NDArray]:
+        """(kx, ky) bounds of the dilated sector's spectral region (its outline sampled every 0.25 deg)."""
+        k1, k2 = (4.0 * math.pi * f * self.sin_theta / C for f in self.band_hz)
+        spread = self.half_arc_rad + SPECTRAL_MARGIN_RAD_M / k1
+        angles = centre_azimuth_rad + math.pi + np.linspace(-spread, spread, int(math.degrees(2 * spread) * 4) + 2)
+        radii = np.array([k1 - SPECTRAL_MARGIN_RAD_M, k2 + SPECTRAL_MARGIN_RAD_M])
+        points = radii[:, None, None] * np.stack([np.cos(angles), np.sin(angles)])[None]
+        dk = self.grid.dk
+        return points.min(axis=(0, 2)) - dk, points.max(axis=(0, 2)) + dk
 
     def _keep_mask(self, kx: NDArray, ky: NDArray, centre_azimuth_rad: float) -> NDArray:
         """The sector's spectral region (-k of the look directions), dilated by the spectral margin."""
@@ -306,11 +325,9 @@ class CoherentAccumulator:
         n_fine, n = fine.size_px, self.grid.map_grid.size_px
         if self.samples == 0:
             return np.zeros((n_fine, n_fine), dtype=np.complex64)
-        m = np.rint(sfft.fftfreq(n_fine) * n_fine).astype(np.int64)
-        ramp = np.exp(1j * m * self.grid.dk * fine.axis_m[0]).astype(np.complex64)
-        out = sfft.ifft2(self.spectrum * ramp[:, None] * ramp[None, :], workers=-1)
+        out = sfft.ifft2(self.spectrum, workers=-1)
         out *= np.float32(n_fine**2 / (n**2 * self.samples))
-        return out[::-1].astype(np.complex64)
+        return out[::-1]
 
 
 def display_magnitude(image: NDArray, factor: int) -> NDArray:
@@ -324,7 +341,7 @@ def interpolate(image: NDArray, grid: ImageGrid, east_m: NDArray, north_m: NDArr
     """Band-limited values of a fine-grid image at the points of a small patch (east (E,), north (N,)),
     from the DFT of the ``chip_px`` x ``chip_px`` pixels around the patch centre; (N, E) array."""
     east_m, north_m = np.asarray(east_m, float), np.asarray(north_m, float)
-    row_c, col_c = grid.to_index(float(np.mean(north_m)), float(np.mean(east_m)))
+    row_c, col_c = grid.to_index(float(np.mean(east_m)), float(np.mean(north_m)))
     r0, c0 = int(round(float(row_c))) - chip_px // 2, int(round(float(col_c))) - chip_px // 2
     if r0 < 0 or c0 < 0 or r0 + chip_px > grid.size_px or c0 + chip_px > grid.size_px:
         raise ValueError(f"patch at ({np.mean(east_m):.2f}, {np.mean(north_m):.2f}) m is within "
