@@ -146,7 +146,8 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
         result = node.finalize()
         formed = result.quality["subapertures_formed"]
         assert formed == 3
-        assert spin_until(executor, lambda: len(images) == formed and len(coherent_images) == formed, 20.0)
+        spin_until(executor, lambda: len(images) >= formed and len(coherent_images) >= formed, 20.0)
+        assert (len(images), len(coherent_images)) == (formed, formed)
         assert node.subapertures_published == node.coherent_published == formed
         last = np.frombuffer(bytes(coherent_images[-1].data), dtype="<f4").reshape(200, 200)
         assert coherent_images[-1].header.frame_id == "map"

@@ -30,6 +30,7 @@ interpolation-kernel errors it sets the agreement with a direct backprojection (
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -456,7 +457,12 @@ def bp_weights(ph: PhaseHistory, carrier_hz: float, bandwidth_hz: float) -> NDAr
 
 # --------------------------------------------------------------------------- streaming
 class CoherentFormer:
-    """The coherent image of a circle, sub-aperture by sub-aperture (the hook of imaging.ImageFormer)."""
+    """The coherent image of a circle, sub-aperture by sub-aperture (the hook of imaging.ImageFormer).
+
+    ``submit`` hands over a sub-aperture's phase history; it is formed and added at once, or, with
+    ``deferred`` set, by ``process`` (a second thread, so the stream's acknowledgement need not wait for
+    it). ``report`` (and, unless deferred, ``image`` and ``display``) first adds whatever is pending; one lock
+    serialises them."""
 
     def __init__(self, grid: ImageGrid, arc_rad: float, carrier_hz: float, bandwidth_hz: float, taps: int = 8):
         self.map_grid = grid
@@ -465,6 +471,26 @@ class CoherentFormer:
         self.accumulator: CoherentAccumulator | None = None
         self.theory: CoherentTheory | None = None
         self._image: NDArray | None = None
+        self.deferred = False
+        self._pending: list[tuple[int, PhaseHistory, float]] = []
+        self._lock = threading.RLock()
+
+    def submit(self, index: int, ph: PhaseHistory, centre_azimuth_rad: float) -> SectorImage | None:
+        """Add sub-aperture ``index`` now (returns its sector image) or, if deferred, at ``process``."""
+        with self._lock:
+            self._pending.append((index, ph, centre_azimuth_rad))
+            return None if self.deferred else self.process()[-1]
+
+    def process(self) -> list[SectorImage]:
+        """Form and add the pending sub-apertures, in the order submitted."""
+        with self._lock:
+            pending, self._pending = self._pending, []
+            return [self.add(*job) for job in pending]
+
+    def process_next(self) -> SectorImage | None:
+        """Form and add the oldest pending sub-aperture (None if none is pending)."""
+        with self._lock:
+            return self.add(*self._pending.pop(0)) if self._pending else None
 
     @property
     def grid(self) -> CoherentGrid | None:
@@ -490,16 +516,20 @@ class CoherentFormer:
 
     def image(self) -> NDArray | None:
         """The coherent complex image so far on the fine grid (None before the first sub-aperture)."""
-        if self.accumulator is None:
-            return None
-        if self._image is None:
-            self._image = self.accumulator.image()
-        return self._image
+        with self._lock:
+            if not self.deferred:  # deferred: the coherent thread adds them one by one (one image each)
+                self.process()
+            if self.accumulator is None:
+                return None
+            if self._image is None:
+                self._image = self.accumulator.image()
+            return self._image
 
     def display(self) -> NDArray | None:
         """|image| on the map grid (max over each map pixel's fine pixels), for a viewer."""
-        image, grid = self.image(), self.grid
-        return None if image is None or grid is None else display_magnitude(image, grid.factor)
+        with self._lock:
+            image, grid = self.image(), self.grid
+            return None if image is None or grid is None else display_magnitude(image, grid.factor)
 
     def measure(self, positions_m: NDArray) -> list[dict[str, Any]]:
         """Each target against the full-annulus theory; a target too near the grid edge says so."""
@@ -515,6 +545,11 @@ class CoherentFormer:
         return out
 
     def report(self, positions_m: NDArray) -> dict[str, Any] | None:
+        with self._lock:
+            self.process()
+            return self._report(positions_m)
+
+    def _report(self, positions_m: NDArray) -> dict[str, Any] | None:
         acc, theory = self.accumulator, self.theory
         if acc is None or theory is None:
             return None

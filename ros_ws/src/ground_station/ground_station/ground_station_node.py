@@ -80,6 +80,7 @@ class GroundStationNode(Node):
         scene = scene_from_parameters(schema.subtree(values, "scene"))
         self.config = config_from_parameters(schema.subtree(values, NODE_SECTION))
         self.station = GroundStation(params, scene, self.config)
+        self.station.start_coherent_worker(self._publish_coherent)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._lock = threading.Lock()  # the queue's stamps; the station has locks of its own
@@ -255,12 +256,17 @@ class GroundStationNode(Node):
                 f"sub-aperture {result.index} formed from {result.num_pulses} pulses "
                 f"({result.missing_pulses} missing); quality {'passes' if passes else 'fails'}",
             )
+
+    def _publish_coherent(self, sectors) -> None:
+        """From the station's coherent thread: the coherent image with the sub-apertures just added."""
         coherent = self.station.former.coherent
-        if any(r.sector is not None for r in results) and coherent is not None and not self._closing:
-            display = coherent.display()
-            assert display is not None  # a sub-aperture was added
-            self.coherent_pub.publish(self._image_msg(display, stamp))
-            self.coherent_published += 1
+        if self._closing or coherent is None:
+            return
+        display = coherent.display()
+        assert display is not None  # a sub-aperture was added
+        self.coherent_pub.publish(self._image_msg(display, seconds_to_time(self._clock_s)))
+        self.coherent_published += 1
+        log_info(self, f"coherent image: {coherent.count} sub-apertures (last {sectors[-1].index})")
 
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
         """Until the worker has imaged every queued block (tests, the in-process runner)."""
@@ -313,6 +319,7 @@ class GroundStationNode(Node):
 
     def destroy_node(self) -> None:
         self._stop_worker()
+        self.station.close()
         self.flow.close()
         super().destroy_node()
 

@@ -556,7 +556,7 @@ class ImageFormer:
             float(coverage),
         )
         if self.coherent is not None:  # the same pulses, added coherently (coherent.py)
-            result.sector = self.coherent.add(j, ph, centre)
+            result.sector = self.coherent.submit(j, ph, centre)
         self._intensity += np.abs(pfa.image) ** 2
         self.supports.append(pfa.support)
         self.last_image = result

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +33,7 @@ from . import coherent, quality
 from .products import write_complex
 from .c8_monitor import C8Monitor, C8Status
 from .config import GroundStationConfig
+from .coherent import SectorImage
 from .imaging import ImageFormer, SubapertureResult
 
 
@@ -74,6 +77,51 @@ class GroundStation:
         self._reject_lock = threading.Lock()  # reject is called from both threads
         self._monitor_lock = threading.Lock()  # account_block / on_link_state vs the summary in finalize
         self.subaperture_files: list[dict[str, Any]] = []  # complex products written so far (output_dir)
+        self.sector_files: dict[int, str] = {}
+        self.coherent_errors: list[str] = []
+        self._coherent_pool: ThreadPoolExecutor | None = None
+        self._coherent_jobs: list[Future] = []
+        self._on_sectors: Callable[[list[SectorImage]], None] | None = None
+
+    # -------------------------------------------------------------- coherent
+    def start_coherent_worker(self, on_sectors: Callable[[list[SectorImage]], None] | None = None) -> None:
+        """Form the coherent image on a thread of its own: ``image_block`` then returns without waiting for
+        it (the flow acknowledgement follows the sub-apertures only); ``on_sectors`` is called from that
+        thread after each addition (the node publishes the coherent image). ``finalize`` waits for it."""
+        coherent = self.former.coherent
+        if coherent is None or self._coherent_pool is not None:
+            return
+        coherent.deferred = True
+        self._on_sectors = on_sectors
+        self._coherent_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ground-station-coherent")
+
+    def _coherent_step(self) -> None:
+        coherent = self.former.coherent
+        assert coherent is not None  # only scheduled with the coherent image on
+        try:
+            while (sector := coherent.process_next()) is not None:  # one image per sub-aperture for the viewer
+                self._save_sectors([sector])
+                if self._on_sectors is not None:
+                    self._on_sectors([sector])
+        except Exception as exc:  # noqa: BLE001 - the coherent image must not stop the station; say why
+            self.coherent_errors.append(f"{type(exc).__name__}: {exc}")
+
+    def _schedule_coherent(self, results: list[SubapertureResult]) -> None:
+        if self._coherent_pool is not None and results:
+            self._coherent_jobs.append(self._coherent_pool.submit(self._coherent_step))
+        elif results:
+            self._save_sectors([r.sector for r in results if r.sector is not None])
+
+    def wait_coherent(self) -> None:
+        """Until the coherent thread has added every sub-aperture formed so far."""
+        jobs, self._coherent_jobs = self._coherent_jobs, []
+        for job in jobs:
+            job.result()
+
+    def close(self) -> None:
+        """Stop the coherent thread (after what it was given)."""
+        if self._coherent_pool is not None:
+            self._coherent_pool.shutdown(wait=True)
 
     # ------------------------------------------------------------------ plan
     def set_plan(self, schedule: Schedule) -> None:
@@ -147,7 +195,8 @@ class GroundStation:
             except ValueError as exc:
                 self.reject(f"echo block {block_seq}: {exc}")
                 return []
-            return self._save_subapertures(results)
+            self._schedule_coherent(self._save_subapertures(results))
+            return results
 
     def _inside_sweep(self, block: EchoBlock) -> EchoBlock | None:
         """The block's pulses within the CSAR sweep's time window (all without a plan), None if none;
@@ -177,7 +226,11 @@ class GroundStation:
         """Form the sub-apertures still buffered (end of the sweep), so the caller can publish them before
         ``finalize`` combines; a second call forms nothing more."""
         with self._imaging_lock:
-            return [] if self._result is not None else self._save_subapertures(self.former.flush())
+            if self._result is not None:
+                return []
+            results = self._save_subapertures(self.former.flush())
+            self._schedule_coherent(results)
+            return results
 
     def finalize(self) -> StationResult:
         """Form what is left, combine, measure, write outputs (once; later calls return the same images and
@@ -195,8 +248,10 @@ class GroundStation:
                 if self.config.output_dir:
                     self._write_quality(Path(self.config.output_dir))
             return self._result
-        self._save_subapertures(self.former.flush())
+        self._schedule_coherent(self._save_subapertures(self.former.flush()))
+        self.wait_coherent()
         report = self.former.report()
+        report["coherent_errors"] = list(self.coherent_errors)
         report["pulses_outside_csar_sweep"] = self.outside_sweep_pulses
         last = self.former.last_image
         with self._reject_lock:
@@ -238,20 +293,27 @@ class GroundStation:
                 "support_azimuth_deg": math.degrees(result.support.azimuth_rad),
             }
             entry["pfa_file"] = write_complex(directory / f"subaperture_{result.index:03d}.npy", result.image, pfa_geometry)[0]
-            if result.sector is not None:
-                sector_geometry = {
-                    **base,
-                    **entry,
-                    **result.sector.geometry(),
-                    "product": "sector sub-aperture image for the coherent sum: backprojection-convention image "
-                    "= array x exp(j (carrier_east x east + carrier_north x north)); upsampled (band-limited) "
-                    "and summed with weights k_samples it gives coherent_image.npy",
-                }
-                entry["sector_file"] = write_complex(
-                    directory / f"sector_{result.index:03d}.npy", result.sector.image, sector_geometry
-                )[0]
             self.subaperture_files.append(entry)
         return results
+
+    def _save_sectors(self, sectors: list[SectorImage]) -> None:
+        """Write each sector image of the coherent sum (with its carrier) to output_dir/subapertures."""
+        if not self.config.output_dir:
+            return
+        directory = Path(self.config.output_dir) / "subapertures"
+        grid = self.former.grid
+        for sector in sectors:
+            geometry = {
+                "size_px": grid.size_px,
+                "pixel_spacing_m": grid.spacing_m,
+                "convention": MAP_CONVENTION,
+                **sector.geometry(),
+                "product": "sector sub-aperture image for the coherent sum: backprojection-convention image "
+                "= array x exp(j (carrier_east x east + carrier_north x north)); upsampled (band-limited) "
+                "and summed with weights k_samples it gives coherent_image.npy",
+            }
+            path = directory / f"sector_{sector.index:03d}.npy"
+            self.sector_files[sector.index] = write_complex(path, sector.image, geometry)[0]
 
     def _write_quality(self, directory: Path) -> str:
         path = directory / "quality.json"
@@ -299,7 +361,8 @@ class GroundStation:
         paths: dict[str, str] = {}
         if self.subaperture_files:
             paths["subapertures_json"] = str(directory / "subapertures.json")
-            write_json(paths["subapertures_json"], {"subapertures": self.subaperture_files}, indent=2)
+            entries = [{**e, "sector_file": self.sector_files.get(e["index"])} for e in self.subaperture_files]
+            write_json(paths["subapertures_json"], {"subapertures": entries}, indent=2)
         former = self.former.coherent
         image = None if former is None else former.image()
         if former is None or image is None:
