@@ -158,7 +158,9 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
                 assert array.shape == (200, 200) and geometry["pixel_spacing_m"] == 0.9 and geometry["index"] == j
         array, geometry = read_complex(tmp_path / "coherent_image.npy")
         factor = geometry["factor"]
-        assert array.shape == (200 * factor, 200 * factor) and geometry["pixel_spacing_m"] == pytest.approx(0.9 / factor)
+        assert array.shape == (200 * factor, 200 * factor) and geometry["pixel_spacing_m"] == pytest.approx(
+            0.9 / factor
+        )
         assert geometry["report"]["subapertures"] == [0, 1, 2] and not geometry["report"]["full_circle"]
         assert (tmp_path / "coherent_image.png").exists() and (tmp_path / "subapertures.json").exists()
     finally:

@@ -185,7 +185,7 @@ def _phase_fits(
     residual = (phase - (design @ solution).T) / weight[None, :]
     rms = np.sqrt(np.sum(residual**2 * weight[None, :] ** 2, axis=1) / np.sum(weight**2))
     shape = np.shape(east)
-    return tuple(a.reshape(shape) for a in (solution[0], solution[1], solution[2], rms))  # type: ignore[return-value]
+    return solution[0].reshape(shape), solution[1].reshape(shape), solution[2].reshape(shape), rms.reshape(shape)
 
 
 def _sample_rotated(image_uv: NDArray, rows: NDArray, cols: NDArray) -> NDArray:
@@ -342,11 +342,13 @@ def interpolate(image: NDArray, grid: ImageGrid, east_m: NDArray, north_m: NDArr
     """Band-limited values of a fine-grid image at the points of a small patch (east (E,), north (N,)),
     from the DFT of the ``chip_px`` x ``chip_px`` pixels around the patch centre; (N, E) array."""
     east_m, north_m = np.asarray(east_m, float), np.asarray(north_m, float)
-    row_c, col_c = grid.to_index(float(np.mean(east_m)), float(np.mean(north_m)))
+    row_c, col_c = grid.to_index(np.mean(east_m), np.mean(north_m))
     r0, c0 = int(round(float(row_c))) - chip_px // 2, int(round(float(col_c))) - chip_px // 2
     if r0 < 0 or c0 < 0 or r0 + chip_px > grid.size_px or c0 + chip_px > grid.size_px:
-        raise ValueError(f"patch at ({np.mean(east_m):.2f}, {np.mean(north_m):.2f}) m is within "
-                         f"{chip_px // 2} px of the coherent grid's edge")
+        raise ValueError(
+            f"patch at ({np.mean(east_m):.2f}, {np.mean(north_m):.2f}) m is within "
+            f"{chip_px // 2} px of the coherent grid's edge"
+        )
     chip = image[r0 : r0 + chip_px, c0 : c0 + chip_px][::-1]  # ascending north
     axis = grid.axis_m
     east0, north0 = axis[c0], axis[grid.size_px - 1 - (r0 + chip_px - 1)]
@@ -392,7 +394,7 @@ def _cut_width_and_pslr(profile_db: NDArray, step_m: float) -> tuple[float, floa
     rise = np.diff(profile_db)
     null_r = right + int(np.argmax(rise[right:] > 0.0))
     null_l = left - int(np.argmax(rise[:left][::-1] < 0.0))
-    side = np.concatenate([profile_db[:null_l + 1], profile_db[null_r:]])
+    side = np.concatenate([profile_db[: null_l + 1], profile_db[null_r:]])
     return float(width), float(side.max()) if side.size else float("nan")
 
 
@@ -426,9 +428,7 @@ def measure_target(
         "width": abs(width_e / theory.width_m - 1.0) <= 0.1 and abs(width_n / theory.width_m - 1.0) <= 0.1,
         "pslr": abs(pslr - theory.pslr_db) <= 1.0,
     }
-    return CoherentTarget(
-        index, error, width_e, width_n, pslr, 20.0 * math.log10(max(peak, 1e-30)), diameter, checks
-    )
+    return CoherentTarget(index, error, width_e, width_n, pslr, 20.0 * math.log10(max(peak, 1e-30)), diameter, checks)
 
 
 def equivalent_diameter(
@@ -509,7 +509,9 @@ class CoherentFormer:
             grid = CoherentGrid.for_band(self.map_grid, self.theory.k_outer_rad_m)
             self.accumulator = CoherentAccumulator(grid, band, self.half_arc_rad, sin_theta)
         acc = self.accumulator
-        sector = form_sector_image(ph, self.map_grid, index, centre_azimuth_rad, self.half_arc_rad, acc.band_hz, self.taps)
+        sector = form_sector_image(
+            ph, self.map_grid, index, centre_azimuth_rad, self.half_arc_rad, acc.band_hz, self.taps
+        )
         acc.add(sector)
         self._image = None
         return sector

@@ -97,9 +97,7 @@ class GroundStationNode(Node):
             Image, topics.SUBAPERTURE_IMAGE, topics.QOS[topics.SUBAPERTURE_IMAGE]
         )
         self.final_pub = self.ledger.publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
-        self.coherent_pub = self.ledger.publisher(
-            Image, topics.COHERENT_IMAGE, topics.QOS[topics.COHERENT_IMAGE]
-        )
+        self.coherent_pub = self.ledger.publisher(Image, topics.COHERENT_IMAGE, topics.QOS[topics.COHERENT_IMAGE])
         self._subs = [
             self.create_subscription(
                 PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO]

@@ -280,7 +280,11 @@ class ImageFormer:
         self.last_image: SubapertureResult | None = None
         self.coherent = (
             CoherentFormer(
-                self.grid, self.arc, radar.carrier_frequency_hz, radar.pulse_bandwidth_hz, self.config.interpolation_taps
+                self.grid,
+                self.arc,
+                radar.carrier_frequency_hz,
+                radar.pulse_bandwidth_hz,
+                self.config.interpolation_taps,
             )
             if self.config.coherent_image
             else None

@@ -30,12 +30,11 @@ from haps_model.transitions import slot_start_times_s
 from numpy.typing import NDArray
 
 from . import coherent, quality
-from .products import write_complex
 from .c8_monitor import C8Monitor, C8Status
-from .config import GroundStationConfig
 from .coherent import SectorImage
+from .config import GroundStationConfig
 from .imaging import ImageFormer, SubapertureResult
-
+from .products import write_complex
 
 MAP_CONVENTION = (
     "rows north to south (row 0 = north edge), columns west to east, centred on the map origin: "
@@ -292,7 +291,9 @@ class GroundStation:
                 "k_support_centre_rad_m": list(result.support.centre),
                 "support_azimuth_deg": math.degrees(result.support.azimuth_rad),
             }
-            entry["pfa_file"] = write_complex(directory / f"subaperture_{result.index:03d}.npy", result.image, pfa_geometry)[0]
+            entry["pfa_file"] = write_complex(
+                directory / f"subaperture_{result.index:03d}.npy", result.image, pfa_geometry
+            )[0]
             self.subaperture_files.append(entry)
         return results
 
@@ -371,14 +372,14 @@ class GroundStation:
         geometry = {**former.geometry(), "product": "coherent full-circle CSAR image", "report": report}
         paths["coherent_npy"], paths["coherent_json"] = write_complex(directory / "coherent_image.npy", image, geometry)
         paths["coherent_png"] = str(directory / "coherent_image.png")
-        display = former.display()
-        assert display is not None
+        display, fine = former.display(), former.grid
+        assert display is not None and fine is not None  # a sub-aperture was added
         quality.write_png(
             paths["coherent_png"],
             display,
             self.former.grid,
             self.scene.positions_m,
-            f"coherent CSAR image of {former.count} sub-apertures (max over {former.grid.factor}^2 fine pixels)",
+            f"coherent CSAR image of {former.count} sub-apertures (max over {fine.factor}^2 fine pixels)",
         )
         paths["coherent_chips_png"] = str(directory / "coherent_chips.png")
         coherent.write_chips_png(paths["coherent_chips_png"], former, self.scene.positions_m)
