@@ -398,10 +398,19 @@ def _cut_width_and_pslr(profile_db: NDArray, step_m: float) -> tuple[float, floa
     return float(width), float(side.max()) if side.size else float("nan")
 
 
+def _vertex(values: NDArray, i: int, axis: NDArray) -> float:
+    """Offset of the parabola's vertex through the log-magnitudes at i - 1, i, i + 1 (0 at an edge)."""
+    if i == 0 or i == values.size - 1:
+        return 0.0
+    a, b, c = np.log(values[i - 1 : i + 2])
+    curvature = a - 2.0 * b + c
+    return 0.0 if curvature >= 0.0 else float(0.5 * (a - c) / curvature * (axis[1] - axis[0]))
+
+
 def measure_target(
     image: NDArray, grid: ImageGrid, truth_m: NDArray, theory: CoherentTheory, index: int = 0
 ) -> CoherentTarget:
-    """Peak (refined to 0.1 mm), -3 dB widths along east and north, PSLR (highest of the two cuts),
+    """Peak (0.2 mm grid, then a parabola through the log-magnitudes), -3 dB widths along east and north, PSLR (highest of the two cuts),
     -3 dB area, against the annulus theory: width within 10 %, PSLR within 1 dB, peak within 0.1 width."""
     e0, n0 = float(truth_m[0]), float(truth_m[1])
     step = theory.width_m / 16.0
@@ -412,8 +421,8 @@ def measure_target(
     zoom = np.linspace(-step, step, 41)
     values = np.abs(interpolate(image, grid, pe + zoom, pn + zoom))
     r, c = np.unravel_index(int(np.argmax(values)), values.shape)
-    pe, pn = pe + zoom[c], pn + zoom[r]
     peak = float(values[r, c])
+    pe, pn = pe + zoom[c] + _vertex(values[r, :], c, zoom), pn + zoom[r] + _vertex(values[:, c], r, zoom)
     cut = np.arange(-CUT_HALF_M, CUT_HALF_M + 1e-12, CUT_STEP_M)
     east_cut = np.abs(interpolate(image, grid, pe + cut, np.array([pn])))[0]
     north_cut = np.abs(interpolate(image, grid, np.array([pe]), pn + cut))[:, 0]

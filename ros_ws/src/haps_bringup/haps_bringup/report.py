@@ -44,6 +44,8 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
         for target in sub["targets"]:
             per_target.setdefault(target["index"], []).append(target)
     combined = {t["index"]: t for t in imaging.get("combined", {}).get("targets", [])}
+    coherent_report = imaging.get("coherent") or {}
+    coherent = {t["index"]: t for t in coherent_report.get("targets", [])}
     targets = []
     for index, rows in sorted(per_target.items()):
         error = max(math.hypot(r["error_range_cells"], r["error_cross_cells"]) for r in rows)
@@ -62,6 +64,12 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
             c = combined[index]
             entry["combined_position_error_m"] = math.hypot(c["error_east_m"], c["error_north_m"])
             entry["combined_width_m"] = [c["width_east_m"], c["width_north_m"]]
+        if index in coherent:
+            k = coherent[index]
+            entry["coherent_position_error_m"] = k.get("error_m")
+            entry["coherent_width_m"] = [k.get("width_east_m"), k.get("width_north_m")]
+            entry["coherent_pslr_db"] = k.get("pslr_db")
+            entry["coherent_passes"] = all(k["checks"].values())
         targets.append(entry)
     theory = subapertures[0].get("theory", {})
     return {
@@ -69,6 +77,10 @@ def image_summary(quality: dict[str, Any]) -> dict[str, Any]:
         "subapertures_passing": imaging.get("subapertures_passing"),
         "theory": theory,
         "combined_theory_width_m": imaging.get("combined", {}).get("theory_width_east_m"),
+        "coherent": {
+            k: coherent_report.get(k) for k in ("pass", "targets_passing", "full_circle", "phase_residual_rad")
+        }
+        | {"theory": coherent_report.get("theory")},
         "targets": targets,
     }
 
