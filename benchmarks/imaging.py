@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import time
 import tracemalloc
@@ -97,7 +98,7 @@ def coherent_benchmark(radar, scene, syn, circle, power, presum, grid) -> dict:
     sin_theta = float(np.mean(np.hypot(ph.apc_m[:, 0], ph.apc_m[:, 1]) / np.linalg.norm(ph.apc_m, axis=-1)))
     theory = coherent.CoherentTheory.from_band(band, sin_theta)
     cgrid = coherent.CoherentGrid.for_band(grid, theory.k_outer_rad_m)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     accumulator = coherent.CoherentAccumulator(cgrid, band, arc / 2.0, sin_theta)
     sector_s = []
     for j in range(int(round(360.0 / ARC_DEG))):
@@ -107,19 +108,21 @@ def coherent_benchmark(radar, scene, syn, circle, power, presum, grid) -> dict:
         accumulator.add(coherent.form_sector_image(part, grid, j, (j + 0.5) * arc, arc / 2.0, band))
         sector_s.append(time.perf_counter() - t0)
     image, ifft_s = timed(accumulator.image)
-    coherent_s = time.perf_counter() - start
+    coherent_s, coherent_cpu_s = time.perf_counter() - start, time.process_time() - start_cpu
     display_s = timed(coherent.display_magnitude, image, cgrid.factor)[1] + ifft_s
     circle_rows = (azimuth >= 0.0) & (azimuth < 2.0 * math.pi)
     full = PhaseHistory(ph.freq_hz, ph.data[circle_rows], ph.apc_m[circle_rows], ph.t_s[circle_rows])
     del ph
     weights = coherent.bp_weights(full, radar.carrier_frequency_hz, radar.pulse_bandwidth_hz)
     targets = [coherent.measure_target(image, cgrid.fine, p, theory, i) for i, p in enumerate(scene.positions_m)]
-    chips, chip_times = {}, []
+    chips, chip_times, chip_cpu = {}, [], []
     axis = (np.arange(CHIP_PX) - (CHIP_PX - 1) / 2.0) * CHIP_SPACING_M
     for name, index in (("centre", CENTRE_TARGET), ("corner", CORNER_TARGET)):
         east, north = scene.positions_m[index, :2]
         e, n = np.meshgrid(east + axis, north + axis[::-1])
+        cpu0 = time.process_time()
         reference, bp_s = timed(backproject, full, e, n, weights)
+        chip_cpu.append(time.process_time() - cpu0)
         chip_times.append(bp_s)
         ours = coherent.interpolate(image, cgrid.fine, east + axis, north + axis[::-1])
         chips[name] = {
@@ -131,6 +134,7 @@ def coherent_benchmark(radar, scene, syn, circle, power, presum, grid) -> dict:
     pulses = int(full.num_pulses)
     coherent_rate = cgrid.fine.size_px**2 * pulses / coherent_s
     bp_rate = CHIP_PX**2 * pulses / float(np.mean(chip_times))
+    cpu_ratio = (cgrid.fine.size_px**2 / coherent_cpu_s) / (CHIP_PX**2 / float(np.mean(chip_cpu)))
     widths = [w for t in targets for w in (t.width_east_m, t.width_north_m)]
     return {
         "pulses": pulses,
@@ -145,6 +149,12 @@ def coherent_benchmark(radar, scene, syn, circle, power, presum, grid) -> dict:
         "coherent_pixel_pulses_per_s": coherent_rate,
         "bp_pixel_pulses_per_s": bp_rate,
         "coherent_vs_bp_pixel_rate": coherent_rate / bp_rate,
+        "coherent_cpu_s": coherent_cpu_s,
+        "bp_chip_cpu_s": float(np.mean(chip_cpu)),
+        "coherent_vs_bp_pixel_rate_cpu": cpu_ratio,
+        "load_average_1min": os.getloadavg()[0],
+        "timing_note": "wall times on a shared 2-core machine; the *_cpu_s (process CPU, all threads) are less "
+        "sensitive to other load",
         "phase_residual_rad": accumulator.phase_residual_rad,
         "j0_width_m": {"min": min(widths), "max": max(widths)},
         "pslr_db": {"min": min(t.pslr_db for t in targets), "max": max(t.pslr_db for t in targets)},

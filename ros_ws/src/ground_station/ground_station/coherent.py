@@ -410,8 +410,9 @@ def _vertex(values: NDArray, i: int, axis: NDArray) -> float:
 def measure_target(
     image: NDArray, grid: ImageGrid, truth_m: NDArray, theory: CoherentTheory, index: int = 0
 ) -> CoherentTarget:
-    """Peak (0.2 mm grid, then a parabola through the log-magnitudes), -3 dB widths along east and north, PSLR (highest of the two cuts),
-    -3 dB area, against the annulus theory: width within 10 %, PSLR within 1 dB, peak within 0.1 width."""
+    """Peak (0.2 mm grid, then a parabola through the log-magnitudes), -3 dB widths along east and north,
+    PSLR (highest of the two cuts), -3 dB area; checks against the annulus theory: width within 10 %, PSLR
+    within 1 dB, peak within 0.1 width."""
     e0, n0 = float(truth_m[0]), float(truth_m[1])
     step = theory.width_m / 16.0
     coarse = np.arange(-2.0, 2.0 + 1e-9, step / theory.width_m) * theory.width_m
@@ -422,7 +423,7 @@ def measure_target(
     values = np.abs(interpolate(image, grid, pe + zoom, pn + zoom))
     r, c = np.unravel_index(int(np.argmax(values)), values.shape)
     peak = float(values[r, c])
-    pe, pn = pe + zoom[c] + _vertex(values[r, :], c, zoom), pn + zoom[r] + _vertex(values[:, c], r, zoom)
+    pe, pn = pe + zoom[c] + _vertex(values[r, :], int(c), zoom), pn + zoom[r] + _vertex(values[:, c], int(r), zoom)
     cut = np.arange(-CUT_HALF_M, CUT_HALF_M + 1e-12, CUT_STEP_M)
     east_cut = np.abs(interpolate(image, grid, pe + cut, np.array([pn])))[0]
     north_cut = np.abs(interpolate(image, grid, np.array([pe]), pn + cut))[:, 0]
@@ -481,6 +482,7 @@ class CoherentFormer:
         self.theory: CoherentTheory | None = None
         self._image: NDArray | None = None
         self.deferred = False
+        self.errors: list[str] = []
         self._pending: list[tuple[int, PhaseHistory, float]] = []
         self._lock = threading.RLock()
 
@@ -488,18 +490,33 @@ class CoherentFormer:
         """Add sub-aperture ``index`` now (returns its sector image) or, if deferred, at ``process``."""
         with self._lock:
             self._pending.append((index, ph, centre_azimuth_rad))
-            return None if self.deferred else self.process()[-1]
+            if self.deferred:
+                return None
+            done = self.process()
+            return done[-1] if done else None
 
     def process(self) -> list[SectorImage]:
-        """Form and add the pending sub-apertures, in the order submitted."""
+        """Form and add the pending sub-apertures, in the order submitted (one that fails is in ``errors``)."""
         with self._lock:
-            pending, self._pending = self._pending, []
-            return [self.add(*job) for job in pending]
+            done = []
+            while self._pending:
+                sector = self.process_next()
+                if sector is not None:
+                    done.append(sector)
+            return done
 
     def process_next(self) -> SectorImage | None:
-        """Form and add the oldest pending sub-aperture (None if none is pending)."""
+        """Form and add the oldest pending sub-aperture; None if none is pending or it failed (``errors``
+        says why: the sub-aperture's own image and quality are not affected)."""
         with self._lock:
-            return self.add(*self._pending.pop(0)) if self._pending else None
+            if not self._pending:
+                return None
+            index, ph, centre = self._pending.pop(0)
+            try:
+                return self.add(index, ph, centre)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                self.errors.append(f"sub-aperture {index}: {exc}")
+                return None
 
     @property
     def grid(self) -> CoherentGrid | None:
@@ -508,6 +525,12 @@ class CoherentFormer:
     @property
     def count(self) -> int:
         return 0 if self.accumulator is None else len(self.accumulator.indices)
+
+    @property
+    def pending(self) -> int:
+        """Sub-apertures submitted and not yet added."""
+        with self._lock:
+            return len(self._pending)
 
     def add(self, index: int, ph: PhaseHistory, centre_azimuth_rad: float) -> SectorImage:
         """Form sub-aperture ``index``'s sector image from its (regularised) phase history and add it."""
@@ -580,6 +603,7 @@ class CoherentFormer:
             },
             "thresholds": {"width_rel": 0.1, "pslr_db": 1.0, "position_widths": 0.1},
             "phase_residual_rad": acc.phase_residual_rad,
+            "errors": list(self.errors),
             "targets": targets,
             "targets_passing": sum(1 for t in targets if all(t["checks"].values())),
             "pass": bool(targets) and full and all(all(t["checks"].values()) for t in targets),

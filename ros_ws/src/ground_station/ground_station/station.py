@@ -98,7 +98,10 @@ class GroundStation:
         coherent = self.former.coherent
         assert coherent is not None  # only scheduled with the coherent image on
         try:
-            while (sector := coherent.process_next()) is not None:  # one image per sub-aperture for the viewer
+            while coherent.pending:  # one image per sub-aperture for the viewer
+                sector = coherent.process_next()
+                if sector is None:  # it failed: coherent.errors says why
+                    continue
                 self._save_sectors([sector])
                 if self._on_sectors is not None:
                     self._on_sectors([sector])
