@@ -121,3 +121,25 @@ def test_complex_product_round_trip(tmp_path):
     np.save(tmp_path / "x.npy", image[:8])
     with pytest.raises(ValueError, match="disagrees with its sidecar"):
         read_complex(npy)
+
+
+def test_a_sector_that_cannot_be_formed_leaves_the_subaperture_alone(model_params, monkeypatch):
+    scene = Scene(TARGETS, np.array([1e4, 1e4]), 40.0)
+    circle = Circle.csar(model_params, 20000.0, 2600.0)
+    blocks = arc_blocks(EchoSynthesizer(model_params.radar, scene), circle, 0.0, 21.0, 1.4, 256, noise=False)
+
+    def refuse(*args, **kwargs):
+        raise ValueError("sector refused by the test")
+
+    monkeypatch.setattr(coherent, "form_sector_image", refuse)
+    former = ImageFormer(model_params.radar, scene, ImagingConfig(image_size_px=96, pixel_spacing_m=0.5))
+    results = [r for b in blocks for r in former.ingest(b)] + former.flush()
+    assert [r.index for r in results] == [0, 1] and all(r.sector is None for r in results)
+    report = former.report()
+    assert report["subapertures_formed"] == 2 and report["subapertures_passing"] == 2
+    coherent_report = report["coherent"]
+    assert coherent_report["subapertures"] == [] and coherent_report["targets"] == [] and not coherent_report["pass"]
+    assert coherent_report["errors"] == [
+        "sub-aperture 0: sector refused by the test",
+        "sub-aperture 1: sector refused by the test",
+    ]

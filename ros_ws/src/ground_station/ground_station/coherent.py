@@ -587,7 +587,7 @@ class CoherentFormer:
         acc, theory = self.accumulator, self.theory
         if acc is None or theory is None:
             return None
-        targets = self.measure(positions_m)
+        targets = self.measure(positions_m) if acc.indices else []
         full = len(acc.indices) * 2.0 * self.half_arc_rad >= 2.0 * math.pi - 1e-6
         return {
             "subapertures": sorted(acc.indices),
