@@ -260,7 +260,7 @@ def test_every_interface_topic_is_recorded_with_its_type_and_qos(run):
 
     channels = read_channels(run.mcap)
     table = interface_table()
-    assert len(table) == 13
+    assert len(table) == 14
     # flow control is the one topic of the table that is never recorded (recorder_node)
     assert "/flow/ack" not in channels
     del table["/flow/ack"]
@@ -372,6 +372,11 @@ def test_summary_and_outputs(run, schedule, model):
         "quality.json",
         "final_image.png",
         "subaperture.png",
+        "coherent_image.npy",
+        "coherent_image.json",
+        "coherent_image.png",
+        "coherent_chips.png",
+        "subapertures.json",
         "mission_battery.png",
         "mission_downlink.png",
         "fig4_convergence.png",
@@ -385,3 +390,23 @@ def test_summary_and_outputs(run, schedule, model):
     assert not missing
     for path in run.out_dir.glob("*.json"):
         read_json(path)  # ValueError on NaN or Infinity
+
+
+def test_coherent_image_of_the_circle_meets_the_j0_theory(run, messages):
+    """The coherent full-circle image: every lattice target within the issue-11 bounds of the annulus PSF,
+    a coherent image on the topic after every sub-aperture, and each sub-aperture on disk as complex data."""
+    from ground_station.products import read_complex
+    from haps_model.jsonio import read_json
+
+    imaging = read_json(run.out_dir / "quality.json")["imaging"]
+    coherent = imaging["coherent"]
+    assert coherent["full_circle"] and coherent["pass"] and coherent["targets_passing"] == 9
+    assert imaging["coherent_errors"] == [] and coherent["errors"] == []
+    formed = imaging["subapertures_formed"]
+    assert (
+        len(messages["/ground_station/coherent_image"]) == len(messages["/ground_station/subaperture_image"]) == formed
+    )
+    listing = read_json(run.out_dir / "subapertures.json")["subapertures"]
+    assert [e["index"] for e in listing] == [s["index"] for s in imaging["subapertures"]]
+    array, geometry = read_complex(listing[-1]["sector_file"])
+    assert array.shape == (geometry["size_px"], geometry["size_px"]) and "carrier_east_rad_m" in geometry
