@@ -288,6 +288,8 @@ def main() -> None:
         result["coherent"] = coherent_benchmark(radar, scene, syn, circle, power, presum, grid)
         for key in ("coherent_s", "bp_chip_s", "coherent_vs_bp_pixel_rate"):
             result[key] = result["coherent"][key]
+        result["coherent_j0_width_m"] = result["coherent"]["j0_width_m"]
+        result["coherent_pslr_db"] = result["coherent"]["pslr_db"]
         print(json.dumps({k: v for k, v in result["coherent"].items() if k not in ("targets", "theory")}, indent=2))
     out = Path(__file__).resolve().parent / "results" / "imaging.json"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,10 @@ same code forms the image live and from a recording. An echo block is handled in
 does both in sequence. Imaging and ``finalize`` are serialised by one lock, the C8 monitor and the
 rejection counts each by their own, so the two threads may share one station (and either may finalize).
 The station does not log: it counts rejections and keeps their reasons (``rejected``, ``rejections``);
-the caller logs them its own way.
+the caller logs them its own way. The coherent full-circle image (coherent.py) is formed in the imaging
+call, or, after ``start_coherent_worker``, on a thread of its own (``finalize`` waits for it). With
+``output_dir`` set, every sub-aperture's complex images are written as they are formed and the coherent
+image at ``finalize`` (products.py: .npy + JSON sidecar).
 """
 
 from __future__ import annotations
