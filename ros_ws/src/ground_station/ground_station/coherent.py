@@ -24,7 +24,8 @@ J0(k_c r). The annulus is tiled exactly by the annular sectors of the sub-apertu
 
 Error budget: the fit's residual (the PFA's wavefront-curvature term left after the linear fit) is
 reported as ``phase_residual_rad`` (rms over the sector, worst map pixel); with the cubic-spline and
-interpolation-kernel errors it sets the agreement with a direct backprojection (``compare``).
+interpolation-kernel errors it sets the agreement with a direct backprojection (``bp_weights`` gives the
+backprojection the same k-space density; ``normalised_difference_db`` compares; docs/imaging.md).
 """
 
 from __future__ import annotations
@@ -45,7 +46,9 @@ from .pfa import ApertureGeometry, _linear_weights, polar_to_rectangular, rotate
 from .rangecomp import PhaseHistory
 
 C = SPEED_OF_LIGHT_MPS
-SPECTRAL_MARGIN_RAD_M = 1.0  # kept around each sector's spectrum: wavefront curvature moves it < 0.5 rad/m
+# kept around each sector's spectrum: the wavefront curvature shifts the local spectrum by about k |x| / R
+# (0.3 rad/m at 181 m from the centre at 22 km)
+SPECTRAL_MARGIN_RAD_M = 1.0
 FIT_GRID = 65  # fits of (u', v', c0) per axis over the map grid (bilinear between them)
 FIT_ANGLES, FIT_RADII = 9, 5  # polar samples of the sector for the fits
 
