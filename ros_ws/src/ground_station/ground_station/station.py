@@ -385,7 +385,7 @@ class GroundStation:
             display,
             self.former.grid,
             self.scene.positions_m,
-            f"coherent CSAR image of {former.count} sub-apertures (max over {fine.factor}^2 fine pixels)",
+            f"coherent CSAR, {former.count} sub-apertures (max of {fine.factor}x{fine.factor} fine px)",
         )
         paths["coherent_chips_png"] = str(directory / "coherent_chips.png")
         coherent.write_chips_png(paths["coherent_chips_png"], former, self.scene.positions_m)
