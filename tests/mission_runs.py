@@ -26,6 +26,11 @@ RUN_OUTPUTS = (
     "quality.json",
     "final_image.png",
     "subaperture.png",
+    "coherent_image.npy",
+    "coherent_image.json",
+    "coherent_image.png",
+    "coherent_chips.png",
+    "subapertures.json",
     "mission_battery.png",
     "mission_downlink.png",
 )

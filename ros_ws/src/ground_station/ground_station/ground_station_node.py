@@ -3,8 +3,10 @@
 Subscribes downlink/echo (PointCloud2 echo blocks, decoded and validated by haps_interfaces.echo_codec;
 a malformed or oversized block is logged with the reason, counted and skipped), downlink/state (link
 telemetry), plan/schedule (latched) and clock. Publishes diagnostics (C8 level per slot), each sub-aperture
-image as soon as it is formed on ground_station/subaperture_image and the non-coherent combination on
-ground_station/image (latched) when the CSAR sweep is over or on ``finalize()``.
+image as soon as it is formed on ground_station/subaperture_image, the coherent image of the sub-apertures
+formed so far on ground_station/coherent_image (after each one: the resolution sharpens as the circle is
+flown) and the non-coherent combination on ground_station/image (latched) when the CSAR sweep is over or on
+``finalize()``.
 
 Threads: the executor thread only decodes, does the link accounting (cheap) and queues each block; one
 worker thread images the queue (range compression, PFA, the final combination and the output files), so
@@ -14,6 +16,8 @@ a sub-aperture that takes a second never holds up the link telemetry. The node a
 Images: sensor_msgs/Image 32FC1, magnitude (linear, sqrt(W) echo-amplitude units), header.frame_id 'map';
 a square grid of ``ground_station.image_size_px`` pixels of ``ground_station.pixel_spacing_m`` centred on
 the map origin, row 0 = north edge (rows run north to south), column 0 = west edge (columns run east).
+The coherent image is shown on the same map grid, each pixel the largest magnitude of its factor x factor
+pixels of the fine coherent grid (every peak kept); the complex images go to files (docs/imaging.md).
 """
 
 from __future__ import annotations
@@ -75,6 +79,7 @@ class GroundStationNode(Node):
         scene = scene_from_parameters(schema.subtree(values, "scene"))
         self.config = config_from_parameters(schema.subtree(values, NODE_SECTION))
         self.station = GroundStation(params, scene, self.config)
+        self.station.start_coherent_worker(self._publish_coherent)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._lock = threading.Lock()  # the queue's stamps; the station has locks of its own
@@ -91,6 +96,7 @@ class GroundStationNode(Node):
             Image, topics.SUBAPERTURE_IMAGE, topics.QOS[topics.SUBAPERTURE_IMAGE]
         )
         self.final_pub = self.ledger.publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
+        self.coherent_pub = self.ledger.publisher(Image, topics.COHERENT_IMAGE, topics.QOS[topics.COHERENT_IMAGE])
         self._subs = [
             self.create_subscription(
                 PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO]
@@ -107,6 +113,7 @@ class GroundStationNode(Node):
         self._last_diag_s: float | None = None
         self._last_level: int | None = None
         self.subapertures_published = 0
+        self.coherent_published = 0
         self.result: StationResult | None = None
         self.blocks_received = 0
         self._finalize_queued = False
@@ -257,6 +264,17 @@ class GroundStationNode(Node):
                 f"({result.missing_pulses} missing); quality {'passes' if passes else 'fails'}",
             )
 
+    def _publish_coherent(self, sectors) -> None:
+        """From the station's coherent thread: the coherent image with the sub-apertures just added."""
+        coherent = self.station.former.coherent
+        if self._closing or coherent is None:
+            return
+        display = coherent.display()
+        assert display is not None  # a sub-aperture was added
+        self.coherent_pub.publish(self._image_msg(display, seconds_to_time(self._clock_s)))
+        self.coherent_published += 1
+        log_info(self, f"coherent image: {coherent.count} sub-apertures (last {sectors[-1].index})")
+
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
         """Until the worker has imaged every queued block (tests, the in-process runner)."""
         done = threading.Event()
@@ -308,6 +326,7 @@ class GroundStationNode(Node):
 
     def destroy_node(self) -> None:
         self._stop_worker()
+        self.station.close()
         self.flow.close()
         super().destroy_node()
 

@@ -51,6 +51,7 @@ from haps_model.scene import Scene
 from numpy.typing import NDArray
 
 from . import quality
+from .coherent import CoherentFormer, SectorImage
 from .grid import ImageGrid, KSupport
 from .pfa import form_pfa
 from .rangecomp import PhaseHistory, phase_history
@@ -68,6 +69,7 @@ class ImagingConfig:
     interpolation_taps: int = 8
     min_coverage: float = 0.5
     guard_pulses: int = 32
+    coherent_image: bool = True
 
     def __post_init__(self) -> None:
         values = {f"ground_station.{name}": getattr(self, name) for name in self.__dataclass_fields__}
@@ -98,6 +100,7 @@ class SubapertureResult:
     t_end_s: float
     coverage: float = 1.0  # pulses received in the arc / nominal pulses of the arc
     background: quality.Background | None = None  # noise and clutter power measured in the image
+    sector: SectorImage | None = None  # its part of the coherent image (None once released, or coherent off)
 
     def summary(self) -> dict[str, Any]:
         out = quality.summary(self.targets, self.theory)
@@ -283,6 +286,17 @@ class ImageFormer:
         self.duplicate_pulses = 0
         self.late_pulses = 0
         self.last_image: SubapertureResult | None = None
+        self.coherent = (
+            CoherentFormer(
+                self.grid,
+                self.arc,
+                radar.carrier_frequency_hz,
+                radar.pulse_bandwidth_hz,
+                self.config.interpolation_taps,
+            )
+            if self.config.coherent_image
+            else None
+        )
 
     @property
     def buffered_pulses(self) -> int:
@@ -555,6 +569,8 @@ class ImageFormer:
             float(coverage),
             background,
         )
+        if self.coherent is not None:  # the same pulses, added coherently (coherent.py)
+            result.sector = self.coherent.submit(j, ph, centre)
         self._intensity += np.abs(pfa.image) ** 2
         self.supports.append(pfa.support)
         self.last_image = result
@@ -566,6 +582,7 @@ class ImageFormer:
         for result in self._holding:
             if result is not self.last_image:
                 result.image = None
+            result.sector = None
         self._holding = [] if self.last_image is None else [self.last_image]
 
     def _keep(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
@@ -715,4 +732,5 @@ class ImageFormer:
             "subapertures": subs,
             "combined": combined,
             "clutter": self.clutter_report(),
+            "coherent": None if self.coherent is None else self.coherent.report(self.scene.positions_m),
         }

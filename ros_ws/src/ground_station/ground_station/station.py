@@ -7,13 +7,18 @@ same code forms the image live and from a recording. An echo block is handled in
 does both in sequence. Imaging and ``finalize`` are serialised by one lock, the C8 monitor and the
 rejection counts each by their own, so the two threads may share one station (and either may finalize).
 The station does not log: it counts rejections and keeps their reasons (``rejected``, ``rejections``);
-the caller logs them its own way.
+the caller logs them its own way. The coherent full-circle image (coherent.py) is formed in the imaging
+call, or, after ``start_coherent_worker``, on a thread of its own (``finalize`` waits for it). With
+``output_dir`` set, every sub-aperture's complex images are written as they are formed and the coherent
+image at ``finalize`` (products.py: .npy + JSON sidecar).
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,10 +32,17 @@ from haps_model.schedule import Schedule
 from haps_model.transitions import slot_start_times_s
 from numpy.typing import NDArray
 
-from . import quality
+from . import coherent, quality
 from .c8_monitor import C8Monitor, C8Status
+from .coherent import SectorImage
 from .config import GroundStationConfig
 from .imaging import ImageFormer, SubapertureResult
+from .products import write_complex
+
+MAP_CONVENTION = (
+    "rows north to south (row 0 = north edge), columns west to east, centred on the map origin: "
+    "east = (col - (n - 1) / 2) d, north = ((n - 1) / 2 - row) d"
+)
 
 
 @dataclass
@@ -66,6 +78,55 @@ class GroundStation:
         self._imaging_lock = threading.Lock()  # image_block vs finalize (worker vs executor thread)
         self._reject_lock = threading.Lock()  # reject is called from both threads
         self._monitor_lock = threading.Lock()  # account_block / on_link_state vs the summary in finalize
+        self.subaperture_files: list[dict[str, Any]] = []  # complex products written so far (output_dir)
+        self.sector_files: dict[int, str] = {}
+        self.coherent_errors: list[str] = []
+        self._coherent_pool: ThreadPoolExecutor | None = None
+        self._coherent_jobs: list[Future] = []
+        self._on_sectors: Callable[[list[SectorImage]], None] | None = None
+
+    # -------------------------------------------------------------- coherent
+    def start_coherent_worker(self, on_sectors: Callable[[list[SectorImage]], None] | None = None) -> None:
+        """Form the coherent image on a thread of its own: ``image_block`` then returns without waiting for
+        it (the flow acknowledgement follows the sub-apertures only); ``on_sectors`` is called from that
+        thread after each addition (the node publishes the coherent image). ``finalize`` waits for it."""
+        coherent = self.former.coherent
+        if coherent is None or self._coherent_pool is not None:
+            return
+        coherent.deferred = True
+        self._on_sectors = on_sectors
+        self._coherent_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ground-station-coherent")
+
+    def _coherent_step(self) -> None:
+        coherent = self.former.coherent
+        assert coherent is not None  # only scheduled with the coherent image on
+        try:
+            while coherent.pending:  # one image per sub-aperture for the viewer
+                sector = coherent.process_next()
+                if sector is None:  # it failed: coherent.errors says why
+                    continue
+                self._save_sectors([sector])
+                if self._on_sectors is not None:
+                    self._on_sectors([sector])
+        except Exception as exc:  # noqa: BLE001 - the coherent image must not stop the station; say why
+            self.coherent_errors.append(f"{type(exc).__name__}: {exc}")
+
+    def _schedule_coherent(self, results: list[SubapertureResult]) -> None:
+        if self._coherent_pool is not None and results:
+            self._coherent_jobs.append(self._coherent_pool.submit(self._coherent_step))
+        elif results:
+            self._save_sectors([r.sector for r in results if r.sector is not None])
+
+    def wait_coherent(self) -> None:
+        """Until the coherent thread has added every sub-aperture formed so far."""
+        jobs, self._coherent_jobs = self._coherent_jobs, []
+        for job in jobs:
+            job.result()
+
+    def close(self) -> None:
+        """Stop the coherent thread (after what it was given)."""
+        if self._coherent_pool is not None:
+            self._coherent_pool.shutdown(wait=True)
 
     # ------------------------------------------------------------------ plan
     def set_plan(self, schedule: Schedule) -> None:
@@ -141,10 +202,12 @@ class GroundStation:
             if inside is None:
                 return []
             try:
-                return self.former.ingest(inside)
+                results = self.former.ingest(inside)
             except ValueError as exc:
                 self.reject(f"echo block {block_seq}: {exc}")
                 return []
+            self._schedule_coherent(self._save_subapertures(results))
+            return results
 
     def _inside_sweep(self, block: EchoBlock) -> EchoBlock | None:
         """The block's pulses within the CSAR sweep's time window (all without a plan), None if none;
@@ -174,7 +237,11 @@ class GroundStation:
         """Form the sub-apertures still buffered (end of the sweep), so the caller can publish them before
         ``finalize`` combines; a second call forms nothing more."""
         with self._imaging_lock:
-            return [] if self._result is not None else self.former.flush()
+            if self._result is not None:
+                return []
+            results = self._save_subapertures(self.former.flush())
+            self._schedule_coherent(results)
+            return results
 
     def finalize(self) -> StationResult:
         """Form what is left, combine, measure, write outputs (once; later calls return the same images and
@@ -192,8 +259,10 @@ class GroundStation:
                 if self.config.output_dir:
                     self._write_quality(Path(self.config.output_dir))
             return self._result
-        self.former.flush()
+        self._schedule_coherent(self._save_subapertures(self.former.flush()))
+        self.wait_coherent()
         report = self.former.report()
+        report["coherent_errors"] = list(self.coherent_errors)
         report["pulses_outside_csar_sweep"] = self.outside_sweep_pulses
         last = self.former.last_image
         with self._reject_lock:
@@ -210,6 +279,54 @@ class GroundStation:
         if self.config.output_dir:
             self._result.outputs = self.write_outputs(Path(self.config.output_dir))
         return self._result
+
+    def _save_subapertures(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
+        """Write each new sub-aperture's complex images (while the former still holds them) to output_dir."""
+        if not self.config.output_dir:
+            return results
+        directory = Path(self.config.output_dir) / "subapertures"
+        grid = self.former.grid
+        for result in results:
+            assert result.image is not None  # valid until the former's next call
+            entry: dict[str, Any] = {
+                "index": result.index,
+                "centre_azimuth_deg": math.degrees(result.centre_azimuth_rad),
+                "t_start_s": result.t_start_s,
+                "t_end_s": result.t_end_s,
+                "num_pulses": result.num_pulses,
+            }
+            base = {"size_px": grid.size_px, "pixel_spacing_m": grid.spacing_m, "convention": MAP_CONVENTION}
+            pfa_geometry = {
+                **base,
+                **entry,
+                "product": "PFA sub-aperture image, inscribed k-space rectangle, baseband (as published)",
+                "k_support_centre_rad_m": list(result.support.centre),
+                "support_azimuth_deg": math.degrees(result.support.azimuth_rad),
+            }
+            entry["pfa_file"] = write_complex(
+                directory / f"subaperture_{result.index:03d}.npy", result.image, pfa_geometry
+            )[0]
+            self.subaperture_files.append(entry)
+        return results
+
+    def _save_sectors(self, sectors: list[SectorImage]) -> None:
+        """Write each sector image of the coherent sum (with its carrier) to output_dir/subapertures."""
+        if not self.config.output_dir:
+            return
+        directory = Path(self.config.output_dir) / "subapertures"
+        grid = self.former.grid
+        for sector in sectors:
+            geometry = {
+                "size_px": grid.size_px,
+                "pixel_spacing_m": grid.spacing_m,
+                "convention": MAP_CONVENTION,
+                **sector.geometry(),
+                "product": "sector sub-aperture image for the coherent sum: backprojection-convention image "
+                "= array x exp(j (carrier_east x east + carrier_north x north)); upsampled (band-limited) "
+                "and summed with weights k_samples it gives coherent_image.npy",
+            }
+            path = directory / f"sector_{sector.index:03d}.npy"
+            self.sector_files[sector.index] = write_complex(path, sector.image, geometry)[0]
 
     def _write_quality(self, directory: Path) -> str:
         path = directory / "quality.json"
@@ -230,6 +347,7 @@ class GroundStation:
         assert result is not None, "finalize() first"
         grid = self.former.grid
         paths = {"quality_json": self._write_quality(directory)}
+        paths.update(self._write_coherent(directory))
         if self.former.results:
             paths["final_image_png"] = str(directory / "final_image.png")
             quality.write_png(
@@ -249,4 +367,32 @@ class GroundStation:
                 self.scene.positions_m,
                 f"sub-aperture {last.index} (azimuth {math.degrees(last.centre_azimuth_rad):.0f} deg, PFA)",
             )
+        return paths
+
+    def _write_coherent(self, directory: Path) -> dict[str, str]:
+        """coherent_image.npy + .json + .png, and subapertures.json listing the sub-aperture files."""
+        paths: dict[str, str] = {}
+        if self.subaperture_files:
+            paths["subapertures_json"] = str(directory / "subapertures.json")
+            entries = [{**e, "sector_file": self.sector_files.get(e["index"])} for e in self.subaperture_files]
+            write_json(paths["subapertures_json"], {"subapertures": entries}, indent=2)
+        former = self.former.coherent
+        image = None if former is None else former.image()
+        if former is None or image is None:
+            return paths
+        report = self._result.quality.get("coherent") if self._result is not None else None
+        geometry = {**former.geometry(), "product": "coherent full-circle CSAR image", "report": report}
+        paths["coherent_npy"], paths["coherent_json"] = write_complex(directory / "coherent_image.npy", image, geometry)
+        paths["coherent_png"] = str(directory / "coherent_image.png")
+        display, fine = former.display(), former.grid
+        assert display is not None and fine is not None  # a sub-aperture was added
+        quality.write_png(
+            paths["coherent_png"],
+            display,
+            self.former.grid,
+            self.scene.positions_m,
+            f"coherent CSAR, {former.count} sub-apertures (max of {fine.factor}x{fine.factor} fine px)",
+        )
+        paths["coherent_chips_png"] = str(directory / "coherent_chips.png")
+        coherent.write_chips_png(paths["coherent_chips_png"], former, self.scene.positions_m)
         return paths
