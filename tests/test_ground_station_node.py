@@ -131,7 +131,7 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
         assert spin_until(executor, lambda: echo_pub.get_subscription_count() > 0, 10.0)
         spin_until(executor, lambda: False, 0.3)
         for seq, block in enumerate(blocks):
-            echo_pub.publish(block_to_msg(block, seq, 1e6, _stamp(float(block.t_s[-1]))))
+            echo_pub.publish(block_to_msg(block, seq, 1e6, seconds_to_time(float(block.t_s[-1]))))
         assert spin_until(executor, lambda: node.station.monitor.blocks_received == len(blocks), 60.0)
         result = node.finalize()
         formed = result.quality["subapertures_formed"]
