@@ -10,7 +10,7 @@ from test_sim_helpers import default_plan, with_battery
 
 
 def _sim():
-    params = with_battery(default_plan()[0], 3000.0).replace(energy={"transition_time_quantum_s": 10.0})
+    params = with_battery(default_plan()[0], 3000.0)
     params, schedule = default_plan(params)
     return params, schedule, MissionSimulator(params, schedule, SimConfig(step_s=10.0))
 

@@ -47,7 +47,6 @@ def _overrides(**extra):
     values = {
         "platform_sim.step_s": 10.0,
         "platform_sim.telemetry_period_s": 100.0,
-        "model.energy.transition_time_quantum_s": 10.0,
         "platform_sim.flow_consumers": [],
         **extra,
     }

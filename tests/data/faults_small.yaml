@@ -7,8 +7,6 @@
       mission:
         slot_duration_s: 80.0
         start_time_s: 20.0
-      energy:
-        transition_time_quantum_s: 40.0
 platform_sim:
   ros__parameters:
     platform_sim:

@@ -18,18 +18,13 @@
         # lead-in 10 -> 40 s (not booked: E_Ini is the battery at the start of slot 1), so that every slot of
         # sweep 1 ends on the 20 s telemetry grid below
         start_time_s: 40.0
-      energy:
-        # transition durations are whole quanta; a multiple of platform_sim.step_s (10 s) so the fixed-step
-        # simulator lands on the phase boundaries (it rejects anything else). 20 s quanta would put every
-        # slot on the telemetry grid, but the planner's transition reserve then does not settle in 6 plans.
-        transition_time_quantum_s: 10.0
 platform_sim:
   ros__parameters:
     platform_sim:
-      # 1 -> 10 s: 962 steps instead of 9620. Slot length (80 s), start time (10 s) and transition durations
-      # (whole 10 s quanta) are multiples, as the simulator requires. On a sweep the powers are constant
-      # within a slot, so the flown energies are exact at any step; on a transition the midpoint rule now
-      # runs at 10 s, and the planner's reserve (haps_model.transitions at the 10 s quantum) uses the same rule.
+      # 1 -> 10 s: 962 steps instead of 9620. Slot length (80 s) and start time (10 s) are multiples, as the
+      # simulator requires (a transition's last step is shorter). On a sweep the powers are constant within a
+      # slot, so the flown energies are exact at any step; on a transition the midpoint rule runs at 10 s and
+      # agrees with the planner's quadrature (haps_model.transitions) to O(step^2).
       step_s: 10.0
       # /odom, /battery, /downlink/state every 20 s (2 steps; 4 C8 samples per 80 s slot, one at each slot
       # end of sweep 1). Across processes this halves the telemetry rate the ground station must take while it forms

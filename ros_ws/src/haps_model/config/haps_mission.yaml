@@ -71,7 +71,6 @@
         battery_reserve_wh: 0.0         # C14 lower bound on E; the paper uses 0
         charge_efficiency: 0.95         # eta_b [N]
         discharge_efficiency: 0.95      # eta_c [N]
-        transition_time_quantum_s: 1.0  # ring transfers last a whole number of these (s); speed max(V_m, V_m+1) [N res. 11, haps_model.transitions]
     scene:
       # The 9-target lattice [S]: nominal spacing 70 m, i.e. >= 20 resolution cells in both axes of a 10 deg
       # sub-aperture at 20-24 km (range cell 3.35 m with the inscribed PFA rectangle, cross-range 0.92 m;
@@ -88,7 +87,7 @@
       scene_diameter_m: 220.0
     # ---- platform_sim node (parameters prefixed 'platform_sim.', so a plain -p overrides them)
     platform_sim:
-      step_s: 1.0                       # fixed sim step (s); slot length, start time and transition duration must be whole multiples
+      step_s: 1.0                       # fixed sim step (s); slot length and start time must be whole multiples (a transfer's last step is shorter)
       real_time_factor: 0.0             # sim seconds per wall second; 0 = as fast as possible (still one step per executor turn)
       autostep: true                    # step on a steady-clock executor timer; false: the mission runner calls step()
       telemetry_period_s: 5.0           # period (sim s) of /odom, /battery, /downlink/state; a whole number of steps
@@ -109,8 +108,7 @@
       coverage_rtol: 1.0e-4             # N* = least N whose coverage is within this relative tolerance of the best
       n_max: 2000                       # cap on the N search when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
       n_limit: 0                        # extra cap on the last N searched, for quick runs; 0 = none
-      reserve_transitions: true         # hold back the ring transitions' energy in C14 (the paper's plan omits them)
-      transition_iterations: 6          # re-plans at most until that reserve covers the transitions
+      reserve_transitions: true         # book the ring transfers' energy (a function of the altitudes) in C14; the paper's plan omits them
       sca_max_iterations: 40            # iteration cap of one (P5) SCA run
       sca_rel_tol: 1.0e-4               # (P5) stops at relative coverage change <= this (paper's delta_2)
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off

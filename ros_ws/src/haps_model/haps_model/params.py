@@ -157,7 +157,6 @@ class EnergyParams:
     battery_reserve_wh: float
     charge_efficiency: float
     discharge_efficiency: float
-    transition_time_quantum_s: float
 
     @property
     def battery_initial_j(self) -> float:

@@ -5,24 +5,38 @@ straight transfer from the end point of ring m, (x_m, 0, z_m), to the start poin
 (x_{m+1}, 0, z_{m+1}), at constant speed with a linear altitude change, wings level, radar off
 and the downlink at the last slot's power. The speed is that of the faster ring,
 max(V_m, V_{m+1}): it is at or above the stall speed of both end altitudes and at or below V_max,
-because both ring speeds are (C16). The duration is the distance over that speed, rounded down
-to a whole ``energy.transition_time_quantum_s`` so that fixed-step simulators land on it.
+because both ring speeds are (C16). The duration is the distance over that speed, exactly (no
+rounding to a time grid, so the transfer's energy is a smooth function of the altitudes; a
+fixed-step simulator shortens the transfer's last step).
 
-Planner (battery reserve), simulator (flight and energy books) and ground station (timeline)
-use these functions, so the planned and flown transitions are the same.
+The battery change of a transfer is the integral of the C9 rate (``energy.battery_step_j`` per
+second) along the leg, by ``LEG_QUADRATURE_NODES``-point Gauss-Legendre quadrature: the integrand
+is a smooth function of the altitude (eq. 29 at the leg speed and zero bank, eq. 34), so the rule
+is exact to round-off for one sign of the surplus, and a fixed-step midpoint rule (the simulator)
+agrees with it to O(step^2). The battery is clipped at the capacity once, at the leg's end.
+
+Planner (the energy of the legs as a function of the altitudes inside the optimisation),
+simulator (flight and energy books) and ground station (timeline) use these functions, so the
+planned and flown transitions are the same.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import energy as energy_model
+from . import geometry
 from .params import ModelParams
 from .schedule import Schedule
+
+LEG_QUADRATURE_NODES = 16
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(LEG_QUADRATURE_NODES)
+#: Quadrature nodes as fractions of the leg (0..1) and their weights (sum 1).
+LEG_NODE_FRACTIONS: NDArray = 0.5 * (_GL_X + 1.0)
+LEG_NODE_WEIGHTS: NDArray = 0.5 * _GL_W
 
 
 @dataclass(frozen=True)
@@ -44,20 +58,51 @@ class TransitionLeg:
         return self.start_m + frac * (self.end_m - self.start_m)
 
 
+def leg_geometry(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:
+    """Start/end radius and altitude, length, speed and duration of every leg, shapes (..., M - 1).
+
+    Batch-capable over leading axes of the altitudes (..., M).
+    """
+    z = np.asarray(sweep_altitudes_m, dtype=float)
+    radii = geometry.ring_radii_m(params.radar, z)
+    speeds = geometry.ring_speed_mps(radii, slots_per_sweep, params.mission.slot_duration_s)
+    x0, x1, z0, z1 = radii[..., :-1], radii[..., 1:], z[..., :-1], z[..., 1:]
+    distance = np.hypot(x1 - x0, z1 - z0)
+    speed = np.maximum(speeds[..., :-1], speeds[..., 1:])
+    return {"x0": x0, "x1": x1, "z0": z0, "z1": z1, "distance_m": distance, "speed_mps": speed,
+            "duration_s": distance / speed}
+
+
+def leg_battery_change_j(
+    params: ModelParams,
+    altitude_from_m: ArrayLike,
+    altitude_to_m: ArrayLike,
+    speed_mps: ArrayLike,
+    duration_s: ArrayLike,
+    p_com_w: ArrayLike,
+) -> NDArray:
+    """Battery change over a leg (J, negative when it drains): duration x the quadrature mean of
+    the C9 rate for P_Re = P_Har(z) - P_Mot(z, V, 0) - P_Com along the straight leg (elementwise)."""
+    p = params
+    z0, z1 = np.asarray(altitude_from_m, dtype=float), np.asarray(altitude_to_m, dtype=float)
+    z = z0[..., None] + LEG_NODE_FRACTIONS * (z1 - z0)[..., None]
+    v = np.asarray(speed_mps, dtype=float)[..., None]
+    p_mot = energy_model.propulsion_power_w(p.platform, p.atmosphere, z, v, 0.0)
+    p_har = energy_model.harvest_power_w(p.energy, p.atmosphere, z, p.platform.gravity_mps2)
+    surplus = p_har - p_mot - np.asarray(p_com_w, dtype=float)[..., None]
+    rate = energy_model.battery_step_j(p.energy, surplus, 1.0)
+    return np.asarray(duration_s, dtype=float) * (rate @ LEG_NODE_WEIGHTS)
+
+
 def transition_legs(params: ModelParams, schedule: Schedule) -> list[TransitionLeg]:
     """The M - 1 transfers of a schedule (see the module docstring for the manoeuvre)."""
-    radii, z = schedule.ring_radii_m, schedule.sweep_altitudes_m
-    speeds = schedule.speed_mps[:: schedule.slots_per_sweep]
-    quantum = params.energy.transition_time_quantum_s
-    legs = []
+    legs = leg_geometry(params, schedule.sweep_altitudes_m, schedule.slots_per_sweep)
+    out = []
     for m in range(schedule.num_sweeps - 1):
-        start = np.array([radii[m], 0.0, z[m]])
-        end = np.array([radii[m + 1], 0.0, z[m + 1]])
-        distance = float(np.linalg.norm(end - start))
-        target = float(max(speeds[m], speeds[m + 1]))
-        duration = max(quantum, math.floor(distance / target / quantum) * quantum)
-        legs.append(TransitionLeg(m, start, end, distance / duration, duration))
-    return legs
+        start = np.array([legs["x0"][m], 0.0, legs["z0"][m]])
+        end = np.array([legs["x1"][m], 0.0, legs["z1"][m]])
+        out.append(TransitionLeg(m, start, end, float(legs["speed_mps"][m]), float(legs["duration_s"][m])))
+    return out
 
 
 def slot_start_times_s(params: ModelParams, schedule: Schedule) -> NDArray:
@@ -85,16 +130,41 @@ def transition_powers_w(
     return {"p_mot_w": p_mot, "p_com_w": p_com, "p_har_w": p_har}
 
 
-def transition_battery_change_j(params: ModelParams, schedule: Schedule, step_s: float | None = None) -> NDArray:
-    """Battery change of each transfer (J, negative when it drains), midpoint rule at ``step_s``
-    (default: the time quantum, which is also the simulator's default step)."""
-    step = step_s or params.energy.transition_time_quantum_s
-    changes = []
-    for leg in transition_legs(params, schedule):
-        count = max(1, round(leg.duration_s / step))
-        dt = leg.duration_s / count
-        mid = (np.arange(count) + 0.5) * dt
-        powers = transition_powers_w(params, schedule, leg, mid)
-        surplus = powers["p_har_w"] - powers["p_mot_w"] - powers["p_com_w"]
-        changes.append(float(np.sum(energy_model.battery_step_j(params.energy, surplus, dt))))
-    return np.array(changes)
+def transition_battery_change_j(params: ModelParams, schedule: Schedule) -> NDArray:
+    """Battery change of each transfer (J, negative when it drains), ``leg_battery_change_j`` at
+    the schedule's altitudes with the downlink at each sweep's last-slot P_Com."""
+    legs = leg_geometry(params, schedule.sweep_altitudes_m, schedule.slots_per_sweep)
+    last_slots = (np.arange(1, schedule.num_sweeps) * schedule.slots_per_sweep) - 1
+    p_com = np.asarray(schedule.p_com_w, dtype=float)[last_slots]
+    return leg_battery_change_j(params, legs["z0"], legs["z1"], legs["speed_mps"], legs["duration_s"], p_com)
+
+
+def mission_battery_j(params: ModelParams, schedule: Schedule) -> NDArray:
+    """Battery level after every slot and every transfer as flown, in time order, shape (MN + M - 1,).
+
+    C9 slot by slot (``energy.battery_update_j``, capacity clipping) with each transfer's change
+    (``transition_battery_change_j``) booked between its sweeps and clipped at the capacity. The
+    schedule's own ``energy_j`` leaves the transfers out (the paper's plan); C14 for the flown
+    mission is ``min(mission_battery_j) >= battery_reserve``.
+    """
+    e, dt = params.energy, params.mission.slot_duration_s
+    surplus = schedule.p_har_w - schedule.p_mot_w - schedule.p_rad_w - schedule.p_com_w
+    legs = transition_battery_change_j(params, schedule)
+    level, pieces = schedule.energy_initial_j, []
+    for m in range(schedule.num_sweeps):
+        sweep = slice(m * schedule.slots_per_sweep, (m + 1) * schedule.slots_per_sweep)
+        levels = clipped_levels_j(level, energy_model.battery_step_j(e, surplus[sweep], dt), e.battery_capacity_j)
+        pieces.append(levels)
+        level = float(levels[-1])
+        if m < schedule.num_sweeps - 1:
+            level = min(e.battery_capacity_j, level + float(legs[m]))
+            pieces.append(np.array([level]))
+    return np.concatenate(pieces)
+
+
+def clipped_levels_j(start_j: float, steps_j: NDArray, capacity_j: float) -> NDArray:
+    """E(n) = min(E_cap, E(n-1) + step(n)) for n = 1..len(steps) from E(0) = start, in closed form:
+    E(n) = min(start + A_n, E_cap + A_n - max_{1<=j<=n} A_j), A the cumulative steps (C9 with the
+    capacity; the same recursion as ``energy.battery_update_j``)."""
+    cumulative = np.cumsum(steps_j)
+    return np.minimum(start_j + cumulative, capacity_j + cumulative - np.maximum.accumulate(cumulative))

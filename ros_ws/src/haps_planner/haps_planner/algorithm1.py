@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from haps_model.params import ModelParams
 from haps_model.schedule import ConstraintReport, Schedule, evaluate
-from haps_model.transitions import transition_battery_change_j
+from haps_model.transitions import mission_battery_j, transition_battery_change_j
 from numpy.typing import NDArray
 
 from .exact import BoundResult, ExactResult, ExactSettings, least_energy_j, p6_exact, solve_exact
@@ -31,7 +31,7 @@ from .feasibility import (
     coverage_paper_km2,
     kinematic_n_range,
 )
-from .sca import ModelTerms, ScaResult, ScaSettings, run_p5, run_p7, schedule_for
+from .sca import ModelTerms, ScaResult, ScaSettings, exactly_feasible, run_p5, run_p7, schedule_for
 
 METHODS = ("algorithm1", "exact")
 
@@ -47,8 +47,7 @@ class PlannerSettings:
     n_max: int = 2000  # search cap when Proposition 1 gives no bound (P_Mot <= P_Har reachable)
     n_min: int = 1  # lower end of the search, raised to the kinematic N_lo
     n_limit: int | None = None  # optional extra cap on the search (tests, quick runs)
-    reserve_transitions: bool = True  # keep the ring transitions' energy in reserve (C14), haps_model.transitions
-    transition_iterations: int = 6  # re-plans at most until that reserve covers the transitions
+    reserve_transitions: bool = True  # book the ring transfers (functions of the altitudes) in C14
     sca: ScaSettings = ScaSettings()
     exact: ExactSettings = ExactSettings()
 
@@ -90,13 +89,24 @@ class PlanResult:
     exact_per_n: dict[int, ExactResult] = field(default_factory=dict)
     timings_s: dict[str, float] = field(default_factory=dict)
     transition_energy_wh: float = 0.0  # battery drawn by the ring transfers the plan implies
-    transition_reserve_wh: float = 0.0  # energy held back for them in C14 (>= transition_energy_wh)
-    transition_iterations: int = 0
-    planning_params: ModelParams | None = None  # the parameters solved (reserve raised for the transitions)
+    transitions_booked: bool = True  # the transfers were part of C14 in the optimisation
+    lowest_battery_wh: float = 0.0  # lowest flown level, transfers included (C14 holds when >= the reserve)
 
     @property
     def energy_used_wh(self) -> float:
+        """Battery drawn on the sweeps (the paper's plan, transfers excluded)."""
         return float(self.schedule.energy_initial_j - np.min(self.schedule.energy_j)) / 3600.0
+
+    @property
+    def uncertified_exact(self) -> dict[int, str]:
+        """N whose exact search stopped above its tolerance (or did not settle feasibility), with the reason."""
+        return {n: r.status for n, r in self.exact_per_n.items() if not r.certified}
+
+    @property
+    def unconverged_sca(self) -> dict[int, str]:
+        """N whose SCA did not end converged (or infeasible from the start), with the status."""
+        ok = ("converged", "no feasible start")
+        return {n: r.status for n, r in self.sca_per_n.items() if not r.status.startswith(ok)}
 
 
 Progress = Callable[[str], None]
@@ -145,7 +155,7 @@ def run_algorithm1(
     results: dict[int, ScaResult] = {}
     warm = None
     for n in range(rng.n_lo, rng.n_last + 1):
-        res = run_p5(params, n, policy, settings.sca, start_m=warm, terms=terms)
+        res = run_p5(params, n, policy, settings.sca, start_m=warm, terms=terms, transitions=settings.reserve_transitions)
         results[n] = res
         if progress:
             detail = (
@@ -169,36 +179,46 @@ def run_exact(
     results: dict[int, ExactResult] = {}
     warm = None
     for n in range(rng.n_lo, rng.n_last + 1):
-        res = solve_exact(params, n, policy, settings.exact, start_m=warm)
+        res = solve_exact(params, n, policy, settings.exact, start_m=warm, transitions=settings.reserve_transitions)
         results[n] = res
         if progress and res.feasible:
-            progress(f"exact N={n}: coverage {res.coverage_km2:.3f} km2 (certified gap {res.gap_rel:.1e})")
+            progress(f"exact N={n}: coverage {res.coverage_km2:.3f} km2 (gap {res.gap_rel:.1e}, {res.status})")
         if res.feasible:
             warm = res.altitudes_m
     return results
 
 
-def explain_infeasible(params: ModelParams, rng: SearchRange) -> PlanInfeasibleError:
-    """The binding constraint of an infeasible problem, with the value, for the error message."""
+def explain_infeasible(params: ModelParams, settings: PlannerSettings, rng: SearchRange) -> PlanInfeasibleError:
+    """The binding constraint of an infeasible problem, with the value, for the error message.
+
+    The least energy is searched over the whole kinematic N range (not the range cut by the
+    Proposition 1 bound, which shrinks with the battery), transfers booked as in the plan.
+    """
     pl, e = params.platform, params.energy
-    if rng.n_lo > rng.n_hi_kinematic or rng.n_lo > rng.n_last:
+    if rng.n_lo > rng.n_hi_kinematic:
         return PlanInfeasibleError(
             f"C16/C6: no N meets the speed limits: the outer ring needs N >= {rng.n_lo} for "
             f"speed_max_mps={pl.speed_max_mps:g} and bank_angle_max_deg={pl.bank_angle_max_deg:g}, but ring 1 "
             f"stalls (lift_coefficient_max={pl.lift_coefficient_max:g}) for N > {rng.n_hi_kinematic}"
-            + (f" (search capped at {rng.n_last})" if rng.n_last < rng.n_hi_kinematic else "")
         )
-    best_energy, best_n = math.inf, None
-    for n in range(rng.n_lo, rng.n_last + 1):
-        used, _ = least_energy_j(params, n, samples=9)
-        if used < best_energy:
-            best_energy, best_n = used, n
+    n_hi = min(rng.n_hi_kinematic, settings.n_max)
+    best_energy, best_n = least_energy_over_n(params, rng.n_lo, n_hi, settings.reserve_transitions)
     budget_wh = (e.battery_initial_j - e.battery_reserve_j) / 3600.0
     return PlanInfeasibleError(
         f"C14: battery_initial_wh={e.battery_initial_wh:g} too small (usable {budget_wh:.1f} Wh above the "
-        f"reserve {e.battery_reserve_wh:g} Wh): the least energy any N in {rng.n_lo}..{rng.n_last} needs is "
+        f"reserve {e.battery_reserve_wh:g} Wh): the least energy any N in {rng.n_lo}..{n_hi} needs is "
         f"{best_energy / 3600.0:.1f} Wh at N={best_n}"
     )
+
+
+def least_energy_over_n(params: ModelParams, n_lo: int, n_hi: int, transitions: bool = True) -> tuple[float, int]:
+    """The least energy (J) any plan needs over N in n_lo..n_hi (C14 ignored), and that N."""
+    best_energy, best_n = math.inf, n_lo
+    for n in range(n_lo, n_hi + 1):
+        used, _ = least_energy_j(params, n, samples=9, transitions=transitions)
+        if used < best_energy:
+            best_energy, best_n = used, n
+    return best_energy, best_n
 
 
 def plan(
@@ -208,41 +228,18 @@ def plan(
     policy: PowerPolicy | None = None,
     with_exact: bool = False,
 ) -> PlanResult:
-    """Solve (P1) and keep the ring transitions' energy in reserve.
+    """Solve (P1) with the ring transfers booked in C14 (``settings.reserve_transitions``).
 
     The paper's plan jumps between rings for free; the platform flies the transfers of
-    ``haps_model.transitions``. With ``settings.reserve_transitions`` the plan is solved with C14
-    raised to E(n) >= reserve + (energy of the transfers at the plan's altitudes) and solved again
-    until that reserve covers the transfers, so the flown battery never drops below the user's reserve.
+    ``haps_model.transitions``. Their battery change is a smooth function of the altitudes and is
+    part of the problem solved (SCA and exact alike), so the plan's certificate covers the mission
+    that is flown: the lowest flown level, transfers included, is at or above the reserve.
     """
-    base_reserve_wh = params.energy.battery_reserve_wh
-    reserve_wh, result = base_reserve_wh, None
-    iterations = max(1, settings.transition_iterations) if settings.reserve_transitions else 1
-    for iteration in range(1, iterations + 1):
-        planned = params if reserve_wh == base_reserve_wh else _with_reserve(params, reserve_wh)
-        result = _plan_once(planned, settings, progress, policy, with_exact)
-        need_wh = -float(np.sum(transition_battery_change_j(params, result.schedule))) / 3600.0
-        result.transition_energy_wh, result.transition_reserve_wh = need_wh, reserve_wh - base_reserve_wh
-        result.transition_iterations, result.planning_params = iteration, planned
-        if not settings.reserve_transitions or base_reserve_wh + need_wh <= reserve_wh + 1e-9:
-            return result
-        if progress:
-            progress(f"transitions need {need_wh:.2f} Wh beyond the reserve: re-planning with it held back")
-        reserve_wh = base_reserve_wh + need_wh * (1.0 + 1e-4)  # a hair above, so the next check passes
-    assert result is not None  # the loop ran at least once
-    raise PlanInfeasibleError(
-        f"C14: the ring transitions' reserve did not settle after {iterations} plans "
-        f"(last need {result.transition_energy_wh:.2f} Wh, reserve {result.transition_reserve_wh:.2f} Wh)"
-    )
-
-
-def _with_reserve(params: ModelParams, reserve_wh: float) -> ModelParams:
-    if reserve_wh >= params.energy.battery_initial_wh:
-        raise PlanInfeasibleError(
-            f"C14: battery_initial_wh={params.energy.battery_initial_wh:g} cannot pay for the ring transitions "
-            f"({reserve_wh - params.energy.battery_reserve_wh:.1f} Wh) on top of the reserve"
-        )
-    return params.replace(energy={"battery_reserve_wh": reserve_wh})
+    result = _plan_once(params, settings, progress, policy, with_exact)
+    result.transitions_booked = settings.reserve_transitions
+    result.transition_energy_wh = -float(np.sum(transition_battery_change_j(params, result.schedule))) / 3600.0
+    result.lowest_battery_wh = float(np.min(mission_battery_j(params, result.schedule))) / 3600.0
+    return result
 
 
 def _plan_once(
@@ -284,12 +281,15 @@ def _plan_once(
         coverages = {n: r.coverage_km2 for n, r in exact_results.items() if r.feasible}
         altitudes = {n: r.altitudes_m for n, r in exact_results.items() if r.feasible}
     if not coverages:
-        raise explain_infeasible(params, rng)
+        raise explain_infeasible(params, settings, rng)
     n_star = _select(coverages, settings.coverage_rtol)
     z_star = altitudes[n_star]
     assert z_star is not None  # feasible results carry their altitudes
     schedule = schedule_for(params, z_star, n_star, policy)
     report = evaluate(params, schedule)
+    if settings.reserve_transitions and params.mission.num_sweeps > 1:
+        e = params.energy
+        report.add("C14_flown", mission_battery_j(params, schedule) - e.battery_reserve_j, e.battery_initial_j)
     violated = report.violated(1e-9)
     if violated:
         name = max(violated, key=violated.__getitem__)
@@ -339,11 +339,11 @@ def run_benchmarks(
     }
     out = {}
     for name, policy in cases.items():
-        res = run_p5(params, result.n_star, policy, settings.sca)
+        res = run_p5(params, result.n_star, policy, settings.sca, transitions=settings.reserve_transitions)
         bench = BenchmarkResult(name=name, policy=policy, slots_per_sweep=result.n_star, feasible=res.feasible, sca=res)
         if res.feasible and res.altitudes_m is not None:
             sched = schedule_for(params, res.altitudes_m, result.n_star, policy)
-            if not evaluate(params, sched).satisfied(1e-9):
+            if not exactly_feasible(params, res.altitudes_m, result.n_star, policy, settings.reserve_transitions):
                 bench.feasible = False
             else:
                 bench.altitudes_m, bench.coverage_km2, bench.schedule = res.altitudes_m, res.coverage_km2, sched

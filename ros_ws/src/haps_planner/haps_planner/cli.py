@@ -50,8 +50,8 @@ def plan_to_json(result, benchmarks: dict, moved=None) -> dict[str, Any]:
         "altitudes_m": result.altitudes_m.tolist(),
         "energy_used_wh": result.energy_used_wh,
         "transition_energy_wh": result.transition_energy_wh,
-        "transition_reserve_wh": result.transition_reserve_wh,
-        "transition_iterations": result.transition_iterations,
+        "transitions_booked": result.transitions_booked,
+        "lowest_battery_wh": result.lowest_battery_wh,
         "schedule": result.schedule.as_dict(),
         "sca_history": {str(n): r.history_km2 for n, r in result.sca_per_n.items() if r.feasible},
         "sca_status": {str(n): r.status for n, r in result.sca_per_n.items()},
@@ -64,7 +64,12 @@ def plan_to_json(result, benchmarks: dict, moved=None) -> dict[str, Any]:
             "gap_rel": gap,
             "gap_rel_to_upper_bound": gap_upper,
             "coverage_per_n": {str(n): r.coverage_km2 for n, r in result.exact_per_n.items() if r.feasible},
+            "status_per_n": {str(n): r.status for n, r in result.exact_per_n.items()},
+            "tolerance_coverage_rel": None if exact is None else exact.tol_coverage_rel,
+            "certified": not result.uncertified_exact,
+            "uncertified": {str(n): why for n, why in result.uncertified_exact.items()},
         },
+        "sca_unconverged": {str(n): why for n, why in result.unconverged_sca.items()},
         "benchmarks": {
             name: {
                 "constant_power_w": b.policy.value_w,
@@ -93,8 +98,7 @@ def write_plan_outputs(out_dir: Path, params, settings, result, figures_too: boo
     """Benchmarks 1-2, the second solve with the base station at (20 km, 20 km, 0), plan.json and
     the figures for an already solved ``result`` (shared by haps-plan and haps-mission)."""
     t = time.perf_counter()
-    solved = result.planning_params or params  # benchmarks get the same transition reserve
-    benchmarks = run_benchmarks(solved, result, settings)
+    benchmarks = run_benchmarks(params, result, settings)
     result.timings_s["benchmarks"] = time.perf_counter() - t
     stderr_progress("second solve with the base station at (20 km, 20 km, 0)")
     moved = None
@@ -117,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", type=Path, default=None, help="parameter YAML merged over the defaults")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 3 if the exact reference leaves any N above its tolerance or an SCA run does not converge",
+    )
     args = parser.parse_args(argv)
     try:
         params = load_params(args.params)
@@ -132,7 +141,16 @@ def main(argv: list[str] | None = None) -> int:
         write_json(args.out / "plan.json", {"feasible": False, "error": str(exc)})
         return 1
     write_plan_outputs(args.out, params, settings, result, figures_too=not args.no_figures)
-    return 0
+    doubts = strict_doubts(result)
+    for line in doubts:
+        print(f"haps-plan: warning: {line}", file=sys.stderr)
+    return 3 if args.strict and doubts else 0
+
+
+def strict_doubts(result) -> list[str]:
+    """What ``--strict`` refuses: exact searches above their tolerance, SCA runs that did not converge."""
+    out = [f"exact N={n}: {why}" for n, why in sorted(result.uncertified_exact.items())]
+    return out + [f"SCA N={n}: {why}" for n, why in sorted(result.unconverged_sca.items())]
 
 
 if __name__ == "__main__":

@@ -55,6 +55,13 @@ class ExactResult:
     boxes_evaluated: int = 0
     levels: int = 0
     binding: list[str] = field(default_factory=list)
+    status: str = ""  # "certified", or why the search stopped above its tolerance
+    tol_coverage_rel: float = 0.0  # the coverage gap the search was asked to certify
+
+    @property
+    def certified(self) -> bool:
+        """The gap is within the tolerance (or the N is proved infeasible)."""
+        return self.status in ("certified", "infeasible")
 
     @property
     def gap_rel(self) -> float:
@@ -69,7 +76,8 @@ class ExactSettings:
     initial_cells_per_axis: int = 8  # first subdivision of the altitude box
     tol_radius_rel: float = 2.0e-4  # stop when (UB - LB) / UB <= tol on the radius
     max_levels: int = 24
-    max_boxes: int = 400_000  # beyond this the search stops with the bound reached so far
+    max_boxes: int = 400_000  # beyond this the search stops with the bound reached so far (status says so)
+    chunk_boxes: int = 50_000  # boxes evaluated at a time (bounded memory)
 
 
 def solve_exact(
@@ -78,13 +86,15 @@ def solve_exact(
     policy: PowerPolicy | None = None,
     settings: ExactSettings = ExactSettings(),
     start_m: NDArray | None = None,
+    transitions: bool = True,
 ) -> ExactResult:
     """Certified maximum of the outer radius at one N (see module docstring).
 
     ``start_m`` (e.g. the optimum of a neighbouring N) seeds LB if it is feasible here.
+    ``transitions`` books the ring transfers (functions of the altitudes) in C14.
     """
     policy = policy or PowerPolicy()
-    ev = SweepEvaluator(params, slots_per_sweep, policy)
+    ev = SweepEvaluator(params, slots_per_sweep, policy, transitions=transitions)
     m = params.mission.num_sweeps
     lo = np.full(m, params.mission.altitude_min_m)
     hi = np.full(m, params.mission.altitude_max_m)
@@ -99,11 +109,12 @@ def solve_exact(
         start = np.clip(np.asarray(start_m, dtype=float), lo, hi)
         if np.all(ev.margins(start)[0] >= 0.0):
             best_z, best_val = start, float(c @ start)
-    result = ExactResult(slots_per_sweep=slots_per_sweep, feasible=False)
+    result = ExactResult(slots_per_sweep=slots_per_sweep, feasible=False, tol_coverage_rel=2.0 * settings.tol_radius_rel)
+    stop = "level limit"
     children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
     upper = math.inf
     for level in range(settings.max_levels):
-        g = ev.margins(centres)
+        g = _chunked(ev.margins, settings.chunk_boxes, centres)
         result.boxes_evaluated += len(centres)
         result.levels = level + 1
         ok = np.all(g >= 0.0, axis=1)
@@ -115,21 +126,26 @@ def solve_exact(
                 polished = polish(ev, best_z, lo, hi)
                 if polished is not None and c @ polished > best_val:
                     best_val, best_z = float(c @ polished), polished
-        possibly = np.all(ev.margin_upper_bounds(centres - w, centres + w) >= 0.0, axis=1)
+        bounds = _chunked(ev.margin_upper_bounds, settings.chunk_boxes, centres - w, centres + w)
+        possibly = np.all(bounds >= 0.0, axis=1)
         box_upper = centres @ c + np.abs(c) @ w
         keep = possibly & (box_upper > best_val)
         upper = float(np.max(box_upper[keep])) if np.any(keep) else best_val
         if best_z is not None and upper - best_val <= settings.tol_radius_rel * abs(upper):
+            stop = "certified"
             break
         if not np.any(keep):
+            stop = "certified" if best_z is not None else "infeasible"
             break
         kept = centres[keep]
         if len(kept) * len(children) > settings.max_boxes:
+            stop = f"box limit ({settings.max_boxes} boxes)"
             break
         w = w / 2.0
         centres = (kept[:, None, :] + children[None, :, :] * 2.0 * w).reshape(-1, m)
     if best_z is None:
         result.binding = binding_constraints(ev, lo, hi)
+        result.status = stop if stop == "infeasible" else f"no feasible point found, not proved infeasible ({stop})"
         return result
     result.feasible = True
     result.altitudes_m = best_z
@@ -137,10 +153,20 @@ def solve_exact(
     result.radius_upper_m = max(upper, best_val)
     result.coverage_km2 = coverage_km2(params, best_z)
     result.coverage_upper_km2 = math.pi * result.radius_upper_m**2 / 1e6
+    gap_ok = result.gap_rel <= result.tol_coverage_rel * (1.0 + 1e-9)
+    result.status = "certified" if gap_ok else f"gap {result.gap_rel:.2e} above tolerance ({stop})"
     gm = ev.margins(best_z)[0]
     informative = [j for j in np.argsort(gm) if policy.mode == "fixed_radar" or not ev.names[j].startswith("C12")]
     result.binding = [ev.names[j] for j in informative if gm[j] < 1e-4][:3]
     return result
+
+
+def _chunked(function, rows: int, *arrays: NDArray) -> NDArray:
+    """``function(*arrays)`` evaluated ``rows`` rows at a time (bounded memory), rows concatenated."""
+    n = len(arrays[0])
+    if n <= rows:
+        return function(*arrays)
+    return np.concatenate([function(*(a[i : i + rows] for a in arrays)) for i in range(0, n, rows)])
 
 
 def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDArray | None:
@@ -189,12 +215,15 @@ def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: i
     return [ev.names[j] for j in np.argsort(best) if best[j] < 0.0][:3]
 
 
-def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13) -> tuple[float, NDArray]:
+def least_energy_j(
+    params: ModelParams, slots_per_sweep: int, samples: int = 13, transitions: bool = True
+) -> tuple[float, NDArray]:
     """The least energy a plan at this N needs, ignoring C14 (grid, then SLSQP), and its altitudes.
 
-    Used to explain an infeasible problem; the other constraints are kept (kinematics, C11).
+    Used to explain an infeasible problem; the other constraints are kept (kinematics, C11), and
+    the ring transfers are booked when ``transitions``.
     """
-    ev = SweepEvaluator(params, slots_per_sweep)
+    ev = SweepEvaluator(params, slots_per_sweep, transitions=transitions)
     m = params.mission.num_sweeps
     lo = np.full(m, params.mission.altitude_min_m)
     hi = np.full(m, params.mission.altitude_max_m)

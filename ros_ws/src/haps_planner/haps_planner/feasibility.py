@@ -10,9 +10,15 @@ Per-slot quantities only enter through the downlink distance d(n). The least P_C
 proportional to d(n)^2 (``haps_model.link.min_comm_power_w``), so the sweep's energy uses the
 mean of d^2 over the sweep's slot angles and C11 uses the largest d^2, both of which are exact:
 on a circle of radius x about the scene centre, d^2(n) = x^2 - 2 x (x_s cos phi_n + y_s sin phi_n)
-+ x_s^2 + y_s^2 + (z - z_s)^2, and the slot angles phi_n do not depend on the altitudes. The
-battery (C9 with resolution 7) is booked through ``haps_model.energy.battery_step_j``; when some
-slot could charge, the full per-slot trajectory of ``haps_model`` is used instead.
++ x_s^2 + y_s^2 + (z - z_s)^2, and the slot angles phi_n do not depend on the altitudes.
+
+Battery (C9 with resolution 7, capacity clipping, and the ring transfers of
+``haps_model.transitions`` between the sweeps, as functions of the altitudes): a sweep whose slots
+all drain lowers the level linearly (the sweep sum booked at once is exact); a sweep whose slots
+all charge raises it to at most the capacity (exact too, and its lowest level is its start); only
+a sweep with slots of both signs is booked slot by slot, with the closed form
+E(n) = min(E_0 + A_n, E_cap + A_n - max_{j<=n} A_j) (A = cumulative steps) in chunks. So the cost
+is O(B M) for sign-constant sweeps and O(B M N) only for the mixed rows, in bounded memory.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import numpy as np
 from haps_model import atmosphere, geometry, link
 from haps_model import energy as energy_model
 from haps_model.params import ModelParams
-from haps_model.schedule import least_powers, sweep_kinematics
+from haps_model.schedule import sweep_kinematics
+from haps_model.transitions import LEG_NODE_FRACTIONS, LEG_NODE_WEIGHTS, leg_battery_change_j, leg_geometry
 from numpy.typing import ArrayLike, NDArray
 
 ADAPTIVE = "adaptive"
@@ -53,24 +60,31 @@ class PowerPolicy:
 # Names of the margin columns, in order, for messages (m = 1..M appended for per-sweep ones).
 PER_SWEEP = ("C16_min", "C16_max", "C6_bank_max", "C11_rad_max", "C11_com_max", "C12")
 SCALAR = ("C14",)
+CHUNK_ROWS = 4096  # rows of per-slot work at a time (bounded memory)
 
 
 class SweepEvaluator:
     """Constraint margins of (P2) for batches of sweep altitudes at one N (see module docstring)."""
 
-    def __init__(self, params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None):
+    def __init__(
+        self, params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None, transitions: bool = True
+    ):
         if slots_per_sweep < 1:
             raise ValueError(f"slots_per_sweep={slots_per_sweep!r} must be a positive integer")
         self.params = params
         self.n = int(slots_per_sweep)
         self.m = params.mission.num_sweeps
         self.policy = policy or PowerPolicy()
+        self.transitions = bool(transitions) and self.m > 1  # book the ring transfers in C14
         bs = np.asarray(params.link.base_station_m, dtype=float)
         phi = geometry.slot_angles_rad(self.n, 1)
         projection = bs[0] * np.cos(phi) + bs[1] * np.sin(phi)  # x_s cos phi_n + y_s sin phi_n
         self._proj_mean = float(np.mean(projection))
         self._proj_min = float(np.min(projection))
         self._proj_max = float(np.max(projection))
+        self._proj_slots = projection
+        self._proj_last = float(projection[-1])  # the downlink keeps the last slot's power on the transfer
+        self._radius_map = geometry.ring_radii_m(params.radar, np.eye(self.m)).T  # x = radius_map @ z
         self._bs_xy2 = float(bs[0] ** 2 + bs[1] ** 2)
         self._bs_z = float(bs[2])
         self.outer_coeffs = geometry.outer_radius_coefficients(params.radar, self.m)
@@ -91,6 +105,9 @@ class SweepEvaluator:
         kin["p_com_least_max_w"] = link.min_comm_power_w(p.link, rate, np.sqrt(d2_max))
         kin["p_com_least_min_w"] = link.min_comm_power_w(p.link, rate, np.sqrt(np.maximum(d2_min, 0.0)))
         kin["p_com_least_sum_w"] = self.n * com_mean
+        d2_last = x**2 - 2.0 * x * self._proj_last + self._bs_xy2 + dz2
+        kin["p_com_least_last_w"] = link.min_comm_power_w(p.link, rate, np.sqrt(np.maximum(d2_last, 0.0)))
+        kin["rate_bps"] = rate
         if self.policy.mode == FIXED_RADAR:
             kin["p_rad_w"] = np.full_like(x, self.policy.value_w)
         else:
@@ -99,38 +116,85 @@ class SweepEvaluator:
             kin["p_com_sum_w"] = np.full_like(x, self.n * self.policy.value_w)
             kin["p_com_max_w"] = np.full_like(x, self.policy.value_w)
             kin["p_com_min_w"] = np.full_like(x, self.policy.value_w)
+            kin["p_com_last_w"] = np.full_like(x, self.policy.value_w)
         else:
+            kin["p_com_last_w"] = kin["p_com_least_last_w"]
             kin["p_com_sum_w"] = kin["p_com_least_sum_w"]
             kin["p_com_max_w"] = kin["p_com_least_max_w"]
             kin["p_com_min_w"] = kin["p_com_least_min_w"]
         return kin
 
-    def energy_min_j(self, z: NDArray, kin: dict[str, NDArray]) -> NDArray:
-        """Least battery level over the mission, (B,): E at the end when no slot charges."""
-        p = self.params
-        base = kin["p_har_w"] - kin["p_mot_w"] - kin["p_rad_w"]  # (B, M), per slot of the sweep
-        total = np.sum(self.n * base - kin["p_com_sum_w"], axis=-1)
-        dt = p.mission.slot_duration_s
-        # A negative surplus is booked linearly (1 / eta_c), so the sweep sum can be booked at once.
-        level = p.energy.battery_initial_j + energy_model.battery_step_j(p.energy, total, dt)
-        charging = np.any(base - kin["p_com_min_w"] > 0.0, axis=-1)
-        if np.any(charging):
-            level = level.copy()
-            level[charging] = self._energy_min_slots(z[charging])
-        return level
+    def leg_changes_j(self, z: NDArray, kin: dict[str, NDArray] | None = None) -> NDArray:
+        """Battery change of each ring transfer, (B, M - 1) (``haps_model.transitions``)."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        kin = kin if kin is not None else self.sweep_terms(z)
+        legs = leg_geometry(self.params, z, self.n)
+        return leg_battery_change_j(
+            self.params, legs["z0"], legs["z1"], legs["speed_mps"], legs["duration_s"], kin["p_com_last_w"][..., :-1]
+        )
 
-    def _energy_min_slots(self, z: NDArray) -> NDArray:
-        """Slow path: the full per-slot battery trajectory of haps_model, its minimum."""
-        p = self.params
-        least = least_powers(p, z, self.n)
-        p_rad, p_com = least["p_rad_w"], least["p_com_w"]
-        if self.policy.mode == FIXED_RADAR:
-            p_rad = np.full_like(p_rad, self.policy.value_w)
+    def energy_min_j(self, z: NDArray, kin: dict[str, NDArray]) -> NDArray:
+        """Least battery level over the mission (slot ends and transfer ends), (B,)."""
+        return np.min(self.energy_levels_j(z, kin), axis=1)
+
+    def energy_levels_j(self, z: NDArray, kin: dict[str, NDArray]) -> NDArray:
+        """Battery levels at the checkpoints, (B, 2 M - 1): each sweep's lowest level (its end when it
+        drains), and each transfer's end; their minimum is the mission's lowest level."""
+        p, e = self.params, self.params.energy
+        dt = p.mission.slot_duration_s
+        base = kin["p_har_w"] - kin["p_mot_w"] - kin["p_rad_w"]  # (B, M): every slot of the sweep but P_Com
+        sweep_sum = self.n * base - kin["p_com_sum_w"]
+        drains = base - kin["p_com_min_w"] <= 0.0  # every slot of the sweep drains
+        charges = base - kin["p_com_max_w"] >= 0.0  # every slot charges
+        legs = self.leg_changes_j(z, kin) if self.transitions else None
+        level = np.full(z.shape[0], e.battery_initial_j)
+        checkpoints = []
+        for m in range(self.m):
+            end = np.where(
+                drains[:, m],
+                level + sweep_sum[:, m] * dt / e.discharge_efficiency,
+                np.minimum(e.battery_capacity_j, level + e.charge_efficiency * sweep_sum[:, m] * dt),
+            )
+            low = np.minimum(level, end)  # a sweep of one sign is monotone
+            mixed = np.flatnonzero(~drains[:, m] & ~charges[:, m])
+            if mixed.size:
+                end[mixed], low[mixed] = self._mixed_sweep(z[mixed], m, base[mixed, m], level[mixed])
+            level = end
+            checkpoints.append(low)
+            if legs is not None and m < self.m - 1:
+                level = np.minimum(e.battery_capacity_j, level + legs[:, m])
+                checkpoints.append(level)
+        return np.stack(checkpoints, axis=1)
+
+    def smooth_margins(self, sweep_altitudes_m: ArrayLike) -> NDArray:
+        """``margins`` with C14 split into one column per checkpoint (``energy_levels_j``), for local solvers."""
+        z = np.atleast_2d(np.asarray(sweep_altitudes_m, dtype=float))
+        e = self.params.energy
+        levels = self.energy_levels_j(z, self.sweep_terms(z))
+        return np.concatenate([self.margins(z)[:, :-1], (levels - e.battery_reserve_j) / e.battery_initial_j], axis=1)
+
+    def slot_comm_powers_w(self, z: NDArray, kin: dict[str, NDArray], m: int) -> NDArray:
+        """P_Com of every slot of sweep m, (B, N), for altitudes z (B, M) and their ``sweep_terms``."""
         if self.policy.mode == FIXED_COMM:
-            p_com = np.full_like(p_com, self.policy.value_w)
-        surplus = least["p_har_w"] - least["p_mot_w"] - p_rad - p_com
-        trajectory = energy_model.battery_trajectory_j(p.energy, surplus, p.mission.slot_duration_s)
-        return np.min(trajectory, axis=-1)
+            return np.full((z.shape[0], self.n), self.policy.value_w)
+        x = kin["radius_m"][:, m, None]
+        d2 = x**2 - 2.0 * x * self._proj_slots + self._bs_xy2 + (z[:, m, None] - self._bs_z) ** 2
+        return link.min_comm_power_w(self.params.link, kin["rate_bps"][:, m, None], np.sqrt(d2))
+
+    def _mixed_sweep(self, z: NDArray, m: int, base: NDArray, start: NDArray) -> tuple[NDArray, NDArray]:
+        """End and lowest level of sweep m booked slot by slot: E(n) = min(E_0 + A_n, E_cap + A_n - max A_j)."""
+        e = self.params.energy
+        end, low = np.empty(len(z)), np.empty(len(z))
+        for lo in range(0, len(z), CHUNK_ROWS):
+            rows = slice(lo, lo + CHUNK_ROWS)
+            zc = z[rows]
+            surplus = base[rows, None] - self.slot_comm_powers_w(zc, self.sweep_terms(zc), m)
+            steps = np.cumsum(energy_model.battery_step_j(e, surplus, self.params.mission.slot_duration_s), axis=1)
+            levels = np.minimum(
+                start[rows, None] + steps, e.battery_capacity_j + steps - np.maximum.accumulate(steps, axis=1)
+            )
+            end[rows], low[rows] = levels[:, -1], np.min(levels, axis=1)
+        return end, low
 
     # ---- margins ------------------------------------------------------------------------------
     def margins(self, sweep_altitudes_m: ArrayLike) -> NDArray:
@@ -171,10 +235,10 @@ class SweepEvaluator:
         one; density falls and stall speed, harvest, D_min and z^3 V rise with altitude; the
         squared distance to the base station is a convex quadratic in x and in z, bounded below
         on an interval by its vertex or an end point; P_Mot >= (parasitic(rho_min, V_lo) +
-        induced(rho_max, V_hi)) / (eta_p eta_e) since 1 / cos^2 >= 1; and the least battery level
-        is at most E_Ini + (sum of the sweep surpluses) Delta / eta_c whatever slots charge,
-        because a charging step stores eta_b p <= p / eta_c. If a bound is < 0 no point of the
-        box is feasible.
+        induced(rho_max, V_hi)) / (cos^2(zeta_lo) eta_p eta_e) (the bank grows with the radius);
+        the least battery level is bounded through the exact, monotone battery recursion
+        (``_energy_upper``). If a bound is < 0 no point of the box is feasible. At a point
+        (lo = hi) every bound equals the margin, so the bounds tighten as the boxes shrink.
         """
         p = self.params
         lo = np.atleast_2d(np.asarray(lo_m, dtype=float))
@@ -215,16 +279,86 @@ class SweepEvaluator:
         ]
         rho_min = atmosphere.density_kg_per_m3(p.atmosphere, hi, g)
         rho_max = atmosphere.density_kg_per_m3(p.atmosphere, lo, g)
+        bank_lo = geometry.bank_angle_rad(v_lo, x_lo, g)  # the bank grows with the radius (tan = omega^2 x / g)
         p_mot_lo = (
             energy_model.parasitic_power_w(p.platform, rho_min, v_lo)
             + energy_model.induced_power_w(p.platform, rho_max, v_hi)
-        ) / p.platform.propulsive_efficiency
+        ) / (np.cos(bank_lo) ** 2 * p.platform.propulsive_efficiency)
         p_har_hi = energy_model.harvest_power_w(p.energy, p.atmosphere, hi, g)
-        surplus_hi = np.sum(self.n * (p_har_hi - p_mot_lo - p_rad_lo) - com_sum_lo, axis=-1)
-        e_hi = p.energy.battery_initial_j + surplus_hi * p.mission.slot_duration_s / p.energy.discharge_efficiency
-        e_hi = np.minimum(e_hi, p.energy.battery_capacity_j)
+        mean_surplus_hi = p_har_hi - p_mot_lo - p_rad_lo - com_sum_lo / self.n  # per slot, sweep mean
+        com_last_lo = self._com_last_lower(lo, hi, x_lo, x_hi, rate_lo, dz2_min)
+        e_hi = self._energy_upper(lo, hi, kin_lo, kin_hi, mean_surplus_hi, com_last_lo)
         e_col = (e_hi - p.energy.battery_reserve_j) / p.energy.battery_initial_j
         return np.concatenate(cols + [e_col[:, None]], axis=-1)
+
+    def _com_last_lower(
+        self, lo: NDArray, hi: NDArray, x_lo: NDArray, x_hi: NDArray, rate_lo: NDArray, dz2_min: NDArray
+    ) -> NDArray:
+        """Lower bound of each sweep's last-slot P_Com (kept on the following transfer) over the boxes."""
+        if self.policy.mode == FIXED_COMM:
+            return np.full_like(lo, self.policy.value_w)
+        d2 = _linear_quadratic_min(x_lo, x_hi, self._proj_last) + self._bs_xy2 + dz2_min
+        return link.min_comm_power_w(self.params.link, rate_lo, np.sqrt(np.maximum(d2, 0.0)))
+
+    def _energy_upper(
+        self,
+        lo: NDArray,
+        hi: NDArray,
+        kin_lo: dict[str, NDArray],
+        kin_hi: dict[str, NDArray],
+        mean_surplus_hi: NDArray,
+        com_last_lo: NDArray,
+    ) -> NDArray:
+        """Upper bound of the least battery level over each box, through the exact (monotone) recursion.
+
+        A sweep changes the level by sum_n step(s_n) <= N step(mean s_n) <= N step(mean surplus bound)
+        (step is increasing and concave, Jensen), then clipped at E_cap; its lowest level is at most
+        min(start, end). A transfer's change is bounded node by node of its quadrature.
+        """
+        e = self.params.energy
+        dt = self.params.mission.slot_duration_s
+        sweep_hi = self.n * energy_model.battery_step_j(e, mean_surplus_hi, dt)
+        legs_hi = self._leg_upper(lo, hi, kin_lo, kin_hi, com_last_lo) if self.transitions else None
+        level = np.full(lo.shape[0], e.battery_initial_j)
+        lowest = level.copy()
+        for m in range(self.m):
+            level = np.minimum(e.battery_capacity_j, level + sweep_hi[:, m])
+            lowest = np.minimum(lowest, level)
+            if legs_hi is not None and m < self.m - 1:
+                level = np.minimum(e.battery_capacity_j, level + legs_hi[:, m])
+                lowest = np.minimum(lowest, level)
+        return lowest
+
+    def _leg_upper(
+        self, lo: NDArray, hi: NDArray, kin_lo: dict[str, NDArray], kin_hi: dict[str, NDArray], com_lo: NDArray
+    ) -> NDArray:
+        """Upper bound of each transfer's battery change over the boxes, (B, M - 1).
+
+        Every quadrature node's altitude (1 - t) z_m + t z_{m+1}, the speed max(V_m, V_{m+1}) and the
+        length grow or shrink monotonically with the end altitudes, so each node's C9 rate is bounded
+        as in the sweeps; the change is duration x weighted rate, bounded with the duration's bounds.
+        """
+        p, g = self.params, self.params.platform.gravity_mps2
+        t = LEG_NODE_FRACTIONS
+        node_lo = (1.0 - t) * lo[:, :-1, None] + t * lo[:, 1:, None]
+        node_hi = (1.0 - t) * hi[:, :-1, None] + t * hi[:, 1:, None]
+        v_lo = np.maximum(kin_lo["speed_mps"][:, :-1], kin_lo["speed_mps"][:, 1:])[..., None]
+        v_hi = np.maximum(kin_hi["speed_mps"][:, :-1], kin_hi["speed_mps"][:, 1:])[..., None]
+        p_mot_lo = (
+            energy_model.parasitic_power_w(p.platform, atmosphere.density_kg_per_m3(p.atmosphere, node_hi, g), v_lo)
+            + energy_model.induced_power_w(p.platform, atmosphere.density_kg_per_m3(p.atmosphere, node_lo, g), v_hi)
+        ) / p.platform.propulsive_efficiency
+        p_har_hi = energy_model.harvest_power_w(p.energy, p.atmosphere, node_hi, g)
+        rate_hi = energy_model.battery_step_j(p.energy, p_har_hi - p_mot_lo - com_lo[:, :-1, None], 1.0)
+        mean_rate_hi = rate_hi @ LEG_NODE_WEIGHTS
+        dx = self._radius_map[1:] - self._radius_map[:-1]  # (M - 1, M): x_{m+1} - x_m = dx @ z
+        dx_lo = lo @ np.maximum(dx, 0.0).T + hi @ np.minimum(dx, 0.0).T
+        dx_hi = hi @ np.maximum(dx, 0.0).T + lo @ np.minimum(dx, 0.0).T
+        dz_lo, dz_hi = lo[:, 1:] - hi[:, :-1], hi[:, 1:] - lo[:, :-1]
+        length_lo = np.hypot(_abs_min(dx_lo, dx_hi), _abs_min(dz_lo, dz_hi))
+        length_hi = np.hypot(np.maximum(np.abs(dx_lo), np.abs(dx_hi)), np.maximum(np.abs(dz_lo), np.abs(dz_hi)))
+        duration_lo, duration_hi = length_lo / v_hi[..., 0], length_hi / v_lo[..., 0]
+        return np.where(mean_rate_hi > 0.0, duration_hi, duration_lo) * mean_rate_hi
 
     def energy_used_j(self, sweep_altitudes_m: ArrayLike) -> NDArray:
         """E_Ini minus the least battery level, (B,): the energy a plan needs."""
@@ -297,6 +431,11 @@ def _last_true(pred, lo: int, hi: int) -> int:
         else:
             hi = mid
     return lo
+
+
+def _abs_min(lo: NDArray, hi: NDArray) -> NDArray:
+    """min of |t| over t in [lo, hi] (elementwise)."""
+    return np.where((lo <= 0.0) & (hi >= 0.0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
 
 
 def _quadratic_min(lo: NDArray, hi: NDArray, centre: float) -> NDArray:

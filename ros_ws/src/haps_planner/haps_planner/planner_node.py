@@ -178,10 +178,17 @@ class PlannerNode(Node):
             self._pub_path.publish(plan_codec.schedule_to_path(result.schedule, stamp))
         self.solves_completed += 1
         summary = f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2"
+        doubts = {**{f"exact N={n}": w for n, w in result.uncertified_exact.items()},
+                  **{f"SCA N={n}": w for n, w in result.unconverged_sca.items()}}
+        level = DiagnosticStatus.WARN if doubts else DiagnosticStatus.OK
+        if doubts:
+            summary += f"; {len(doubts)} N not certified: " + "; ".join(f"{k}: {w}" for k, w in list(doubts.items())[:3])
+            log.warning(summary)
         self._publish_status(
-            DiagnosticStatus.OK,
+            level,
             summary,
             {
+                "certified": str(not doubts).lower(),
                 "N_star": str(result.n_star),
                 "coverage_km2": f"{result.coverage_km2:.6f}",
                 "coverage_paper_km2": f"{result.coverage_paper_km2:.6f}",
@@ -206,7 +213,8 @@ class PlannerNode(Node):
                 return
             msg.header.stamp = self.get_clock().now().to_msg()
             self._pub_status.publish(msg)
-            self.last_status = ("OK" if level == DiagnosticStatus.OK else "ERROR", message)
+            names = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN"}
+            self.last_status = (names.get(level, "ERROR"), message)
 
     # ---- setpoints ------------------------------------------------------------------------
     def _publish_setpoint(self) -> None:

@@ -40,6 +40,7 @@ from haps_model import energy as em
 from haps_model import geometry, link, radar
 from haps_model.params import ModelParams
 from haps_model.schedule import build_schedule, evaluate
+from haps_model.transitions import mission_battery_j
 from numpy.typing import NDArray
 
 from .feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator, coverage_km2
@@ -164,7 +165,7 @@ class ModelTerms:
 @dataclass(frozen=True)
 class ScaSettings:
     max_iterations: int = 40
-    rel_tol: float = 1.0e-4  # stop at relative objective change <= rel_tol (paper's delta_2)
+    rel_tol: float = 1.0e-6  # stop at relative objective change <= rel_tol (paper's delta_2)
     margin_rel: float = 1.0e-6  # conservative margin on C14/C16/C6/C11 against solver round-off
     solver: str = "CLARABEL"
     canon_backend: str = "SCIPY"  # cvxpy 1.9's default COO backend fails on this problem's parameter products
@@ -180,6 +181,12 @@ class ScaResult:
     iterations: int = 0
     status: str = ""
     solve_time_s: float = 0.0
+    steps: list[str] = field(default_factory=list)  # how each iterate was found: optimal, direction, trust
+
+    @property
+    def recovered_steps(self) -> int:
+        """Iterates found by a recovery (reduced-accuracy direction or trust region)."""
+        return sum(1 for how in self.steps if how != "optimal")
 
 
 class _Quadratic:
@@ -199,6 +206,9 @@ class _Quadratic:
             return self.b * x + self.c
         shift = self.b / (2.0 * self.a)
         return self.a * cp.square(x + shift) + max(self.c - self.a * shift**2, 0.0)
+
+
+_CORNERS = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
 
 
 class P5Problem:
@@ -221,11 +231,38 @@ class P5Problem:
         policy: PowerPolicy | None = None,
         settings: ScaSettings = ScaSettings(),
         terms: ModelTerms | None = None,
+        transitions: bool = True,
     ):
         self.params, self.n, self.settings = params, int(slots_per_sweep), settings
         self.policy = policy or PowerPolicy()
         self.terms = terms or ModelTerms(params)
+        self.transitions = transitions and params.mission.num_sweeps > 1
+        self.evaluator = SweepEvaluator(params, self.n, self.policy, transitions=self.transitions)
+        self.leg_curvature = self._leg_curvature() if self.transitions else None
+        self.last_status = ""
         self._build()
+
+    def _leg_curvature(self, samples: int = 48, step_m: float = 25.0, safety: float = 2.0) -> NDArray:
+        """Per transfer, an estimate of the largest downward curvature of its battery change (J per ZU^2).
+
+        The largest eigenvalue of minus the finite-difference Hessian over random points of the
+        altitude box, times ``safety``. The minorant in the restriction uses it; an iterate whose
+        exact check fails doubles it (``solve_step``), so an underestimate costs a retry, never a
+        wrong plan.
+        """
+        mission, m = self.params.mission, self.params.mission.num_sweeps
+        rng = np.random.default_rng(12345)
+        lo, hi = mission.altitude_min_m + step_m, mission.altitude_max_m - step_m
+        points = rng.uniform(lo, hi, size=(samples, m))
+        eye = np.eye(m) * step_m
+        shifts = np.array([si * eye[i] + sj * eye[j] for i in range(m) for j in range(m) for si, sj in _CORNERS])
+        values = self.evaluator.leg_changes_j((points[:, None, :] + shifts[None]).reshape(-1, m))
+        values = values.reshape(samples, m, m, 4, m - 1)
+        hessian = (values[..., 0, :] - values[..., 1, :] - values[..., 2, :] + values[..., 3, :]) / (4 * step_m**2)
+        hessian = np.moveaxis(hessian, -1, 1)  # (samples, legs, M, M)
+        hessian = 0.5 * (hessian + np.swapaxes(hessian, -1, -2))
+        down = np.max(np.linalg.eigvalsh(-hessian)[..., -1], axis=0)
+        return safety * np.maximum(down, 0.0) * ZU**2 + 1e-3
 
     def _offset_quadratics(self) -> dict[str, tuple[_Quadratic, str]]:
         """Sum over a sweep's slots, and worst slot, of each squared offset to the base station (ZU^2)."""
@@ -336,20 +373,36 @@ class P5Problem:
             lhs[group] = lhs[group] + 0.5 * cp.square(slack) - 0.5 * tangents
         scale = T.com_coeff * ZU**2
         cons += [lhs["sum"] <= com_sum / scale, lhs["max"] <= com_max / scale]
-        # C9 per sweep with resolution 7 and the capacity; C13, C14
+        zk = param("zk")  # the linearisation point (ZU)
+        # C9 per sweep with resolution 7 and the capacity; the ring transfers between sweeps; C13, C14
         en = p.energy
         dt = p.mission.slot_duration_s
-        e_prev = (
-            cp.hstack([cp.Constant(np.array([en.battery_initial_j / MJ])), e[:-1]])
-            if mc > 1
-            else cp.Constant(np.array([en.battery_initial_j / MJ]))
-        )
+        e_start = cp.Constant(np.array([en.battery_initial_j / MJ]))
+        reserve = (en.battery_reserve_j + eps * en.battery_initial_j) / MJ
+        if self.transitions and mc > 1:
+            # level after transfer m: E'_m <= E_m + (tangent of the transfer's change at z^k) - L_m/2 |z - z^k|^2,
+            # a concave minorant of the change when L_m bounds its curvature (``leg_curvature``), and <= E_cap
+            e_leg = cp.Variable(mc - 1, name="E_after_transfer_MJ")
+            radius2 = cp.Variable(nonneg=True, name="step_radius2")
+            leg0 = cp.Parameter(mc - 1, name="leg0")
+            leg_grad = cp.Parameter((mc - 1, mc), name="leg_grad")
+            leg_curv = cp.Parameter(mc - 1, nonneg=True, name="leg_curv")
+            par.update(leg0=leg0, leg_grad=leg_grad, leg_curv=leg_curv)
+            cons += [
+                radius2 >= cp.sum_squares(z - zk),
+                e_leg <= e[:-1] + leg0 + leg_grad @ z - 0.5 * leg_curv * radius2,
+                e_leg <= en.battery_capacity_j / MJ,
+                e_leg >= reserve,
+            ]
+            e_prev = cp.hstack([e_start, e_leg])
+        else:
+            e_prev = cp.hstack([e_start, e[:-1]]) if mc > 1 else e_start
         surplus = n * (p_har - p_mot - p_rad) - com_sum  # sum over the sweep's slots (W)
         cons += [
             e - e_prev <= en.charge_efficiency * dt / MJ * surplus,
             e - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
             e <= en.battery_capacity_j / MJ,
-            e >= (en.battery_reserve_j + eps * en.battery_initial_j) / MJ,
+            e >= reserve,
         ]
         self.problem = cp.Problem(cp.Maximize(T.outer @ z), cons)
         self.par = par
@@ -361,6 +414,7 @@ class P5Problem:
         z_m = np.asarray(z_m, dtype=float)
         zk = z_m / ZU
         par = self.par
+        par["zk"].value = zk
         vs = p.platform.speed_max_mps
         g = p.platform.gravity_mps2
         x_u = T.radius_map @ zk
@@ -399,39 +453,74 @@ class P5Problem:
             par[f"s_{key}"].value, par[f"s_{key}_inv"].value = s, 1 / s
             par[f"g1_{key}_a"].value, par[f"g1_{key}_b"].value = -((s * g1) ** 2), 2 * s**2 * g1
             self._tangent(f"o_{key}", sq**2 / s**2, 2 * sq * dsq / s**2, at[arg])
+        if self.transitions:
+            self._set_legs(z_m)
+
+    def _set_legs(self, z_m: NDArray, step_m: float = 1.0) -> None:
+        """Tangent of every transfer's battery change at z^k (central differences) and its curvature bound."""
+        m, mission = z_m.size, self.params.mission
+        up = np.minimum(z_m + step_m, mission.altitude_max_m)
+        down = np.maximum(z_m - step_m, mission.altitude_min_m)
+        points = np.vstack([z_m, np.where(np.eye(m) > 0, up, z_m), np.where(np.eye(m) > 0, down, z_m)])
+        values = self.evaluator.leg_changes_j(points)
+        grad = (values[1 : m + 1] - values[m + 1 :]).T / (up - down) * ZU  # (legs, M), J per ZU
+        zk = z_m / ZU
+        self.par["leg_grad"].value = grad / MJ
+        self.par["leg0"].value = (values[0] - grad @ zk) / MJ
+        assert self.leg_curvature is not None
+        self.par["leg_curv"].value = self.leg_curvature / MJ
 
     def _tangent(self, key: str, value: NDArray, slope: NDArray, at: NDArray) -> None:
         """Parameters key_a + key_b * x of the tangent of a convex function at x = at."""
         self.par[key + "_a"].value = value - slope * at
         self.par[key + "_b"].value = slope
 
-    def solve_at(self, z_m: NDArray) -> NDArray | None:
-        """One SCA step: the restriction around z_m; returns the new altitudes (m) or None."""
+    def solve_at(self, z_m: NDArray) -> tuple[NDArray | None, bool]:
+        """One SCA step: the restriction around z_m solved; (new altitudes in m or None, solved to full accuracy).
+
+        Clarabel is tried as is, without equilibration, and with longer equilibration; the first
+        OPTIMAL answer is returned. Otherwise a reduced-accuracy answer (if any) is returned
+        flagged False: the caller must not take it as the iterate, only as a search direction
+        whose step is verified exactly (``_checked_step``).
+        """
         self.set_point(z_m)
-        # Near the optimum several constraints are active at once and Clarabel may stall
-        # (InsufficientProgress); retry without equilibration, then with longer equilibration.
-        # An inaccurate answer is acceptable here because every iterate is checked exactly.
+        self.last_status = ""
+        mission = self.params.mission
+        fallback = None
         for options in ({}, {"equilibrate_enable": False}, {"equilibrate_max_iter": 50}):
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)
-                    self.problem.solve(
-                        solver=self.settings.solver, canon_backend=self.settings.canon_backend, **options
-                    )
+                    self.problem.solve(solver=self.settings.solver, canon_backend=self.settings.canon_backend, **options)
             except cp.error.SolverError:
+                self.last_status = "solver error"
                 continue
-            if self.problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.z.value is not None:
-                mission = self.params.mission
-                return np.clip(self.z.value * ZU, mission.altitude_min_m, mission.altitude_max_m)
-            if self.problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-                return None
-        return None
+            self.last_status = str(self.problem.status)
+            if self.z.value is None:
+                continue
+            z_new = np.clip(self.z.value * ZU, mission.altitude_min_m, mission.altitude_max_m)
+            if self.problem.status == cp.OPTIMAL:
+                return z_new, True
+            if self.problem.status == cp.OPTIMAL_INACCURATE and fallback is None:
+                fallback = z_new
+        return fallback, False
+
+    def widen_curvature(self) -> None:
+        """Double the transfers' curvature bounds (an iterate failed the exact check)."""
+        if self.leg_curvature is not None:
+            self.leg_curvature = 2.0 * self.leg_curvature
 
 
-def exactly_feasible(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy) -> bool:
-    """The check of record: build_schedule with the policy's powers, evaluate every constraint of (P1)."""
+def exactly_feasible(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy, transitions: bool = True) -> bool:
+    """The check of record: build_schedule with the policy's powers, evaluate every constraint of (P1)
+    at 1e-9, and (with ``transitions``) C14 for the flown battery with the ring transfers booked."""
     schedule = schedule_for(params, z_m, n, policy)
-    return evaluate(params, schedule).satisfied(1e-9)
+    if not evaluate(params, schedule).satisfied(1e-9):
+        return False
+    if not transitions or params.mission.num_sweeps < 2:
+        return True
+    e = params.energy
+    return bool(np.min(mission_battery_j(params, schedule)) >= e.battery_reserve_j - 1e-9 * e.battery_initial_j)
 
 
 def schedule_for(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy):
@@ -451,14 +540,19 @@ def feasible_start(
     warm_m: NDArray | None = None,
     samples: int = 11,
     margin: float = 1.0e-5,
+    transitions: bool = True,
 ) -> NDArray | None:
     """A feasible starting point: the warm start if feasible, else the most interior point of a grid."""
     import itertools
 
-    ev = SweepEvaluator(params, n, policy)
+    ev = SweepEvaluator(params, n, policy, transitions=transitions)
+
+    def ok(z: NDArray) -> bool:
+        return exactly_feasible(params, z, n, policy, transitions)
+
     if warm_m is not None:
         gm = ev.margins(warm_m)[0]
-        if np.all(gm >= margin) and exactly_feasible(params, warm_m, n, policy):
+        if np.all(gm >= margin) and ok(warm_m):
             return np.asarray(warm_m, dtype=float)
     m = params.mission.num_sweeps
     axis = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, samples)
@@ -466,17 +560,17 @@ def feasible_start(
     gm = ev.margins(grid)
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
     worst = np.min(gm[:, cols], axis=1)
-    ok = np.flatnonzero(worst >= margin)
-    if ok.size == 0:
+    good = np.flatnonzero(worst >= margin)
+    if good.size == 0:
         from .exact import least_energy_j  # a point of least energy, found without the coverage objective
 
-        _, z0 = least_energy_j(params, n)
-        if np.all(ev.margins(z0)[0][cols] >= margin) and exactly_feasible(params, z0, n, policy):
+        _, z0 = least_energy_j(params, n, transitions=transitions)
+        if np.all(ev.margins(z0)[0][cols] >= margin) and ok(z0):
             return z0
         return None
-    order = ok[np.argsort(-worst[ok])]
+    order = good[np.argsort(-worst[good])]
     for i in order[:5]:
-        if exactly_feasible(params, grid[i], n, policy):
+        if ok(grid[i]):
             return grid[i]
     return None
 
@@ -489,40 +583,44 @@ def run_p5(
     start_m: NDArray | None = None,
     problem: P5Problem | None = None,
     terms: ModelTerms | None = None,
+    transitions: bool = True,
 ) -> ScaResult:
-    """SCA iterations of (P5) at one N from a feasible start; every iterate is checked with evaluate()."""
+    """SCA iterations of (P5) at one N from a feasible start; every iterate is checked exactly.
+
+    An iterate that fails the exact check (possible only through the transfers' curvature
+    estimate) doubles that estimate and the step is solved again, up to ``CURVATURE_RETRIES`` times.
+    """
     policy = policy or PowerPolicy()
     t0 = time.perf_counter()
     result = ScaResult(slots_per_sweep=n, feasible=False)
-    z = feasible_start(params, n, policy, start_m)
+    z = feasible_start(params, n, policy, start_m, transitions=transitions)
     if z is None:
         result.status = "no feasible start"
         result.solve_time_s = time.perf_counter() - t0
         return result
-    problem = problem or P5Problem(params, n, policy, settings, terms)
+    problem = problem or P5Problem(params, n, policy, settings, terms, transitions=transitions)
     obj = coverage_km2(params, z)
     result.history_km2.append(obj)
     result.status = "max iterations"
     for k in range(settings.max_iterations):
-        z_new = problem.solve_at(z)
-        if z_new is None:
-            result.status = f"solver failed at iteration {k + 1} ({problem.problem.status})"
+        step = _checked_step(problem, params, z, n, policy, settings, transitions)
+        if isinstance(step, str):
+            result.status = f"{step} at iteration {k + 1}; kept iterate {k}"
             break
-        if not exactly_feasible(params, z_new, n, policy):
-            result.status = f"iterate {k + 1} failed the exact check; kept iterate {k}"
-            break
+        z_new, how = step
+        result.steps.append(how)
         new_obj = coverage_km2(params, z_new)
-        if new_obj < obj:
-            # z^k is feasible for the restriction, so an exact solve cannot return less: a lower value
-            # is a reduced-accuracy answer of the solver near a degenerate optimum. Keep z^k and stop.
-            result.status = (
-                f"stalled at iteration {k + 1} (solver returned {obj - new_obj:.2e} km2 less); kept iterate {k}"
-            )
-            break
-        z, result.iterations = z_new, k + 1
-        result.history_km2.append(new_obj)
-        if abs(new_obj - obj) <= settings.rel_tol * abs(new_obj):
-            result.status = "converged"
+        if new_obj > obj:
+            z, result.iterations = z_new, k + 1
+            result.history_km2.append(new_obj)
+        if new_obj <= obj * (1.0 + settings.rel_tol):
+            # no gain beyond the tolerance from an accurately solved restriction, or from the local
+            # solver's KKT point: z^k is a fixed point of the SCA
+            drop = max(0.0, obj - new_obj)
+            if drop <= settings.rel_tol * obj:
+                result.status = "converged"
+            else:
+                result.status = f"stalled at iteration {k + 1} (the solver's answer is {drop:.2e} km2 lower)"
             break
         obj = new_obj
     result.feasible = True
@@ -530,6 +628,115 @@ def run_p5(
     result.coverage_km2 = coverage_km2(params, z)
     result.solve_time_s = time.perf_counter() - t0
     return result
+
+
+CURVATURE_RETRIES = 8
+LINE_SEARCH_HALVINGS = 40
+
+
+def _checked_step(
+    problem: P5Problem,
+    params: ModelParams,
+    z: NDArray,
+    n: int,
+    policy: PowerPolicy,
+    settings: ScaSettings,
+    transitions: bool,
+) -> tuple[NDArray, str] | str:
+    """The next iterate, exactly feasible, and how it was found ("optimal", "direction", "local"); or why none.
+
+    * An OPTIMAL answer that passes the exact check is the iterate. One that fails it (only the
+      transfers' curvature estimate can cause that) doubles the estimate and solves again.
+    * A reduced-accuracy answer is never the iterate. It gives a direction d from z^k; the iterate
+      is z^k + t d with the largest t in (0, 1] whose point passes the exact check with the margin,
+      if that gains more than the tolerance.
+    * Otherwise (Clarabel cannot solve the restriction accurately, which happens near degenerate
+      optima where several constraints are active at once, or its answer is below z^k) the
+      fallback solver takes the step:
+      SLSQP on (P2) itself from z^k (``local_step``), pulled back to exact feasibility.
+    """
+    obj = coverage_km2(params, z)
+    for _ in range(CURVATURE_RETRIES):
+        z_new, accurate = problem.solve_at(z)
+        if z_new is not None and accurate:
+            if not exactly_feasible(params, z_new, n, policy, transitions):
+                problem.widen_curvature()
+                continue
+            if coverage_km2(params, z_new) >= obj * (1.0 - settings.rel_tol):
+                return z_new, "optimal"
+            # below z^k, which the restriction contains up to the margins' normalisation: ask the fallback
+        elif z_new is not None:
+            step = _feasible_step(params, z, z_new - z, n, policy, settings.margin_rel, transitions)
+            candidate = z + step * (z_new - z)
+            if coverage_km2(params, candidate) > obj * (1.0 + settings.rel_tol):
+                return candidate, "direction"
+        local = local_step(params, z, n, policy, settings.margin_rel, transitions)
+        if local is None:
+            return f"Clarabel {problem.last_status} and the SLSQP fallback failed"
+        return local, "local"
+    return "iterate failed the exact check"
+
+
+def local_step(
+    params: ModelParams, z: NDArray, n: int, policy: PowerPolicy, margin_rel: float, transitions: bool
+) -> NDArray | None:
+    """Fallback step: SLSQP on max c . z subject to every margin of (P2) >= margin_rel (the battery at
+    each checkpoint, ``SweepEvaluator.smooth_margins``) from the feasible z, pulled back along the
+    segment until exactly feasible. None if SLSQP reports failure and gives no better point."""
+    from scipy.optimize import minimize
+
+    ev = SweepEvaluator(params, n, policy, transitions=transitions)
+    mission = params.mission
+    lo, hi = np.full(z.size, mission.altitude_min_m), np.full(z.size, mission.altitude_max_m)
+    scale, c = hi - lo, ev.outer_coeffs
+    names = ev.names[:-1]
+    cols = [j for j, name in enumerate(names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
+    cols += list(range(len(names), len(names) + 2 * z.size - 1 if ev.transitions else len(names) + z.size))
+
+    def to_z(u: NDArray) -> NDArray:
+        return lo + u * scale
+
+    res = minimize(
+        lambda u: -float(c @ to_z(u)) / 1e4,
+        (z - lo) / scale,
+        jac=lambda u: -(c * scale) / 1e4,
+        bounds=[(0.0, 1.0)] * z.size,
+        method="SLSQP",
+        constraints=[{"type": "ineq", "fun": lambda u: ev.smooth_margins(to_z(u))[0][cols] - margin_rel}],
+        options={"maxiter": 200, "ftol": 1e-14},
+    )
+    candidate = np.clip(to_z(res.x), lo, hi)
+    step = _feasible_step(params, z, candidate - z, n, policy, margin_rel, transitions)
+    point = z + step * (candidate - z)
+    if c @ point <= c @ z:  # no gain: z is SLSQP's KKT point (success), or the fallback failed
+        return z if res.success else None
+    return point
+
+
+def _feasible_step(
+    params: ModelParams, z: NDArray, direction: NDArray, n: int, policy: PowerPolicy, margin_rel: float,
+    transitions: bool,
+) -> float:
+    """The largest t in [0, 1] found by bisection with z + t d exactly feasible and every margin of
+    ``SweepEvaluator`` at least ``margin_rel`` (the convex program's own margin; z is such a point)."""
+    ev = SweepEvaluator(params, n, policy, transitions=transitions)
+    cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
+
+    def ok(point: NDArray) -> bool:
+        return bool(np.all(ev.margins(point)[0][cols] >= margin_rel)) and exactly_feasible(
+            params, point, n, policy, transitions
+        )
+
+    lo, hi = 0.0, 1.0
+    for _ in range(LINE_SEARCH_HALVINGS):
+        mid = 0.5 * (lo + hi)
+        if ok(z + mid * direction):
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-6:
+            break
+    return lo
 
 
 # ---- (P7): the N upper bound by SCA ---------------------------------------------------------------

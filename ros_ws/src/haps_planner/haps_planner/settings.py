@@ -28,7 +28,6 @@ def settings_from_values(values: Mapping[str, Any]) -> PlannerSettings:
     v = schema.subtree(schema.validate(schema.prefixed(values, "planner"), "planner"), "planner")
     return PlannerSettings(
         reserve_transitions=v["reserve_transitions"],
-        transition_iterations=v["transition_iterations"],
         method=v["method"],
         coverage_rtol=v["coverage_rtol"],
         n_max=v["n_max"],

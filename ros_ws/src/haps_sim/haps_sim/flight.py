@@ -3,7 +3,8 @@
 ROS-free. Every paper equation comes from ``haps_model``; this module only decides *where the
 platform is* and *which powers apply* at a sim time, and integrates the battery step by step.
 
-Timeline (all boundaries on the step grid, validated):
+Timeline (steps of ``step_s``; a transition lasts distance / speed exactly, so its last step is
+shorter and the following sweep starts off the step grid, its slots a whole number of steps apart):
 
 * lead-in ``[0, t_1)``: the graph starts up; the platform circles ring 1 towards phi = 0, radar
   and downlink off, no energy booked (the plan's E_Ini, C13, is the battery at the start of slot 1).
@@ -55,7 +56,7 @@ class Phase:
 
     kind: str  # LEAD_IN, SWEEP or TRANSITION
     index: int  # sweep index (0-based) for LEAD_IN/SWEEP; departing sweep for TRANSITION
-    first_step: int  # step k flies [k h, (k + 1) h)
+    first_step: int  # step k flies [FlightPlan.step_bounds_s[k], FlightPlan.step_bounds_s[k + 1])
     end_step: int  # exclusive
 
     @property
@@ -142,7 +143,6 @@ class FlightPlan:
         self.slot_duration_s = params.mission.slot_duration_s
         self.slot_steps = steps_in(self.slot_duration_s, step_s, "model.mission.slot_duration_s")
         steps_in(params.mission.start_time_s, step_s, "model.mission.start_time_s")
-        steps_in(params.energy.transition_time_quantum_s, step_s, "model.energy.transition_time_quantum_s")
         self.legs = transition_legs(params, schedule)
         self.omega_rad_s = geometry.angular_rate_rad_s(n_slots, self.slot_duration_s)
         self.radii_m = schedule.ring_radii_m
@@ -152,23 +152,37 @@ class FlightPlan:
         self.slot_start_s = slot_start_times_s(params, schedule)
         self.sweep_start_s = self.slot_start_s[::n_slots]
         self.sweep_duration_s = n_slots * self.slot_duration_s
-        self.phases = self._build_phases()
+        self.phases, self.step_bounds_s = self._build_phases()
         self.end_step = self.phases[-1].end_step
         self._phase_of_step = np.concatenate([np.full(p.end_step - p.first_step, i) for i, p in enumerate(self.phases)])
 
-    def _build_phases(self) -> list[Phase]:
+    def _build_phases(self) -> tuple[list[Phase], NDArray]:
+        """Phases as step ranges, and the step boundaries (s): whole steps of h, except the last
+        step of each transition, which ends at the next sweep's start."""
         h, n_steps = self.step_s, self.schedule.slots_per_sweep * self.slot_steps
-        phases = [Phase(LEAD_IN, 0, 0, round(self.sweep_start_s[0] / h))]
+        lead_steps = round(self.sweep_start_s[0] / h)
+        bounds = [h * np.arange(lead_steps + 1)]
+        phases = [Phase(LEAD_IN, 0, 0, lead_steps)]
         for m, start in enumerate(self.sweep_start_s):
-            first = round(start / h)
             if m:
-                phases.append(Phase(TRANSITION, m - 1, phases[-1].end_step, first))
+                t_from = float(bounds[-1][-1])
+                count = max(1, math.ceil((start - t_from) / h - 1e-9))
+                edges = np.minimum(t_from + h * np.arange(1, count + 1), start)
+                edges[-1] = start
+                phases.append(Phase(TRANSITION, m - 1, phases[-1].end_step, phases[-1].end_step + count))
+                bounds.append(edges)
+            first = phases[-1].end_step
+            bounds.append(start + h * np.arange(1, n_steps + 1))
             phases.append(Phase(SWEEP, m, first, first + n_steps))
-        return [p for p in phases if p.end_step > p.first_step]
+        return [p for p in phases if p.end_step > p.first_step], np.concatenate(bounds)
 
     @property
     def end_time_s(self) -> float:
-        return self.end_step * self.step_s
+        return float(self.step_bounds_s[self.end_step])
+
+    def step_interval_s(self, k: int) -> tuple[float, float]:
+        """Start and end time of step k."""
+        return float(self.step_bounds_s[k]), float(self.step_bounds_s[k + 1])
 
     def phase_of_step(self, k: int) -> Phase:
         return self.phases[int(self._phase_of_step[k])]

@@ -167,9 +167,10 @@ class MissionSimulator:
         """Fly one step; None once the mission is over (end of plan or brown-out)."""
         if self.finished:
             return None
-        k, h = self.step_index, self.flight.step_s
+        k = self.step_index
         phase = self.flight.phase_of_step(k)
-        t0, t1 = k * h, (k + 1) * h
+        t0, t1 = self.flight.step_interval_s(k)
+        h = t1 - t0
         started = None
         if k == phase.first_step:
             started = phase.name
