@@ -20,7 +20,7 @@ def _defaults_document() -> dict:
 
 def test_the_yaml_of_defaults_has_exactly_the_schema_keys_and_types():
     assert schema.yaml_mismatches(_defaults_document()) == []
-    assert len(schema.node_fields("planner")) == 70 and len(schema.node_fields("platform_sim")) == 78
+    assert len(schema.node_fields("planner")) == 68 and len(schema.node_fields("platform_sim")) == 77
     assert schema.field("model.energy.battery_capacity_wh").default == 1800.0
     assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder")
 

@@ -6,8 +6,14 @@ import math
 
 import numpy as np
 import pytest
+from haps_model import energy as energy_model
 from haps_model.params import ParameterError
-from haps_model.transitions import slot_start_times_s, transition_battery_change_j, transition_legs
+from haps_model.transitions import (
+    slot_start_times_s,
+    transition_battery_change_j,
+    transition_legs,
+    transition_powers_w,
+)
 from haps_sim.attitude import body_twist, quaternion_xyzw, rotation_matrix, rpy_of_state
 from haps_sim.flight import SWEEP, TRANSITION, FlightPlan
 from haps_sim.simulator import MissionSimulator, SimConfig
@@ -56,7 +62,7 @@ def test_circles_counter_clockwise_from_plus_x_and_transitions_join_the_rings():
                 np.testing.assert_allclose(state.position_m, [schedule.x_m[slot], schedule.y_m[slot], z], atol=1e-6)
         elif phase.kind == TRANSITION:
             m = phase.index
-            t0, t1 = phase.first_step * flight.step_s, phase.end_step * flight.step_s
+            t0, t1 = flight.step_bounds_s[phase.first_step], flight.step_bounds_s[phase.end_step]
             assert t1 - t0 == pytest.approx(transition_legs(params, schedule)[m].duration_s)
             before = flight.state_at(t0, flight.sweep_phase(m))
             after = flight.state_at(t1, flight.sweep_phase(m + 1))
@@ -213,13 +219,22 @@ def test_a_plan_off_its_circles_is_rejected():
 
 
 def test_transition_books_match_the_model_estimate(flown):
-    """The planner reserves haps_model.transitions' estimate; the simulator books the same legs
-    at the same step (1 s), so the two agree to rounding."""
+    """The planner books haps_model.transitions' quadrature of each leg; the simulator flies the same
+    leg with the midpoint rule on its 1 s steps (last one shorter). They agree within the midpoint
+    rule's error bound sum h_i^3 / 24 max|f''| <= D h^2 / 24 max|f''|, f the C9 rate along the leg."""
     params, schedule, sim = flown
     books = sim.summary()["energy"]
-    estimate = transition_battery_change_j(params, schedule, step_s=1.0)
+    estimate = transition_battery_change_j(params, schedule)
     flown_changes = [books[f"transition_{k}_{k + 1}"]["battery_change_j"] for k in range(1, len(estimate) + 1)]
-    np.testing.assert_allclose(flown_changes, estimate, rtol=1e-9)
+    for leg, flown_j, model_j in zip(transition_legs(params, schedule), flown_changes, estimate, strict=True):
+        t = np.linspace(0.0, leg.duration_s, 2001)
+        powers = transition_powers_w(params, schedule, leg, t)
+        rate = energy_model.battery_step_j(
+            params.energy, powers["p_har_w"] - powers["p_mot_w"] - powers["p_com_w"], 1.0
+        )
+        second = np.max(np.abs(np.diff(rate, 2))) / (t[1] - t[0]) ** 2
+        bound = leg.duration_s * 1.0**2 / 24.0 * second
+        assert abs(flown_j - model_j) <= bound + 1e-9 * abs(model_j), (flown_j, model_j, bound)
 
 
 def test_transition_speed_within_limits(flown):
