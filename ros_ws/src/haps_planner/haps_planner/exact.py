@@ -236,6 +236,10 @@ def least_energy_j(
     used = ev.energy_used_j(grid[ok])
     z0 = grid[ok][int(np.argmin(used))]
     scale = hi - lo
+
+    def feasible(z: NDArray) -> NDArray:
+        return np.all(ev.margins(z)[:, :-1] >= 0.0, axis=1)
+
     res = minimize(
         lambda u: float(ev.energy_used_j(lo + u * scale)[0]) / params.energy.battery_initial_j,
         (z0 - lo) / scale,
@@ -245,9 +249,31 @@ def least_energy_j(
         options={"maxiter": 100, "ftol": 1e-12},
     )
     z1 = np.clip(lo + res.x * scale, lo, hi)
-    if np.all(ev.margins(z1)[0][:-1] >= 0.0) and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
+    if feasible(z1)[0] and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
         z0 = z1
+    z0 = _pattern_search(ev, z0, lo, hi, 0.5 * float(np.max(scale)) / (samples - 1), feasible)
     return float(ev.energy_used_j(z0)[0]), z0
+
+
+def _pattern_search(ev: SweepEvaluator, z: NDArray, lo: NDArray, hi: NDArray, step_m: float, feasible) -> NDArray:
+    """Compass search for least energy from a feasible z: try +-step on every axis (and pairs of
+    axes), move to the best feasible improvement, halve the step when none, down to 0.5 m. It does
+    not rely on smoothness (the constraints are active at bounds and kinks, where SLSQP stalls)."""
+    m = z.size
+    eye = np.eye(m)
+    moves = np.vstack([eye, -eye] + [eye[i] + s * eye[j] for i in range(m) for j in range(i + 1, m) for s in (1, -1)])
+    moves = np.vstack([moves, -moves[2 * m :]])
+    best = float(ev.energy_used_j(z)[0])
+    while step_m >= 0.5:
+        trial = np.clip(z + step_m * moves, lo, hi)
+        ok = feasible(trial)
+        used = np.where(ok, ev.energy_used_j(trial), np.inf)
+        i = int(np.argmin(used))
+        if used[i] < best:
+            z, best = trial[i], float(used[i])
+        else:
+            step_m *= 0.5
+    return z
 
 
 # ---- (P6) exactly: the paper's N upper bound -------------------------------------------------------
