@@ -1,77 +1,224 @@
-"""Planner benchmark: Algorithm 1, one SCA iteration with the DPP-built problem vs rebuilt from scratch,
-the exact reference search, and the SCA gap at N*. Writes benchmarks/results/planner.json.
+"""Planner benchmark. Writes benchmarks/results/planner.json.
 
-DPP and rebuild iterations are interleaved in one run (same linearisation points), so machine noise
-affects both alike and the ratio is meaningful.
+* One SCA iteration at the default N*: the DPP-built problem re-solved with new Parameter values,
+  against a plain rebuild (the same restriction built from scratch with constants and solved,
+  what a straightforward implementation does every iteration), and against the project's former
+  slow path (a new DPP problem compiled and solved). Interleaved at the same linearisation points,
+  so machine noise affects all alike and the ratios are meaningful.
+* The issue-13 scenarios (default, strong sun with charging slots, base station far off-centre,
+  infeasible strong sun): Algorithm 1 and the exact reference over the whole N range.
+* Scaling: M in {3, 4, 6} sweeps x slot lengths {20, 10, 5} s, Algorithm 1's (P5) SCA and the
+  exact reference at one N (the ring-1 stall limit N_hi, where the default's N* sits; a whole
+  search costs about this per feasible N), each in its own subprocess. Peak memory is that
+  process's ru_maxrss (resident set high-water mark, Python and the solver libraries included).
+
+Run under a memory cap on a shared machine: ``( ulimit -v 8000000; python benchmarks/planner.py )``.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import resource
 import statistics
+import subprocess
+import sys
 import time
+import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from haps_model import load_params
-from haps_model.jsonio import write_json
-from haps_planner.algorithm1 import PlannerSettings, plan
-from haps_planner.feasibility import PowerPolicy
-from haps_planner.sca import ModelTerms, P5Problem, feasible_start
 
 OUT = Path(__file__).resolve().parent / "results" / "planner.json"
 
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "strong_sun": {"energy": {"solar_efficiency_area_m2": 0.40, "battery_initial_wh": 1500.0}},
+    "base_station_far": {
+        "energy": {"solar_efficiency_area_m2": 0.3446},
+        "link": {"base_station_m": [60000.0, -30000.0, 0.0]},
+    },
+    "strong_sun_infeasible": {"energy": {"solar_efficiency_area_m2": 0.40, "battery_initial_wh": 1200.0}},
+}
 
-def main(repeats: int = 15) -> dict:
+# Larger M needs a larger battery (more rings to fly) and, for M = 6, a lower stall speed: with the
+# default C_L^max the outer ring's V_max limit and ring 1's stall limit leave no N at all (N_lo 187 > N_hi 186).
+SCALING_M = {
+    3: {},
+    4: {"energy": {"battery_initial_wh": 6000.0, "battery_capacity_wh": 6000.0}},
+    6: {
+        "energy": {"battery_initial_wh": 16000.0, "battery_capacity_wh": 16000.0},
+        "platform": {"lift_coefficient_max": 2.2},
+    },
+}
+SLOT_LENGTHS_S = (20.0, 10.0, 5.0)
+
+
+def _merge(*changes: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for change in changes:
+        for group, values in change.items():
+            out.setdefault(group, {}).update(values)
+    return out
+
+
+def _params(changes: dict[str, Any]):
+    from haps_model import load_params
+
+    return load_params().replace(
+        **{
+            group: {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+            for group, values in changes.items()
+        }
+    )
+
+
+def run_one_n(changes: dict[str, Any], method: str) -> dict[str, Any]:
+    """(P5) by SCA or the exact search at one N, the ring-1 stall limit N_hi (where the default's N*
+    sits), in this process: time, outcome and this process's peak RSS."""
+    from haps_planner.exact import solve_exact
+    from haps_planner.feasibility import kinematic_n_range
+    from haps_planner.sca import run_p5
+
+    warnings.simplefilter("ignore", UserWarning)
+    params = _params(changes)
+    n_lo, n_hi = kinematic_n_range(params, 2000)
+    t = time.perf_counter()
+    out: dict[str, Any] = {"method": method, "N": n_hi, "N_range_kinematic": [n_lo, n_hi]}
+    out["slots"] = params.mission.num_sweeps * n_hi
+    if method == "exact":
+        res = solve_exact(params, n_hi)
+        out.update(feasible=res.feasible, coverage_km2=res.coverage_km2, status=res.status, gap_rel=res.gap_rel)
+        out["boxes_evaluated"] = res.boxes_evaluated
+    else:
+        sca = run_p5(params, n_hi)
+        out.update(feasible=sca.feasible, coverage_km2=sca.coverage_km2, status=sca.status)
+        out["iterations"] = sca.iterations
+    out["time_s"] = time.perf_counter() - t
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
+
+
+def run_case(changes: dict[str, Any], method: str) -> dict[str, Any]:
+    """One plan (whole N range) in this process; its time, outcome and this process's peak RSS."""
+    from haps_planner.algorithm1 import PlanInfeasibleError, PlannerSettings, plan
+
+    warnings.simplefilter("ignore", UserWarning)
+    params = _params(changes)
+    t = time.perf_counter()
+    out: dict[str, Any] = {"method": method}
+    try:
+        result = plan(params, PlannerSettings(method=method))
+        out.update(
+            feasible=True,
+            N_star=result.n_star,
+            N_range=[result.search.n_lo, result.search.n_last],
+            coverage_km2=result.coverage_km2,
+            transition_energy_wh=result.transition_energy_wh,
+            search_s=result.timings_s.get(method),
+            uncertified_exact=len(result.uncertified_exact),
+            unconverged_sca=len(result.unconverged_sca),
+            worst_exact_gap_rel=max((r.gap_rel for r in result.exact_per_n.values() if r.feasible), default=None),
+            slots=params.mission.num_sweeps * result.n_star,
+        )
+    except PlanInfeasibleError as exc:
+        out.update(feasible=False, message=str(exc))
+    out["wall_s"] = time.perf_counter() - t
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    return out
+
+
+def in_subprocess(
+    changes: dict[str, Any], method: str, one_n: bool = False, timeout_s: float = 900.0
+) -> dict[str, Any]:
+    spec = {"changes": changes, "method": method, "one_n": one_n}
+    cmd = [sys.executable, __file__, "--case", json.dumps(spec)]
+    t = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+    except subprocess.TimeoutExpired:
+        return {"method": method, "error": f"timeout after {timeout_s:.0f} s"}
+    if proc.returncode != 0:
+        return {"method": method, "error": proc.stderr.strip().splitlines()[-1:]}
+    doc = json.loads(proc.stdout.strip().splitlines()[-1])
+    doc["process_s"] = time.perf_counter() - t
+    return doc
+
+
+def dpp_vs_rebuild(repeats: int) -> dict[str, Any]:
+    from haps_model import load_params
+    from haps_planner.feasibility import PowerPolicy
+    from haps_planner.sca import ModelTerms, P5Problem, feasible_start, run_p5
+
+    warnings.simplefilter("ignore", UserWarning)
     params = load_params()
-    # One pass of each search (the paper's Algorithm 1 over every N; the exact reference), on the
-    # same parameters; then the default plan, which re-plans once to reserve the ring transitions.
-    t = time.perf_counter()
-    result = plan(params, PlannerSettings(method="algorithm1", reserve_transitions=False))
-    algorithm1_s = time.perf_counter() - t
-    t = time.perf_counter()
-    exact = plan(params, PlannerSettings(method="exact", reserve_transitions=False))
-    exact_s = time.perf_counter() - t
-    t = time.perf_counter()
-    default = plan(params, PlannerSettings())
-    default_plan_s = time.perf_counter() - t
-    n = result.n_star
+    n = 152
     terms = ModelTerms(params)
     start = feasible_start(params, n, PowerPolicy())
-    points = [start + f * (result.altitudes_m - start) for f in np.linspace(0.0, 0.99, repeats)]
+    end = run_p5(params, n, terms=terms).altitudes_m
+    points = [start + f * (end - start) for f in np.linspace(0.0, 0.99, repeats)]
     dpp_problem = P5Problem(params, n, terms=terms)
     dpp_problem.solve_at(points[0])  # the first solve compiles the DPP problem once
-    dpp, rebuild = [], []
+    dpp, plain, former = [], [], []
     for z in points:
         t = time.perf_counter()
-        dpp_problem.solve_at(z)
+        dpp_problem.set_point(z)
+        dpp_problem.problem.solve(solver="CLARABEL", canon_backend="SCIPY")
         dpp.append(time.perf_counter() - t)
         t = time.perf_counter()
-        P5Problem(params, n, terms=terms).solve_at(z)
-        rebuild.append(time.perf_counter() - t)
-    exact_at_n = exact.exact_per_n[n] if n in exact.exact_per_n else None
-    exact_cov = exact_at_n.coverage_km2 if exact_at_n is not None else exact.coverage_km2
-    doc = {
-        "N_star": n,
-        "algorithm1_s": algorithm1_s,
-        "algorithm1_n_searched": len(result.sca_per_n),
-        "sca_iteration_dpp_s": statistics.mean(dpp),
-        "sca_iteration_rebuild_s": statistics.mean(rebuild),
-        "dpp_speedup": statistics.mean(rebuild) / statistics.mean(dpp),
-        "exact_s": exact_s,
-        "coverage_sca_km2": result.coverage_km2,
-        "coverage_exact_km2": exact_cov,
-        "gap_rel": max(0.0, 1.0 - result.coverage_km2 / exact_cov),
-        "exact_certified_gap_rel_at_n_star": None if exact_at_n is None else exact_at_n.gap_rel,
+        problem, _ = dpp_problem.plain_problem_at(z)
+        problem.solve(solver="CLARABEL")
+        plain.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        fresh = P5Problem(params, n, terms=terms)
+        fresh.set_point(z)
+        fresh.problem.solve(solver="CLARABEL", canon_backend="SCIPY")
+        former.append(time.perf_counter() - t)
+    return {
+        "N": n,
         "repeats": repeats,
-        "default_plan_s": default_plan_s,
-        "default_plan_passes": default.transition_iterations,
-        "default_plan_transition_reserve_wh": default.transition_reserve_wh,
+        "sca_iteration_dpp_s": statistics.mean(dpp),
+        "sca_iteration_plain_rebuild_s": statistics.mean(plain),
+        "sca_iteration_new_dpp_problem_s": statistics.mean(former),
+        "dpp_speedup_vs_plain_rebuild": statistics.mean(plain) / statistics.mean(dpp),
+        "dpp_speedup_vs_new_dpp_problem": statistics.mean(former) / statistics.mean(dpp),
     }
+
+
+def main(repeats: int = 15) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    doc: dict[str, Any] = {"sca_iteration": dpp_vs_rebuild(repeats)}
+    doc["scenarios"] = {
+        name: {method: in_subprocess(changes, method) for method in ("algorithm1", "exact")}
+        for name, changes in SCENARIOS.items()
+    }
+    scaling = []
+    for m, changes in SCALING_M.items():
+        for slot_s in SLOT_LENGTHS_S:
+            case = _merge(changes, {"mission": {"num_sweeps": m, "slot_duration_s": slot_s}})
+            row = {"M": m, "slot_duration_s": slot_s}
+            for method in ("algorithm1", "exact"):
+                row[method] = in_subprocess(case, method, one_n=True)
+                print(f"M={m} slot={slot_s} {method}: {row[method]}", file=sys.stderr, flush=True)
+            scaling.append(row)
+    doc["scaling"] = scaling
+    doc["peak_memory_method"] = "ru_maxrss of a fresh subprocess per case (includes Python, numpy, cvxpy)"
+    doc["benchmark_wall_s"] = time.perf_counter() - t0
     OUT.parent.mkdir(parents=True, exist_ok=True)
+    from haps_model.jsonio import write_json
+
     write_json(OUT, doc)
     return doc
 
 
 if __name__ == "__main__":
-    print(json.dumps(main(), indent=1))
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--case", help="internal: run one case (JSON) and print its result")
+    args = parser.parse_args()
+    if args.case:
+        spec = json.loads(args.case)
+        runner = run_one_n if spec.get("one_n") else run_case
+        print(json.dumps(runner(spec["changes"], spec["method"])))
+    else:
+        print(json.dumps(main(), indent=1))

@@ -7,14 +7,13 @@ import math
 
 import numpy as np
 import pytest
-from haps_model import build_schedule, evaluate, geometry, least_powers, load_params, sweep_kinematics
+from haps_model import build_schedule, evaluate, geometry, least_powers, load_params, sweep_kinematics, transitions
 from haps_model import energy as energy_model
 from haps_model.atmosphere import density_kg_per_m3
 from haps_planner.algorithm1 import PlanInfeasibleError, PlannerSettings, plan, run_benchmarks
 from haps_planner.exact import ExactSettings, p6_exact, solve_exact
 from haps_planner.feasibility import PowerPolicy, SweepEvaluator, kinematic_n_range
 from haps_planner.sca import ModelTerms, P5Problem, ScaSettings, exactly_feasible
-from haps_model import transitions
 
 # Clarabel's reduced-accuracy thresholds (cvxpy accepts OPTIMAL_INACCURATE up to these): absolute and
 # relative duality gap 5e-5 on the objective, the outer radius in units of 10 km.

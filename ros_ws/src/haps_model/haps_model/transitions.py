@@ -69,8 +69,15 @@ def leg_geometry(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sw
     x0, x1, z0, z1 = radii[..., :-1], radii[..., 1:], z[..., :-1], z[..., 1:]
     distance = np.hypot(x1 - x0, z1 - z0)
     speed = np.maximum(speeds[..., :-1], speeds[..., 1:])
-    return {"x0": x0, "x1": x1, "z0": z0, "z1": z1, "distance_m": distance, "speed_mps": speed,
-            "duration_s": distance / speed}
+    return {
+        "x0": x0,
+        "x1": x1,
+        "z0": z0,
+        "z1": z1,
+        "distance_m": distance,
+        "speed_mps": speed,
+        "duration_s": distance / speed,
+    }
 
 
 def leg_battery_change_j(

@@ -155,7 +155,9 @@ def run_algorithm1(
     results: dict[int, ScaResult] = {}
     warm = None
     for n in range(rng.n_lo, rng.n_last + 1):
-        res = run_p5(params, n, policy, settings.sca, start_m=warm, terms=terms, transitions=settings.reserve_transitions)
+        res = run_p5(
+            params, n, policy, settings.sca, start_m=warm, terms=terms, transitions=settings.reserve_transitions
+        )
         results[n] = res
         if progress:
             detail = (

@@ -38,7 +38,7 @@ from haps_model.params import ModelParams
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from .feasibility import PowerPolicy, SweepEvaluator, coverage_km2
+from .feasibility import PowerPolicy, SweepEvaluator, coverage_km2, grid_samples
 
 
 @dataclass
@@ -109,7 +109,9 @@ def solve_exact(
         start = np.clip(np.asarray(start_m, dtype=float), lo, hi)
         if np.all(ev.margins(start)[0] >= 0.0):
             best_z, best_val = start, float(c @ start)
-    result = ExactResult(slots_per_sweep=slots_per_sweep, feasible=False, tol_coverage_rel=2.0 * settings.tol_radius_rel)
+    result = ExactResult(
+        slots_per_sweep=slots_per_sweep, feasible=False, tol_coverage_rel=2.0 * settings.tol_radius_rel
+    )
     stop = "level limit"
     children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
     upper = math.inf
@@ -207,6 +209,7 @@ def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDAr
 
 def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int = 9) -> list[str]:
     """For an infeasible N: the constraints violated at the grid point that comes closest to feasibility."""
+    samples = grid_samples(lo.size, samples)
     axes = [np.linspace(lo[i], hi[i], samples) for i in range(lo.size)]
     grid = np.array(list(itertools.product(*axes)))
     g = ev.margins(grid)
@@ -227,6 +230,7 @@ def least_energy_j(
     m = params.mission.num_sweeps
     lo = np.full(m, params.mission.altitude_min_m)
     hi = np.full(m, params.mission.altitude_max_m)
+    samples = grid_samples(m, samples)
     axes = [np.linspace(lo[i], hi[i], samples) for i in range(m)]
     grid = np.array(list(itertools.product(*axes)))
     g = ev.margins(grid)[:, :-1]

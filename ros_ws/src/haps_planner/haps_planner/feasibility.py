@@ -366,6 +366,12 @@ class SweepEvaluator:
         return self.params.energy.battery_initial_j - self.energy_min_j(z, self.sweep_terms(z))
 
 
+def grid_samples(num_sweeps: int, wanted: int, max_points: int = 20_000) -> int:
+    """Samples per axis of an M-dimensional altitude grid: ``wanted``, fewer if the grid would exceed
+    ``max_points`` (a full grid is exponential in M), never below 3."""
+    return max(3, min(wanted, int(math.floor(max_points ** (1.0 / num_sweeps) + 1e-9))))
+
+
 def coverage_km2(params: ModelParams, sweep_altitudes_m: ArrayLike) -> float:
     """Exact covered area pi (x_M - z_M tan a2)^2 in km^2."""
     return float(geometry.coverage_exact_m2(params.radar, np.asarray(sweep_altitudes_m, dtype=float))) / 1e6

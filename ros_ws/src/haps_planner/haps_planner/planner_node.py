@@ -178,11 +178,15 @@ class PlannerNode(Node):
             self._pub_path.publish(plan_codec.schedule_to_path(result.schedule, stamp))
         self.solves_completed += 1
         summary = f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2"
-        doubts = {**{f"exact N={n}": w for n, w in result.uncertified_exact.items()},
-                  **{f"SCA N={n}": w for n, w in result.unconverged_sca.items()}}
+        doubts = {
+            **{f"exact N={n}": w for n, w in result.uncertified_exact.items()},
+            **{f"SCA N={n}": w for n, w in result.unconverged_sca.items()},
+        }
         level = DiagnosticStatus.WARN if doubts else DiagnosticStatus.OK
         if doubts:
-            summary += f"; {len(doubts)} N not certified: " + "; ".join(f"{k}: {w}" for k, w in list(doubts.items())[:3])
+            summary += f"; {len(doubts)} N not certified: " + "; ".join(
+                f"{k}: {w}" for k, w in list(doubts.items())[:3]
+            )
             log.warning(summary)
         self._publish_status(
             level,

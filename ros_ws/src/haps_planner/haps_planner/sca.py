@@ -43,7 +43,7 @@ from haps_model.schedule import build_schedule, evaluate
 from haps_model.transitions import mission_battery_j
 from numpy.typing import NDArray
 
-from .feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator, coverage_km2
+from .feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator, coverage_km2, grid_samples
 
 ZU = 1.0e4  # length unit of the convex programs (10 km): keeps z^3, z^6 and the slacks near 1
 KPA = 1.0e3  # pressure unit (kPa)
@@ -252,7 +252,7 @@ class P5Problem:
         """
         mission, m = self.params.mission, self.params.mission.num_sweeps
         rng = np.random.default_rng(12345)
-        lo, hi = mission.altitude_min_m + step_m, mission.altitude_max_m - step_m
+        lo, hi = mission.altitude_min_m + 2 * step_m, mission.altitude_max_m - 2 * step_m  # (i, i) shifts are 2 steps
         points = rng.uniform(lo, hi, size=(samples, m))
         eye = np.eye(m) * step_m
         shifts = np.array([si * eye[i] + sj * eye[j] for i in range(m) for j in range(m) for si, sj in _CORNERS])
@@ -281,7 +281,9 @@ class P5Problem:
             "max_z": (_Quadratic(1.0, -2 * bs[2], bs[2] ** 2), "z"),
         }
 
-    def _build(self) -> None:
+    def _build(self, constants: dict[str, NDArray] | None = None) -> None:
+        """Build (P5) with cvxpy Parameters (DPP); with ``constants`` (name -> value), the same problem
+        with those values as plain constants instead (``plain_problem_at``, for the benchmark)."""
         p, T, n = self.params, self.terms, self.n
         mc = p.mission.num_sweeps
         eps = self.settings.margin_rel
@@ -302,8 +304,10 @@ class P5Problem:
         self.z, self.nu, self.p_rad, self.e = z, nu, p_rad, e
         par: dict[str, cp.Parameter] = {}
 
-        def param(name: str, nonneg: bool = False) -> cp.Parameter:
-            par[name] = cp.Parameter(mc, nonneg=nonneg, name=name)
+        def param(name: str, nonneg: bool = False, shape: int | tuple[int, int] = mc) -> cp.Parameter:
+            par[name] = cp.Parameter(shape, nonneg=nonneg, name=name)
+            if constants is not None:
+                return cp.Constant(constants[name])  # type: ignore[return-value]
             return par[name]
 
         x = T.radius_map @ z  # ring radii (ZU), affine in z
@@ -384,17 +388,16 @@ class P5Problem:
             # a concave minorant of the change when L_m bounds its curvature (``leg_curvature``), and <= E_cap
             e_leg = cp.Variable(mc - 1, name="E_after_transfer_MJ")
             radius2 = cp.Variable(nonneg=True, name="step_radius2")
-            leg0 = cp.Parameter(mc - 1, name="leg0")
-            leg_grad = cp.Parameter((mc - 1, mc), name="leg_grad")
-            leg_curv = cp.Parameter(mc - 1, nonneg=True, name="leg_curv")
-            par.update(leg0=leg0, leg_grad=leg_grad, leg_curv=leg_curv)
+            leg0 = param("leg0", shape=mc - 1)
+            leg_grad = param("leg_grad", shape=(mc - 1, mc))
+            leg_curv = param("leg_curv", nonneg=True, shape=mc - 1)
             cons += [
                 radius2 >= cp.sum_squares(z - zk),
                 e_leg <= e[:-1] + leg0 + leg_grad @ z - 0.5 * leg_curv * radius2,
                 e_leg <= en.battery_capacity_j / MJ,
                 e_leg >= reserve,
             ]
-            e_prev = cp.hstack([e_start, e_leg])
+            e_prev: cp.Expression = cp.hstack([e_start, e_leg])
         else:
             e_prev = cp.hstack([e_start, e[:-1]]) if mc > 1 else e_start
         surplus = n * (p_har - p_mot - p_rad) - com_sum  # sum over the sweep's slots (W)
@@ -405,7 +408,18 @@ class P5Problem:
             e >= reserve,
         ]
         self.problem = cp.Problem(cp.Maximize(T.outer @ z), cons)
-        self.par = par
+        if constants is None:
+            self.par = par
+
+    def plain_problem_at(self, z_m: NDArray) -> tuple[cp.Problem, cp.Variable]:
+        """The restriction around z_m built from scratch with plain constants (no Parameters): what
+        a straightforward implementation rebuilds every iteration. Returns the problem and its z."""
+        self.set_point(z_m)
+        dpp_problem, dpp_z, dpp_nu, dpp_p_rad, dpp_e = self.problem, self.z, self.nu, self.p_rad, self.e
+        self._build({name: np.asarray(par.value) for name, par in self.par.items()})
+        plain, plain_z = self.problem, self.z
+        self.problem, self.z, self.nu, self.p_rad, self.e = dpp_problem, dpp_z, dpp_nu, dpp_p_rad, dpp_e
+        return plain, plain_z
 
     # ---- linearisation ---------------------------------------------------------------------
     def set_point(self, z_m: NDArray) -> None:
@@ -491,7 +505,9 @@ class P5Problem:
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", UserWarning)
-                    self.problem.solve(solver=self.settings.solver, canon_backend=self.settings.canon_backend, **options)
+                    self.problem.solve(
+                        solver=self.settings.solver, canon_backend=self.settings.canon_backend, **options
+                    )
             except cp.error.SolverError:
                 self.last_status = "solver error"
                 continue
@@ -555,7 +571,7 @@ def feasible_start(
         if np.all(gm >= margin) and ok(warm_m):
             return np.asarray(warm_m, dtype=float)
     m = params.mission.num_sweeps
-    axis = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, samples)
+    axis = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, grid_samples(m, samples))
     grid = np.array(list(itertools.product(*([axis] * m))))
     gm = ev.margins(grid)
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
@@ -714,7 +730,12 @@ def local_step(
 
 
 def _feasible_step(
-    params: ModelParams, z: NDArray, direction: NDArray, n: int, policy: PowerPolicy, margin_rel: float,
+    params: ModelParams,
+    z: NDArray,
+    direction: NDArray,
+    n: int,
+    policy: PowerPolicy,
+    margin_rel: float,
     transitions: bool,
 ) -> float:
     """The largest t in [0, 1] found by bisection with z + t d exactly feasible and every margin of
