@@ -89,3 +89,27 @@ def test_node_survives_infeasible_change_and_answers_trigger(ros):
     done = planner.solves_completed
     assert spin_until(executor, lambda: planner.solves_completed > done and not planner.is_solving(), 60.0)
     assert planner.last_status[0] == "OK"
+
+
+def test_uncertified_exact_search_publishes_warn(ros):
+    """An exact search stopped above its tolerance is not passed off as certified: the plan is
+    published (it is feasible) but /plan/status is WARN and names the N. 80 s slots keep it short."""
+    ctx, executor, nodes = ros
+    overrides = FAST + [
+        Parameter("planner.exact_tol_radius_rel", value=1e-9),
+        Parameter("model.mission.slot_duration_s", value=80.0),
+    ]
+    planner = PlannerNode(context=ctx, parameter_overrides=overrides)
+    nodes.append(planner)
+    executor.add_node(planner)
+    listener = rclpy.create_node("warn_listener", context=ctx)
+    nodes.append(listener)
+    executor.add_node(listener)
+    statuses = []
+    listener.create_subscription(DiagnosticArray, topics.PLAN_STATUS, statuses.append, topics.QOS[topics.PLAN_STATUS])
+    assert spin_until(executor, lambda: statuses, 90.0), planner.last_status
+    status = statuses[-1].status[0]
+    assert status.level == DiagnosticStatus.WARN, status.message
+    assert "not certified" in status.message and "above tolerance" in status.message
+    assert {kv.key: kv.value for kv in status.values}["certified"] == "false"
+    assert planner.last_status[0] == "WARN"

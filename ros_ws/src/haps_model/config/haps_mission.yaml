@@ -110,7 +110,7 @@
       n_limit: 0                        # extra cap on the last N searched, for quick runs; 0 = none
       reserve_transitions: true         # book the ring transfers' energy (a function of the altitudes) in C14; the paper's plan omits them
       sca_max_iterations: 40            # iteration cap of one (P5) SCA run
-      sca_rel_tol: 1.0e-4               # (P5) stops at relative coverage change <= this (paper's delta_2)
+      sca_rel_tol: 1.0e-6               # (P5) stops at relative coverage gain <= this (paper's delta_2; 1e-4 left per-N gaps up to 1e-3)
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
       exact_tol_radius_rel: 2.0e-4      # exact solver stops at certified relative radius gap <= this (coverage gap <= 4e-4)
       setpoint_check_period_s: 1.0      # sim-time period (s) at which the node checks for a new slot to publish
