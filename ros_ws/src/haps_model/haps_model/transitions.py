@@ -32,7 +32,7 @@ from . import geometry
 from .params import ModelParams
 from .schedule import Schedule
 
-LEG_QUADRATURE_NODES = 8
+LEG_QUADRATURE_NODES = 6
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(LEG_QUADRATURE_NODES)
 #: Quadrature nodes as fractions of the leg (0..1) and their weights (sum 1).
 LEG_NODE_FRACTIONS: NDArray = 0.5 * (_GL_X + 1.0)

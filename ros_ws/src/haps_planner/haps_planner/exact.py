@@ -116,20 +116,31 @@ def solve_exact(
     children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
     upper = math.inf
     for level in range(settings.max_levels):
-        g = _chunked(ev.margins, settings.chunk_boxes, centres)
+        bounds = _chunked(ev.margin_upper_bounds, settings.chunk_boxes, centres - w, centres + w)
+        possibly = np.all(bounds >= 0.0, axis=1)
         result.boxes_evaluated += len(centres)
         result.levels = level + 1
+        # a box whose bounds prove it empty has an infeasible centre: only the others are evaluated
+        candidates = centres[possibly]
+        g = _chunked(ev.margins, settings.chunk_boxes, candidates)
         ok = np.all(g >= 0.0, axis=1)
         if np.any(ok):
-            vals = centres[ok] @ c
+            vals = candidates[ok] @ c
             i = int(np.argmax(vals))
             if vals[i] > best_val:
-                best_val, best_z = float(vals[i]), centres[ok][i].copy()
+                best_val, best_z = float(vals[i]), candidates[ok][i].copy()
                 polished = polish(ev, best_z, lo, hi)
                 if polished is not None and c @ polished > best_val:
                     best_val, best_z = float(c @ polished), polished
-        bounds = _chunked(ev.margin_upper_bounds, settings.chunk_boxes, centres - w, centres + w)
-        possibly = np.all(bounds >= 0.0, axis=1)
+        elif best_z is None and len(candidates) and level in (1, 4):
+            # no feasible centre yet (a thin feasible set, C14 active): climb the least margin from the best
+            # centre to a feasible point, which gives LB and with it pruning by the objective
+            seed = _seek_feasible(ev, candidates[int(np.argmax(_least_margin(ev, g)))], lo, hi)
+            if seed is not None:
+                best_z, best_val = seed, float(c @ seed)
+                polished = polish(ev, best_z, lo, hi)
+                if polished is not None and c @ polished > best_val:
+                    best_val, best_z = float(c @ polished), polished
         box_upper = centres @ c + np.abs(c) @ w
         keep = possibly & (box_upper > best_val)
         upper = float(np.max(box_upper[keep])) if np.any(keep) else best_val
@@ -163,6 +174,28 @@ def solve_exact(
     return result
 
 
+def _least_margin(ev: SweepEvaluator, g: NDArray) -> NDArray:
+    """Smallest margin per row, the identically zero C12 column of the adaptive policy left out."""
+    cols = [j for j, name in enumerate(ev.names) if ev.policy.mode == "fixed_radar" or not name.startswith("C12")]
+    return np.min(g[:, cols], axis=1)
+
+
+def _seek_feasible(ev: SweepEvaluator, z: NDArray, lo: NDArray, hi: NDArray, step_m: float = 1000.0) -> NDArray | None:
+    """Compass search that raises the least margin from z until it is >= 0 (a feasible point), or None."""
+    m = z.size
+    moves = np.vstack([np.eye(m), -np.eye(m)])
+    best = float(_least_margin(ev, ev.margins(z))[0])
+    while best < 0.0 and step_m >= 1.0:
+        trial = np.clip(z + step_m * moves, lo, hi)
+        values = _least_margin(ev, ev.margins(trial))
+        i = int(np.argmax(values))
+        if values[i] > best:
+            z, best = trial[i], float(values[i])
+        else:
+            step_m *= 0.5
+    return z if best >= 0.0 and np.all(ev.margins(z)[0] >= 0.0) else None
+
+
 def _chunked(function, rows: int, *arrays: NDArray) -> NDArray:
     """``function(*arrays)`` evaluated ``rows`` rows at a time (bounded memory), rows concatenated."""
     n = len(arrays[0])
@@ -187,7 +220,7 @@ def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDAr
             jac=lambda u: -(c * scale) / 1e4,
             bounds=[(0.0, 1.0)] * lo.size,
             method="SLSQP",
-            constraints=[{"type": "ineq", "fun": lambda u: ev.margins(to_z(u))[0]}],
+            constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u)), lo.size)],
             options={"maxiter": 100, "ftol": 1e-12},
         )
     except (ValueError, FloatingPointError):
@@ -195,16 +228,39 @@ def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDAr
     candidate = np.clip(to_z(res.x), lo, hi)
     if np.all(ev.margins(candidate)[0] >= 0.0):
         return candidate
-    # bisect on the segment start -> candidate for the farthest exactly feasible point
+    # the farthest exactly feasible point of the segment start -> candidate: three rounds of 32 samples
     a, b = 0.0, 1.0
-    for _ in range(50):
-        mid = 0.5 * (a + b)
-        if np.all(ev.margins(start + mid * (candidate - start))[0] >= 0.0):
-            a = mid
+    for _ in range(3):
+        fractions = np.linspace(a, b, 33)[1:]
+        ok = np.all(ev.margins(start + fractions[:, None] * (candidate - start))[:, :] >= 0.0, axis=1)
+        if np.any(ok):
+            i = int(np.flatnonzero(ok)[-1])
+            a, b = fractions[i], fractions[min(i + 1, len(fractions) - 1)]
+            if i == len(fractions) - 1:
+                break
         else:
-            b = mid
+            b = fractions[0]
     point = start + a * (candidate - start)
     return point if a > 0.0 else None
+
+
+def batched_constraint(rows_of, size: int, step: float = 1e-7) -> dict:
+    """An SLSQP inequality whose value and forward-difference Jacobian come from one batched call
+    ``rows_of(u_batch) -> (B, K)`` on the size + 1 points (the evaluator is vectorised; SLSQP's own
+    differences would call it once per coordinate)."""
+    cache: dict[bytes, tuple[NDArray, NDArray]] = {}
+
+    def both(u: NDArray) -> tuple[NDArray, NDArray]:
+        key = np.asarray(u, dtype=float).tobytes()
+        if key not in cache:
+            # step inwards near the upper bound of the unit box, so every point stays inside it
+            h = np.where(u + step <= 1.0, step, -step)
+            rows = rows_of(np.vstack([u, u + np.diag(h)]))
+            cache.clear()
+            cache[key] = (rows[0], ((rows[1:] - rows[0]) / h[:, None]).T)
+        return cache[key]
+
+    return {"type": "ineq", "fun": lambda u: both(u)[0], "jac": lambda u: both(u)[1]}
 
 
 def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int = 9) -> list[str]:

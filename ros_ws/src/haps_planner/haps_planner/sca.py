@@ -647,7 +647,6 @@ def run_p5(
 
 
 CURVATURE_RETRIES = 8
-LINE_SEARCH_HALVINGS = 40
 
 
 def _checked_step(
@@ -701,6 +700,8 @@ def local_step(
     segment until exactly feasible. None if SLSQP reports failure and gives no better point."""
     from scipy.optimize import minimize
 
+    from .exact import batched_constraint
+
     ev = SweepEvaluator(params, n, policy, transitions=transitions)
     mission = params.mission
     lo, hi = np.full(z.size, mission.altitude_min_m), np.full(z.size, mission.altitude_max_m)
@@ -718,14 +719,16 @@ def local_step(
         jac=lambda u: -(c * scale) / 1e4,
         bounds=[(0.0, 1.0)] * z.size,
         method="SLSQP",
-        constraints=[{"type": "ineq", "fun": lambda u: ev.smooth_margins(to_z(u))[0][cols] - margin_rel}],
+        constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u))[:, cols] - margin_rel, z.size)],
         options={"maxiter": 200, "ftol": 1e-14},
     )
     candidate = np.clip(to_z(res.x), lo, hi)
     step = _feasible_step(params, z, candidate - z, n, policy, margin_rel, transitions)
     point = z + step * (candidate - z)
-    if c @ point <= c @ z:  # no gain: z is SLSQP's KKT point (success), or the fallback failed
-        return z if res.success else None
+    if c @ point <= c @ z:
+        # no gain: z is SLSQP's KKT point (success), or its line search found no ascent from z (status 8,
+        # at a KKT point within the finite differences' accuracy); anything else is a failure
+        return z if res.success or res.status == 8 else None
     return point
 
 
@@ -738,26 +741,26 @@ def _feasible_step(
     margin_rel: float,
     transitions: bool,
 ) -> float:
-    """The largest t in [0, 1] found by bisection with z + t d exactly feasible and every margin of
-    ``SweepEvaluator`` at least ``margin_rel`` (the convex program's own margin; z is such a point)."""
+    """The largest t in [0, 1] (to 1/32^3) with every margin of ``SweepEvaluator`` at z + t d at least
+    ``margin_rel`` (the convex program's own margin; z is such a point), found on three rounds of 32
+    batched samples, and that point passing the exact check; 0 if none does."""
     ev = SweepEvaluator(params, n, policy, transitions=transitions)
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
-
-    def ok(point: NDArray) -> bool:
-        return bool(np.all(ev.margins(point)[0][cols] >= margin_rel)) and exactly_feasible(
-            params, point, n, policy, transitions
-        )
-
-    lo, hi = 0.0, 1.0
-    for _ in range(LINE_SEARCH_HALVINGS):
-        mid = 0.5 * (lo + hi)
-        if ok(z + mid * direction):
-            lo = mid
-        else:
-            hi = mid
-        if hi - lo < 1e-6:
+    a, b = 0.0, 1.0
+    for _ in range(3):
+        fractions = np.linspace(a, b, 33)[1:]
+        ok = np.all(ev.margins(z + fractions[:, None] * direction)[:, cols] >= margin_rel, axis=1)
+        if not np.any(ok):
+            b = fractions[0]
+            continue
+        i = int(np.flatnonzero(ok)[-1])
+        a = fractions[i]
+        if i == len(fractions) - 1:
             break
-    return lo
+        b = fractions[i + 1]
+    if a > 0.0 and not exactly_feasible(params, z + a * direction, n, policy, transitions):
+        return 0.0
+    return a
 
 
 # ---- (P7): the N upper bound by SCA ---------------------------------------------------------------
