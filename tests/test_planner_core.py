@@ -399,3 +399,10 @@ def test_strict_exit_when_the_exact_search_is_not_certified(tmp_path, capsys, to
     assert doc["exact"]["certified"] is (code == 0)
     if code:
         assert doc["exact"]["uncertified"] and "above tolerance" in capsys.readouterr().err
+
+
+def test_sca_within_1e4_of_exact_without_transitions(params):
+    """The paper's P1 (transfers left out, ``reserve_transitions: false``), N 146..152."""
+    res = plan(params, PlannerSettings(reserve_transitions=False, n_min=146), with_exact=True)
+    assert not res.transitions_booked
+    _assert_sca_matches_exact_per_n(res)

@@ -671,16 +671,20 @@ def _checked_step(
       SLSQP on (P2) itself from z^k (``local_step``), pulled back to exact feasibility.
     """
     obj = coverage_km2(params, z)
-    for _ in range(CURVATURE_RETRIES):
+    for retry in range(CURVATURE_RETRIES):
         z_new, accurate = problem.solve_at(z)
         if z_new is not None and accurate:
-            if not exactly_feasible(params, z_new, n, policy, transitions):
-                problem.widen_curvature()
+            if exactly_feasible(params, z_new, n, policy, transitions):
+                if coverage_km2(params, z_new) >= obj * (1.0 - settings.rel_tol):
+                    return z_new, "optimal"
+                # below z^k, which the restriction contains up to the margins' normalisation: ask the fallback
+                z_new = None
+            elif problem.transitions and retry < CURVATURE_RETRIES - 1:
+                problem.widen_curvature()  # the transfers' curvature estimate was too small here
                 continue
-            if coverage_km2(params, z_new) >= obj * (1.0 - settings.rel_tol):
-                return z_new, "optimal"
-            # below z^k, which the restriction contains up to the margins' normalisation: ask the fallback
-        elif z_new is not None:
+            # otherwise an accurate answer outside the exact feasible set (round-off at the margins):
+            # used as a direction like a reduced-accuracy one
+        if z_new is not None:
             step = _feasible_step(params, z, z_new - z, n, policy, settings.margin_rel, transitions)
             candidate = z + step * (z_new - z)
             if coverage_km2(params, candidate) > obj * (1.0 + settings.rel_tol):
