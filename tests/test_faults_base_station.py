@@ -37,7 +37,19 @@ def test_planner_replans_and_sim_adopts_from_the_next_slot(run):
     first = int(np.argmax(starts >= spec["time_s"]))  # first slot starting at or after the move (0-based)
     adoption = run.summary["faults"]["base_station_move"]["adoption"]
     assert run.summary["faults"]["base_station_move"]["replanned"] is True
-    assert adoption["time_s"] == spec["time_s"]  # sim time held while the planner solved
+    # sim time held while the planner solved, at the first step boundary at or after the move (after a
+    # transfer, which lasts its exact length / speed, the steps are no longer on a grid of whole seconds)
+    import yaml
+    from haps_model.params import ros_parameters
+    from haps_sim.flight import FlightPlan
+
+    step_s = float(
+        ros_parameters(yaml.safe_load((run.out_dir / "params.yaml").read_text()), "platform_sim")["platform_sim"][
+            "step_s"
+        ]
+    )
+    bounds = FlightPlan(params, flown, step_s).step_bounds_s
+    assert adoption["time_s"] == pytest.approx(float(bounds[np.argmax(bounds >= spec["time_s"] - 1e-9)]), abs=1e-6)
     assert adoption["first_slot"] == first + 1
     p_com = Schedule.COLUMNS.index("p_com_w")
     assert np.max(np.abs(new[first:, p_com] - old[first:, p_com])) > 0.01  # the new plan really differs
@@ -53,6 +65,7 @@ def test_distances_use_the_new_position_after_the_move(run):
     from nav_msgs.msg import Odometry
 
     spec = scenario_extra("base_station")["mission"]["ros__parameters"]["faults"]["base_station_move"]
+    moved_s = run.summary["faults"]["base_station_move"]["adoption"]["time_s"]  # first step boundary >= the move
     positions = {}
     for _, msg in decoded(run.mcap, "/odom", Odometry):
         p = msg.pose.pose.position
@@ -61,7 +74,7 @@ def test_distances_use_the_new_position_after_the_move(run):
     for state in link_states(run.mcap):
         t = round(state["stamp_s"], 6)
         if t in positions and state["slot"] >= 1:
-            station = np.array(spec["position_m"]) if t > spec["time_s"] else np.zeros(3)
+            station = np.array(spec["position_m"]) if t > moved_s + 1e-6 else np.zeros(3)
             # the sim takes the distance at the step midpoint; the odometry is at the step end: 20 s x 70 m/s
             assert abs(state["distance_m"] - np.linalg.norm(positions[t] - station)) < 20.0 * 70.0
             checked += 1

@@ -144,7 +144,8 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
             turns=2000,
         )
         summary = sim.summary()
-        assert summary["completed"] and summary["published"]["clock"] == round(end / 10.0)
+        # one /clock per step; a transfer lasts its exact length / speed, so its last step is shorter
+        assert summary["completed"] and summary["published"]["clock"] == sim.sim.flight.end_step
         assert len(got["odom"]) == summary["published"]["odom"] > 0  # nothing lost between nodes
         assert len(got["link"]) == summary["published"]["link"]
         odom = got["odom"][-1]
