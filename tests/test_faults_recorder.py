@@ -21,7 +21,9 @@ def test_mcap_reads_back_every_complete_chunk(run):
 
     watch = run.mission.faults._recorder_watch
     record = run.summary["faults"]["recorder_kill"]
-    assert record["time_s"] == 5000.0 and record["messages_in_complete_chunks"] == watch.on_disk
+    # at the first step boundary at or after 5000 s (20 s steps in tests/data/faults_small.yaml; after a transfer,
+    # which lasts its exact length / speed, the boundaries are no longer whole multiples of the step)
+    assert 5000.0 <= record["time_s"] < 5000.0 + 20.0 and record["messages_in_complete_chunks"] == watch.on_disk
     assert 0 < watch.on_disk <= len(watch.log)
     reader = McapBagReader(run.mcap)
     with warnings.catch_warnings(record=True) as caught:

@@ -93,7 +93,7 @@ def test_sim_waits_for_hello_and_keeps_within_the_window(graph):
         assert consumer.clock_s == [STEP_S * (k + 1) for k in range(sim.published["clock"])]  # none lost
         consumer.allow(float("inf"))
         assert spin(executor, 120.0, lambda: sim.finished)
-        assert sim.flow.acked_s["slow"] == sim.sim.end_time_s
+        assert sim.flow.acked_s["slow"] == pytest.approx(sim.sim.end_time_s, abs=1e-9)  # via a ns stamp
     finally:
         executor.remove_node(consumer.node)
         consumer.node.destroy_node()
