@@ -116,14 +116,34 @@ def test_every_sweep_and_slot_was_flown_on_its_ring(messages, schedule, model):
 # ---------------------------------------------------------------------------------------------- energy
 
 
+def midpoint_leg_changes_j(model, schedule, step_s: float) -> np.ndarray:
+    """Each transfer's battery change as the simulator books it: midpoint rule on steps of step_s from
+    the leg's start, the last step shorter (haps_model's leg powers and C9 step, no planner code)."""
+    from haps_model import energy as energy_model
+    from haps_model.transitions import transition_legs, transition_powers_w
+
+    changes = []
+    for leg in transition_legs(model, schedule):
+        edges = np.append(np.arange(0.0, leg.duration_s, step_s), leg.duration_s)
+        edges = edges[np.concatenate([[True], np.diff(edges) > 1e-9])]
+        mid, width = 0.5 * (edges[1:] + edges[:-1]), np.diff(edges)
+        powers = transition_powers_w(model, schedule, leg, mid)
+        surplus = powers["p_har_w"] - powers["p_mot_w"] - powers["p_com_w"]
+        changes.append(float(np.sum(energy_model.battery_step_j(model.energy, surplus, width))))
+    return np.array(changes)
+
+
 def test_flown_battery_is_the_plan_minus_the_transitions(run, schedule, model, sim_step_s):
     """Sweeps fly the plan's powers exactly and the battery discharges on every step, so
-    final flown = plan final + the transitions' battery change, which haps_model.transitions computes
-    with the simulator's midpoint rule at its step: both to 1e-9 E_Ini (as tests/test_sim_flight.py)."""
+    final flown = plan final + the transitions' battery change, booked by the simulator's midpoint rule at
+    its step (recomputed here from haps_model's leg powers): both to 1e-9 E_Ini; and that is within the
+    midpoint rule's error of the planner's quadrature (haps_model.transitions)."""
     from haps_model.transitions import transition_battery_change_j
 
     e = model.energy
-    transitions_j = float(np.sum(transition_battery_change_j(model, schedule, step_s=sim_step_s)))
+    transitions_j = float(np.sum(midpoint_leg_changes_j(model, schedule, sim_step_s)))
+    model_j = float(np.sum(transition_battery_change_j(model, schedule)))
+    assert abs(transitions_j - model_j) <= 1e-4 * abs(model_j)  # O(h^2): 10 s steps on 300 s legs
     energy = run.summary["energy_Wh"]
     assert energy["flown"] == pytest.approx(energy["planned"], rel=1e-9)
     assert energy["transitions"] == pytest.approx(-transitions_j / 3600.0, rel=1e-9)
@@ -135,11 +155,11 @@ def test_flown_battery_is_the_plan_minus_the_transitions(run, schedule, model, s
 def test_recorded_battery_follows_the_plan_slot_by_slot(messages, schedule, model, sim_step_s):
     """/battery at every slot end on the telemetry grid (all of sweep 1, where the lead-in aligns them) =
     plan E(n) + transitions flown before it, within float32 rounding of the percentage (+ 1e-9 E_Ini)."""
-    from haps_model.transitions import slot_start_times_s, transition_battery_change_j
+    from haps_model.transitions import slot_start_times_s
 
     e = model.energy
     by_time = {round(stamp_s(m.header.stamp), 6): m.percentage for _, m in messages["/battery"]}
-    legs = np.concatenate([[0.0], np.cumsum(transition_battery_change_j(model, schedule, step_s=sim_step_s))])
+    legs = np.concatenate([[0.0], np.cumsum(midpoint_leg_changes_j(model, schedule, sim_step_s))])
     ends = slot_start_times_s(model, schedule) + schedule.slot_duration_s
     n = schedule.slots_per_sweep
     tolerance = FLOAT32_RESOLUTION * e.battery_capacity_j + 1e-9 * e.battery_initial_j
