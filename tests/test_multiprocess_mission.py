@@ -178,11 +178,12 @@ def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
     """Counts from the plan alone: one /clock per step, telemetry every telemetry period and at the end,
     one setpoint per slot, one station diagnostic per link sample (+ the sim's final status), and the
     station's C8 monitor took every link sample."""
-    from haps_model.transitions import slot_start_times_s
 
     _, summary = run
     params, schedule, step_s, telemetry_s = plan
-    steps = round((slot_start_times_s(params, schedule)[-1] + schedule.slot_duration_s) / step_s)
+    from haps_sim.flight import FlightPlan
+
+    steps = FlightPlan(params, schedule, step_s).end_step  # a transfer's last step is shorter than step_s
     every = round(telemetry_s / step_s)
     telemetry = steps // every + (1 if steps % every else 0)
     recorded = summary["messages"]["recorded"]
