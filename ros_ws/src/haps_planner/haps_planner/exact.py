@@ -38,7 +38,7 @@ from haps_model.params import ModelParams
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from .feasibility import PowerPolicy, SweepEvaluator, coverage_km2
+from .feasibility import PowerPolicy, SweepEvaluator, coverage_km2, grid_samples
 
 
 @dataclass
@@ -55,6 +55,13 @@ class ExactResult:
     boxes_evaluated: int = 0
     levels: int = 0
     binding: list[str] = field(default_factory=list)
+    status: str = ""  # "certified", or why the search stopped above its tolerance
+    tol_coverage_rel: float = 0.0  # the coverage gap the search was asked to certify
+
+    @property
+    def certified(self) -> bool:
+        """The gap is within the tolerance (or the N is proved infeasible)."""
+        return self.status in ("certified", "infeasible")
 
     @property
     def gap_rel(self) -> float:
@@ -69,7 +76,8 @@ class ExactSettings:
     initial_cells_per_axis: int = 8  # first subdivision of the altitude box
     tol_radius_rel: float = 2.0e-4  # stop when (UB - LB) / UB <= tol on the radius
     max_levels: int = 24
-    max_boxes: int = 400_000  # beyond this the search stops with the bound reached so far
+    max_boxes: int = 400_000  # beyond this the search stops with the bound reached so far (status says so)
+    chunk_boxes: int = 50_000  # boxes evaluated at a time (bounded memory)
 
 
 def solve_exact(
@@ -78,13 +86,15 @@ def solve_exact(
     policy: PowerPolicy | None = None,
     settings: ExactSettings = ExactSettings(),
     start_m: NDArray | None = None,
+    transitions: bool = True,
 ) -> ExactResult:
     """Certified maximum of the outer radius at one N (see module docstring).
 
     ``start_m`` (e.g. the optimum of a neighbouring N) seeds LB if it is feasible here.
+    ``transitions`` books the ring transfers (functions of the altitudes) in C14.
     """
     policy = policy or PowerPolicy()
-    ev = SweepEvaluator(params, slots_per_sweep, policy)
+    ev = SweepEvaluator(params, slots_per_sweep, policy, transitions=transitions)
     m = params.mission.num_sweeps
     lo = np.full(m, params.mission.altitude_min_m)
     hi = np.full(m, params.mission.altitude_max_m)
@@ -99,37 +109,56 @@ def solve_exact(
         start = np.clip(np.asarray(start_m, dtype=float), lo, hi)
         if np.all(ev.margins(start)[0] >= 0.0):
             best_z, best_val = start, float(c @ start)
-    result = ExactResult(slots_per_sweep=slots_per_sweep, feasible=False)
+    result = ExactResult(
+        slots_per_sweep=slots_per_sweep, feasible=False, tol_coverage_rel=2.0 * settings.tol_radius_rel
+    )
+    stop = "level limit"
     children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
     upper = math.inf
     for level in range(settings.max_levels):
-        g = ev.margins(centres)
+        bounds = _chunked(ev.margin_upper_bounds, settings.chunk_boxes, centres - w, centres + w)
+        possibly = np.all(bounds >= 0.0, axis=1)
         result.boxes_evaluated += len(centres)
         result.levels = level + 1
+        # a box whose bounds prove it empty has an infeasible centre: only the others are evaluated
+        candidates = centres[possibly]
+        g = _chunked(ev.margins, settings.chunk_boxes, candidates)
         ok = np.all(g >= 0.0, axis=1)
         if np.any(ok):
-            vals = centres[ok] @ c
+            vals = candidates[ok] @ c
             i = int(np.argmax(vals))
             if vals[i] > best_val:
-                best_val, best_z = float(vals[i]), centres[ok][i].copy()
+                best_val, best_z = float(vals[i]), candidates[ok][i].copy()
                 polished = polish(ev, best_z, lo, hi)
                 if polished is not None and c @ polished > best_val:
                     best_val, best_z = float(c @ polished), polished
-        possibly = np.all(ev.margin_upper_bounds(centres - w, centres + w) >= 0.0, axis=1)
+        elif best_z is None and len(candidates) and level in (1, 4):
+            # no feasible centre yet (a thin feasible set, C14 active): climb the least margin from the best
+            # centre to a feasible point, which gives LB and with it pruning by the objective
+            seed = _seek_feasible(ev, candidates[int(np.argmax(_least_margin(ev, g)))], lo, hi)
+            if seed is not None:
+                best_z, best_val = seed, float(c @ seed)
+                polished = polish(ev, best_z, lo, hi)
+                if polished is not None and c @ polished > best_val:
+                    best_val, best_z = float(c @ polished), polished
         box_upper = centres @ c + np.abs(c) @ w
         keep = possibly & (box_upper > best_val)
         upper = float(np.max(box_upper[keep])) if np.any(keep) else best_val
         if best_z is not None and upper - best_val <= settings.tol_radius_rel * abs(upper):
+            stop = "certified"
             break
         if not np.any(keep):
+            stop = "certified" if best_z is not None else "infeasible"
             break
         kept = centres[keep]
         if len(kept) * len(children) > settings.max_boxes:
+            stop = f"box limit ({settings.max_boxes} boxes)"
             break
         w = w / 2.0
         centres = (kept[:, None, :] + children[None, :, :] * 2.0 * w).reshape(-1, m)
     if best_z is None:
         result.binding = binding_constraints(ev, lo, hi)
+        result.status = stop if stop == "infeasible" else f"no feasible point found, not proved infeasible ({stop})"
         return result
     result.feasible = True
     result.altitudes_m = best_z
@@ -137,10 +166,42 @@ def solve_exact(
     result.radius_upper_m = max(upper, best_val)
     result.coverage_km2 = coverage_km2(params, best_z)
     result.coverage_upper_km2 = math.pi * result.radius_upper_m**2 / 1e6
+    gap_ok = result.gap_rel <= result.tol_coverage_rel * (1.0 + 1e-9)
+    result.status = "certified" if gap_ok else f"gap {result.gap_rel:.2e} above tolerance ({stop})"
     gm = ev.margins(best_z)[0]
     informative = [j for j in np.argsort(gm) if policy.mode == "fixed_radar" or not ev.names[j].startswith("C12")]
     result.binding = [ev.names[j] for j in informative if gm[j] < 1e-4][:3]
     return result
+
+
+def _least_margin(ev: SweepEvaluator, g: NDArray) -> NDArray:
+    """Smallest margin per row, the identically zero C12 column of the adaptive policy left out."""
+    cols = [j for j, name in enumerate(ev.names) if ev.policy.mode == "fixed_radar" or not name.startswith("C12")]
+    return np.min(g[:, cols], axis=1)
+
+
+def _seek_feasible(ev: SweepEvaluator, z: NDArray, lo: NDArray, hi: NDArray, step_m: float = 1000.0) -> NDArray | None:
+    """Compass search that raises the least margin from z until it is >= 0 (a feasible point), or None."""
+    m = z.size
+    moves = np.vstack([np.eye(m), -np.eye(m)])
+    best = float(_least_margin(ev, ev.margins(z))[0])
+    while best < 0.0 and step_m >= 1.0:
+        trial = np.clip(z + step_m * moves, lo, hi)
+        values = _least_margin(ev, ev.margins(trial))
+        i = int(np.argmax(values))
+        if values[i] > best:
+            z, best = trial[i], float(values[i])
+        else:
+            step_m *= 0.5
+    return z if best >= 0.0 and np.all(ev.margins(z)[0] >= 0.0) else None
+
+
+def _chunked(function, rows: int, *arrays: NDArray) -> NDArray:
+    """``function(*arrays)`` evaluated ``rows`` rows at a time (bounded memory), rows concatenated."""
+    n = len(arrays[0])
+    if n <= rows:
+        return function(*arrays)
+    return np.concatenate([function(*(a[i : i + rows] for a in arrays)) for i in range(0, n, rows)])
 
 
 def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDArray | None:
@@ -159,7 +220,7 @@ def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDAr
             jac=lambda u: -(c * scale) / 1e4,
             bounds=[(0.0, 1.0)] * lo.size,
             method="SLSQP",
-            constraints=[{"type": "ineq", "fun": lambda u: ev.margins(to_z(u))[0]}],
+            constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u)), lo.size)],
             options={"maxiter": 100, "ftol": 1e-12},
         )
     except (ValueError, FloatingPointError):
@@ -167,20 +228,44 @@ def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDAr
     candidate = np.clip(to_z(res.x), lo, hi)
     if np.all(ev.margins(candidate)[0] >= 0.0):
         return candidate
-    # bisect on the segment start -> candidate for the farthest exactly feasible point
+    # the farthest exactly feasible point of the segment start -> candidate: three rounds of 32 samples
     a, b = 0.0, 1.0
-    for _ in range(50):
-        mid = 0.5 * (a + b)
-        if np.all(ev.margins(start + mid * (candidate - start))[0] >= 0.0):
-            a = mid
+    for _ in range(3):
+        fractions = np.linspace(a, b, 33)[1:]
+        ok = np.all(ev.margins(start + fractions[:, None] * (candidate - start))[:, :] >= 0.0, axis=1)
+        if np.any(ok):
+            i = int(np.flatnonzero(ok)[-1])
+            a, b = fractions[i], fractions[min(i + 1, len(fractions) - 1)]
+            if i == len(fractions) - 1:
+                break
         else:
-            b = mid
+            b = fractions[0]
     point = start + a * (candidate - start)
     return point if a > 0.0 else None
 
 
+def batched_constraint(rows_of, size: int, step: float = 1e-7) -> dict:
+    """An SLSQP inequality whose value and forward-difference Jacobian come from one batched call
+    ``rows_of(u_batch) -> (B, K)`` on the size + 1 points (the evaluator is vectorised; SLSQP's own
+    differences would call it once per coordinate)."""
+    cache: dict[bytes, tuple[NDArray, NDArray]] = {}
+
+    def both(u: NDArray) -> tuple[NDArray, NDArray]:
+        key = np.asarray(u, dtype=float).tobytes()
+        if key not in cache:
+            # step inwards near the upper bound of the unit box, so every point stays inside it
+            h = np.where(u + step <= 1.0, step, -step)
+            rows = rows_of(np.vstack([u, u + np.diag(h)]))
+            cache.clear()
+            cache[key] = (rows[0], ((rows[1:] - rows[0]) / h[:, None]).T)
+        return cache[key]
+
+    return {"type": "ineq", "fun": lambda u: both(u)[0], "jac": lambda u: both(u)[1]}
+
+
 def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int = 9) -> list[str]:
     """For an infeasible N: the constraints violated at the grid point that comes closest to feasibility."""
+    samples = grid_samples(lo.size, samples)
     axes = [np.linspace(lo[i], hi[i], samples) for i in range(lo.size)]
     grid = np.array(list(itertools.product(*axes)))
     g = ev.margins(grid)
@@ -189,15 +274,19 @@ def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: i
     return [ev.names[j] for j in np.argsort(best) if best[j] < 0.0][:3]
 
 
-def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13) -> tuple[float, NDArray]:
+def least_energy_j(
+    params: ModelParams, slots_per_sweep: int, samples: int = 13, transitions: bool = True
+) -> tuple[float, NDArray]:
     """The least energy a plan at this N needs, ignoring C14 (grid, then SLSQP), and its altitudes.
 
-    Used to explain an infeasible problem; the other constraints are kept (kinematics, C11).
+    Used to explain an infeasible problem; the other constraints are kept (kinematics, C11), and
+    the ring transfers are booked when ``transitions``.
     """
-    ev = SweepEvaluator(params, slots_per_sweep)
+    ev = SweepEvaluator(params, slots_per_sweep, transitions=transitions)
     m = params.mission.num_sweeps
     lo = np.full(m, params.mission.altitude_min_m)
     hi = np.full(m, params.mission.altitude_max_m)
+    samples = grid_samples(m, samples)
     axes = [np.linspace(lo[i], hi[i], samples) for i in range(m)]
     grid = np.array(list(itertools.product(*axes)))
     g = ev.margins(grid)[:, :-1]
@@ -207,6 +296,10 @@ def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13)
     used = ev.energy_used_j(grid[ok])
     z0 = grid[ok][int(np.argmin(used))]
     scale = hi - lo
+
+    def feasible(z: NDArray) -> NDArray:
+        return np.all(ev.margins(z)[:, :-1] >= 0.0, axis=1)
+
     res = minimize(
         lambda u: float(ev.energy_used_j(lo + u * scale)[0]) / params.energy.battery_initial_j,
         (z0 - lo) / scale,
@@ -216,9 +309,31 @@ def least_energy_j(params: ModelParams, slots_per_sweep: int, samples: int = 13)
         options={"maxiter": 100, "ftol": 1e-12},
     )
     z1 = np.clip(lo + res.x * scale, lo, hi)
-    if np.all(ev.margins(z1)[0][:-1] >= 0.0) and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
+    if feasible(z1)[0] and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
         z0 = z1
+    z0 = _pattern_search(ev, z0, lo, hi, 0.5 * float(np.max(scale)) / (samples - 1), feasible)
     return float(ev.energy_used_j(z0)[0]), z0
+
+
+def _pattern_search(ev: SweepEvaluator, z: NDArray, lo: NDArray, hi: NDArray, step_m: float, feasible) -> NDArray:
+    """Compass search for least energy from a feasible z: try +-step on every axis (and pairs of
+    axes), move to the best feasible improvement, halve the step when none, down to 0.5 m. It does
+    not rely on smoothness (the constraints are active at bounds and kinks, where SLSQP stalls)."""
+    m = z.size
+    eye = np.eye(m)
+    moves = np.vstack([eye, -eye] + [eye[i] + s * eye[j] for i in range(m) for j in range(i + 1, m) for s in (1, -1)])
+    moves = np.vstack([moves, -moves[2 * m :]])
+    best = float(ev.energy_used_j(z)[0])
+    while step_m >= 0.5:
+        trial = np.clip(z + step_m * moves, lo, hi)
+        ok = feasible(trial)
+        used = np.where(ok, ev.energy_used_j(trial), np.inf)
+        i = int(np.argmin(used))
+        if used[i] < best:
+            z, best = trial[i], float(used[i])
+        else:
+            step_m *= 0.5
+    return z
 
 
 # ---- (P6) exactly: the paper's N upper bound -------------------------------------------------------
