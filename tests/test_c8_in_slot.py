@@ -112,7 +112,7 @@ def reduced_params(base_station_m):
     return load_params().replace(
         link={"base_station_m": base_station_m},
         mission={"slot_duration_s": 80.0, "start_time_s": 40.0},
-        energy={"transition_time_quantum_s": 10.0, "battery_initial_wh": 3000.0, "battery_capacity_wh": 3000.0},
+        energy={"battery_initial_wh": 3000.0, "battery_capacity_wh": 3000.0},
     )
 
 
