@@ -1,6 +1,7 @@
 # Small mission for the fault-scenario tests (tests/test_faults_*.py): the default model with 80 s slots
 # (N* = 38 instead of 152, so the planner searches 13 values of N), 20 s sim steps and the certified exact
-# planner; echoes on the CSAR sweep only, imaged on a 256 px x 0.6 m grid. About 10 s of wall time per run.
+# planner; echoes on the CSAR sweep only, imaged on a 256 px x 0.6 m grid, without the coherent full-circle image (no fault
+# concerns it; tests/test_coherent.py and the reduced mission check it). About 10 s of wall time per run.
 /**:
   ros__parameters:
     model:
@@ -21,3 +22,4 @@ ground_station:
     ground_station:
       image_size_px: 256
       pixel_spacing_m: 0.6
+      coherent_image: false
