@@ -68,12 +68,13 @@ def decoded(mcap: Path, topic: str, msg_type) -> list[tuple[int, Any]]:
 
 
 def link_states(mcap: Path) -> list[dict[str, float]]:
+    from haps_interfaces.stamps import time_to_seconds
     from sensor_msgs.msg import JointState
 
     out = []
     for _, msg in decoded(mcap, "/downlink/state", JointState):
         values = dict(zip(msg.name, msg.position))
-        values["stamp_s"] = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        values["stamp_s"] = time_to_seconds(msg.header.stamp)
         out.append(values)
     return out
 

@@ -86,7 +86,7 @@ def effective_parameters(node_name: str, ros_args: list[str]) -> dict[str, objec
     try:
         node = Node(node_name, context=context, automatically_declare_parameters_from_overrides=True)
         try:
-            return {name: p.value for name, p in node._parameters.items()}
+            return {name: p.value for name, p in node.get_parameters_by_prefix("").items()}
         finally:
             node.destroy_node()
     finally:

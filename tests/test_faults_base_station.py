@@ -62,6 +62,7 @@ def test_planner_replans_and_sim_adopts_from_the_next_slot(run):
 
 
 def test_distances_use_the_new_position_after_the_move(run):
+    from haps_interfaces.stamps import time_to_seconds
     from nav_msgs.msg import Odometry
 
     spec = scenario_extra("base_station")["mission"]["ros__parameters"]["faults"]["base_station_move"]
@@ -69,7 +70,7 @@ def test_distances_use_the_new_position_after_the_move(run):
     positions = {}
     for _, msg in decoded(run.mcap, "/odom", Odometry):
         p = msg.pose.pose.position
-        positions[round(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, 6)] = np.array([p.x, p.y, p.z])
+        positions[round(time_to_seconds(msg.header.stamp), 6)] = np.array([p.x, p.y, p.z])
     checked = 0
     for state in link_states(run.mcap):
         t = round(state["stamp_s"], 6)

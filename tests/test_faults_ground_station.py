@@ -24,6 +24,7 @@ def test_restarted_station_resumes_with_the_latched_plan(run):
 
 
 def test_missing_span_reported_in_c8_summary_and_summary_json(run):
+    from haps_interfaces.stamps import time_to_seconds
     from sensor_msgs.msg import PointCloud2
 
     record = run.summary["faults"]["ground_station_restart"]
@@ -38,7 +39,7 @@ def test_missing_span_reported_in_c8_summary_and_summary_json(run):
     for _, msg in decoded(run.mcap, "/downlink/echo", PointCloud2):
         seq = int.from_bytes(bytes(msg.data[56:60]), "little")  # block_seq of the first pulse (echo layout)
         seqs.add(seq)
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = time_to_seconds(msg.header.stamp)
         if 1020.0 < stamp < 1580.0:
             seqs_while_down.append(seq)
     assert set(range(never[0], never[1] + 1)) <= seqs

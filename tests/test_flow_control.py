@@ -6,6 +6,7 @@ its list at runtime no longer holds it."""
 from __future__ import annotations
 
 import pytest
+from haps_interfaces.stamps import time_to_seconds
 from ros_helpers import spin_for, spin_until
 from test_sim_helpers import FakeSynthesizer, default_plan, with_battery
 from test_sim_node import _overrides, _publish_plan
@@ -31,7 +32,7 @@ class Consumer:
         self.node.create_subscription(Clock, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
 
     def _on_clock(self, msg) -> None:
-        self.clock_s.append(msg.clock.sec + msg.clock.nanosec * 1e-9)
+        self.clock_s.append(time_to_seconds(msg.clock))
         self.flow.ack(min(self.clock_s[-1], self.allowed_s))
 
     def allow(self, t_s: float) -> None:

@@ -122,12 +122,13 @@ def test_the_flow_gate_held_the_replay_within_its_window(reduced_run, replayed):
     """As fast as possible is far faster than imaging: the gate must have held the replay, never more than a
     window ahead of the station's acknowledgement, and the station acknowledged the last /clock."""
     from haps_interfaces.mcap_reader import McapBagReader
+    from haps_interfaces.stamps import time_to_seconds
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
 
     *_, last = McapBagReader(reduced_run.mcap).messages(["/clock"])
     stamp = deserialize_message(last.data, Clock).clock
-    last_clock_s = stamp.sec + stamp.nanosec * 1e-9
+    last_clock_s = time_to_seconds(stamp)
     replayer = replayed["replayer"]
     flow = replayer.flow
     assert replayer.sim_time_s == flow.produced_s == last_clock_s

@@ -6,6 +6,7 @@ import math
 
 import pytest
 from haps_interfaces.link_codec import LINK_STATE_NAMES, LinkStateError, link_state_to_msg, msg_to_link_state
+from haps_interfaces.stamps import time_to_seconds
 from haps_model.params import ParameterError
 from haps_sim.parameters import default_parameters, split_parameters
 from haps_sim.simulator import SimConfig
@@ -161,7 +162,7 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
         blocks = [msg_to_block(m) for m in got["echo"]]
         assert [seq for _, seq, _ in blocks] == list(range(generated))
         for msg, (block, _, _) in zip(got["echo"], blocks):
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            stamp = time_to_seconds(msg.header.stamp)
             assert stamp >= block.t_s[-1]
         status = power_status()[0]
         assert status.level == status.OK and "complete" in status.message
