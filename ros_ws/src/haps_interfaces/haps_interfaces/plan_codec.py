@@ -9,18 +9,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from haps_model.schedule import Schedule
 from nav_msgs.msg import Path
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from .stamps import seconds_to_duration
 from .topics import MAP_FRAME
-
-
-def _duration(seconds: float) -> Duration:
-    whole = math.floor(seconds)
-    return Duration(sec=int(whole), nanosec=int(round((seconds - whole) * 1e9)) % 1_000_000_000)
 
 
 def schedule_to_msg(schedule: Schedule, stamp: Time) -> JointTrajectory:
@@ -32,7 +28,9 @@ def schedule_to_msg(schedule: Schedule, stamp: Time) -> JointTrajectory:
     table = schedule.columns()
     for n, row in enumerate(table):
         msg.points.append(
-            JointTrajectoryPoint(positions=row.tolist(), time_from_start=_duration(n * schedule.slot_duration_s))
+            JointTrajectoryPoint(
+                positions=row.tolist(), time_from_start=seconds_to_duration(n * schedule.slot_duration_s)
+            )
         )
     return msg
 
@@ -45,7 +43,9 @@ def setpoint_to_msg(schedule: Schedule, slot_index: int, stamp: Time) -> JointTr
     msg.joint_names = list(Schedule.COLUMNS)
     row = schedule.columns()[slot_index]
     msg.points.append(
-        JointTrajectoryPoint(positions=row.tolist(), time_from_start=_duration(slot_index * schedule.slot_duration_s))
+        JointTrajectoryPoint(
+            positions=row.tolist(), time_from_start=seconds_to_duration(slot_index * schedule.slot_duration_s)
+        )
     )
     return msg
 
