@@ -11,7 +11,7 @@ import pytest
 from haps_model import build_schedule, evaluate, geometry, link, load_params, sweep_kinematics
 from haps_model.schedule import slot_positions_batch
 from scenario_runs import capacity_bps, in_slot_rate_margins
-from test_sim_helpers import independent_raw_rate_bps
+from test_sim_helpers import independent_noise_over_gain_w_m2, independent_raw_rate_bps
 
 ALTITUDES_M = [20000.0, 26173.0, 32000.0]  # about the default optimum (N* = 152)
 SLOTS = 152
@@ -92,19 +92,13 @@ def test_power_for_the_slot_start_only_misses_c8_in_the_slot(base_station_m):
     m = geometry.sweep_of_slot(SLOTS, z.size)
     start_distance = np.linalg.norm(slot_positions_batch(params, z, SLOTS) - np.asarray(base_station_m), axis=-1)
     rate = (1 + params.link.rate_margin) * kin["data_rate_bps"][m]
-    p_start = (2 ** (rate / params.link.bandwidth_hz) - 1) * start_distance**2 * _noise_over_gain(params)
+    p_start = (
+        (2 ** (rate / params.link.bandwidth_hz) - 1) * start_distance**2 * independent_noise_over_gain_w_m2(params)
+    )
     assert float(capacity_bps(params, p_start[0], start_distance[0])) == pytest.approx(rate[0], rel=1e-12)
     schedule = build_schedule(params, z, SLOTS, comm_power_w=p_start)
     assert float(in_slot_rate_margins(params, schedule).min()) < 0.0
     assert "C8" in evaluate(params, schedule).violated(1e-9)
-
-
-def _noise_over_gain(params) -> float:
-    """sigma^2 / rho_0 written out: noise power over the free-space gain at 1 m."""
-    lk = params.link
-    wavelength = 299_792_458.0 / lk.carrier_frequency_hz
-    gain_1m = (wavelength / (4 * math.pi)) ** 2 * 10 ** ((lk.tx_gain_db + lk.rx_gain_db) / 10)
-    return 1e-3 * 10 ** ((lk.noise_psd_dbm_per_hz + lk.noise_figure_db) / 10) * lk.bandwidth_hz / gain_1m
 
 
 def reduced_params(base_station_m):
@@ -130,7 +124,9 @@ def test_simulator_checks_c8_at_every_step_with_the_true_distance():
     start_distance = np.linalg.norm(np.stack([least.x_m, least.y_m, least.z_m], axis=-1) - bs, axis=-1)
     kin = sweep_kinematics(params, np.asarray(ALTITUDES_M), 38)
     rate = (1 + params.link.rate_margin) * kin["data_rate_bps"][geometry.sweep_of_slot(38, 3)]
-    p_start = (2 ** (rate / params.link.bandwidth_hz) - 1) * start_distance**2 * _noise_over_gain(params)
+    p_start = (
+        (2 ** (rate / params.link.bandwidth_hz) - 1) * start_distance**2 * independent_noise_over_gain_w_m2(params)
+    )
     outcomes = {}
     for name, schedule in (("worst", least), ("start", build_schedule(params, ALTITUDES_M, 38, comm_power_w=p_start))):
         sim = MissionSimulator(params, schedule, SimConfig(step_s=10.0, echo_sweeps="none"))

@@ -61,13 +61,20 @@ class FakeSynthesizer:
         )
 
 
-def independent_capacity_bps(params, p_com_w: float, distance_m: float) -> float:
-    """Shannon capacity written out here, for checks independent of haps_model.link."""
+def independent_noise_over_gain_w_m2(params) -> float:
+    """sigma^2 / rho_0 written out here (independent of haps_model.link): the noise power kT0 B_c F (W) over
+    the free-space channel gain at 1 m, (lambda / 4 pi)^2 G_t G_r."""
     link = params.link
     wavelength = 299_792_458.0 / link.carrier_frequency_hz
-    gain = (wavelength / (4 * math.pi)) ** 2 * 10 ** ((link.tx_gain_db + link.rx_gain_db) / 10) / distance_m**2
-    noise = 1e-3 * 10 ** ((link.noise_psd_dbm_per_hz + link.noise_figure_db) / 10) * link.bandwidth_hz
-    return link.bandwidth_hz * math.log2(1 + p_com_w * gain / noise)
+    gain_1m = (wavelength / (4 * math.pi)) ** 2 * 10 ** ((link.tx_gain_db + link.rx_gain_db) / 10)
+    noise_w = 1e-3 * 10 ** ((link.noise_psd_dbm_per_hz + link.noise_figure_db) / 10) * link.bandwidth_hz
+    return noise_w / gain_1m
+
+
+def independent_capacity_bps(params, p_com_w: float, distance_m: float) -> float:
+    """Shannon capacity written out here, for checks independent of haps_model.link."""
+    snr = p_com_w / (distance_m**2 * independent_noise_over_gain_w_m2(params))
+    return params.link.bandwidth_hz * math.log2(1 + snr)
 
 
 def independent_raw_rate_bps(params, altitude_m: float) -> float:
