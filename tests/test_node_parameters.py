@@ -114,6 +114,27 @@ def test_ground_station_refuses_read_only_and_applies_diagnostics_period(graph):
     assert "Min: 1024" in _refused(station, "ground_station.max_echo_bytes", 10)
 
 
+def test_read_only_exactly_where_the_schema_names_no_applying_node(graph):
+    """Every parameter platform_sim and ground_station declare is read-only unless the schema says the node
+    applies a change, the merged ones (scene.clutter_*, ground_station.coherent_image) included: a change the
+    node would ignore is refused."""
+    from ground_station.ground_station_node import GroundStationNode
+    from haps_sim.platform_sim_node import PlatformSimNode
+
+    context, _executor, nodes = graph
+    nodes.append(sim := PlatformSimNode(context=context))
+    nodes.append(station := GroundStationNode(context=context))
+    for node, role in ((sim, "platform_sim"), (station, "ground_station")):
+        fields = schema.node_fields(role)
+        descriptors = node.describe_parameters([f.name for f in fields])
+        wrong = [f.name for f, d in zip(fields, descriptors) if d.read_only == f.is_dynamic(role)]
+        assert not wrong, f"{role}: read_only disagrees with the schema's dynamic for {wrong}"
+        assert {"scene.clutter_enabled", "scene.clutter_diameter_m"} <= {f.name for f in fields}
+    assert "read-only" in _refused(station, "ground_station.coherent_image", False)
+    assert "read-only" in _refused(sim, "scene.clutter_enabled", True)
+    assert "read-only" in _refused(station, "scene.clutter_cell_m", 1.0)
+
+
 def test_recorder_refuses_read_only_and_applies_discovery_period(graph, tmp_path):
     from haps_bringup.recorder_node import Recorder
 
