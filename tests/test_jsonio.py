@@ -3,6 +3,7 @@ and what it writes loads with a parser that refuses NaN and Infinity."""
 
 from __future__ import annotations
 
+import ast
 import json
 import math
 from pathlib import Path
@@ -19,6 +20,22 @@ def strict_load(path: Path):
         raise ValueError(f"non-finite constant {name}")
 
     return json.loads(path.read_text(), parse_constant=refuse)
+
+
+ROOT = Path(__file__).resolve().parent.parent
+WRITERS = {"dump", "JSONEncoder"}  # json.dumps stays allowed for log lines and printed digests
+
+
+def json_writers(source: str) -> list[int]:
+    """Lines of every json.dump / json.JSONEncoder use (attribute or imported name) in ``source``."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        attribute = isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "json"
+        if attribute and node.attr in WRITERS:
+            found.append(node.lineno)
+        elif isinstance(node, ast.ImportFrom) and node.module == "json":
+            found += [node.lineno for a in node.names if a.name in WRITERS]
+    return found
 
 
 NON_FINITE = [math.nan, math.inf, -math.inf, np.float64("nan"), np.float32("inf"), np.float64("-inf")]
@@ -107,3 +124,19 @@ def test_quality_json_with_an_unmeasurable_width_is_strict_and_summarised(tmp_pa
     assert math.isnan(summary["width_range_m_mean"]) and summary["width_cross_m_mean"] == 0.5
     write_json(tmp_path / "summary.json", {"image": image_summary(written)})
     assert strict_load(tmp_path / "summary.json")["image"]["targets"][0]["width_range_m_mean"] is None
+
+
+def test_jsonio_is_the_one_json_writer():
+    """No package, benchmark or script writes JSON files past jsonio (json.dump) or defines an encoder of its
+    own: a second encoder would let NaN through again or stumble on numpy values."""
+    probe = "import json\nfrom json import JSONEncoder\njson.dump({}, open('x', 'w'))\nprint(json.dumps({}))\n"
+    assert json_writers(probe) == [2, 3]
+    sources = [*ROOT.glob("ros_ws/src/*/*/*.py"), *ROOT.glob("benchmarks/*.py"), *ROOT.glob("scripts/*.py")]
+    assert len(sources) > 50
+    offenders = [
+        f"{path.relative_to(ROOT)}:{line}"
+        for path in sorted(sources)
+        if path.name != "jsonio.py"
+        for line in json_writers(path.read_text())
+    ]
+    assert not offenders, f"JSON written past haps_model.jsonio.write_json: {offenders}"
