@@ -106,3 +106,35 @@ def test_wire_types_are_imported_from_haps_model():
                     if alias.name in WIRE_TYPES and node.module != WIRE_TYPES[alias.name]
                 ]
     assert len(files) > 50 and not wrong, wrong
+
+
+def private_accesses(source: str) -> list[str]:
+    """``obj._name`` of every attribute read or write on anything but ``self`` / ``cls`` (dunders allowed)."""
+    found: list[tuple[int, str]] = []
+    for node in ast.walk(ast.parse(source)):
+        if not (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")):
+            continue
+        if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+            continue
+        found.append((node.lineno, f"{node.lineno}: {ast.unparse(node)}"))
+    return [text for _, text in sorted(found)]
+
+
+def test_the_private_access_reader_sees_it():
+    assert private_accesses("sim._pub_echo.publish(m)\nself._ok = monitor._last_seq\n") == [
+        "1: sim._pub_echo",
+        "2: monitor._last_seq",
+    ]
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_module_reaches_into_another_objects_private_state(package):
+    """Orchestration through public APIs (issue 14): the runners, faults and nodes use what an object exposes
+    (a property, a method), never its ``_private`` attributes nor rclpy's."""
+    root = SRC / package
+    wrong = {
+        str(path.relative_to(root)): hits
+        for path in sorted((root / package).rglob("*.py"))
+        if (hits := private_accesses(path.read_text()))
+    }
+    assert not wrong, f"private attributes of other objects used: {wrong}"
