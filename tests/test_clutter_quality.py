@@ -17,6 +17,7 @@ from haps_sim.clutter import ClutterField
 from haps_sim.echo import EchoSynthesizer
 from haps_sim.synthetic import Circle, arc_blocks, merge_blocks
 from scipy import constants, stats
+from test_echo_synthesis import relative_error_db
 
 SCENARIO = Path(__file__).parent / "data" / "weak_targets_clutter.yaml"
 ALTITUDE_M, REVOLUTION_S = 20000.0, 2600.0
@@ -44,8 +45,8 @@ def test_clutter_spectrum_interpolation_matches_the_direct_sum():
     k = np.linspace(33.0, 37.0, 150)  # the ground k-band of 2 GHz +- 50 MHz at 25 deg incidence
     k_east, k_north = np.outer(np.cos(azimuth), k), np.outer(np.sin(azimuth), k)
     fast, direct = field.spectrum_at(k_east, k_north), field.direct(k_east, k_north)
-    error_db = 10.0 * math.log10(np.sum(np.abs(fast - direct) ** 2) / np.sum(np.abs(direct) ** 2))
-    assert error_db < -40.0  # the 6-tap kernel on the 2x oversampled spectrum (module docstring: about -44 dB)
+    # the 6-tap kernel on the 2x oversampled spectrum (module docstring: about -44 dB)
+    assert relative_error_db(fast, direct) < -40.0
 
 
 def test_clutter_power_is_sigma0_times_cell_area(model_params, circle):
