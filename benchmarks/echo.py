@@ -83,7 +83,7 @@ def _noise_filter_cost(syn: EchoSynthesizer, pulses: int) -> dict[str, float]:
         _ = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
         white.append(time.perf_counter() - start)
         start = time.perf_counter()
-        syn._noise(t, shape, 1.0)
+        syn.receiver_noise(t, shape, 1.0)
         filtered.append(time.perf_counter() - start)
     w, f = float(np.median(white)), float(np.median(filtered))
     return {"white_s": w, "filtered_s": f, "filtered_to_white": f / w}

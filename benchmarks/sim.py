@@ -155,7 +155,6 @@ def throughput(deliveries) -> dict:
         plain_node = Node("bench_plain", context=context)
         plain = plain_node.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
         executor.add_node(plain_node)
-        sim._done = True  # publish path only: no stepping
         prebuilt = [block_to_msg(d.block, d.seq, d.raw_bits_per_pulse, Time(sec=int(d.t_s))) for d in deliveries]
         for _ in range(100):  # discovery
             executor.spin_once(timeout_sec=0.01)
@@ -165,10 +164,10 @@ def throughput(deliveries) -> dict:
                 sink.echo_count = sink.echo_bytes = 0
                 start = time.perf_counter()
                 if name == "node":
-                    sim._pending.extend(deliveries)
-                    while sim._pending:
-                        sim.step()  # one block per turn, as in the mission
+                    sim.queue_echo_deliveries(deliveries)  # publish path only: no stepping
+                    while sim.publish_queued_echo():  # one step's worth per turn, as in the mission
                         executor.spin_once(timeout_sec=0.0)
+                    executor.spin_once(timeout_sec=0.0)
                 else:
                     for msg in prebuilt:
                         plain.publish(msg)

@@ -92,7 +92,7 @@ def test_straight_flight_presum_uses_subgroups(model_params, scene):
     t = 50.0 + np.arange(3) * presum / model_params.radar.prf_hz
     vel = np.tile([0.0, 60.0, 0.0], (3, 1))
     pos = np.array([9000.0, -3000.0, 20000.0]) + t[:, None] * vel
-    assert syn._subgroups(pos, vel, np.zeros_like(pos), presum) > 1
+    assert syn.presum_subgroups(pos, vel, np.zeros_like(pos), presum) > 1
     fast = syn.synthesize(t, pos, 2.0, presum, velocity_mps=vel, acceleration_mps2=np.zeros_like(pos), noise=False)
     exact = syn.synthesize(
         t, pos, 2.0, presum, velocity_mps=vel, acceleration_mps2=np.zeros_like(pos), noise=False, exact_presum=True

@@ -98,7 +98,7 @@ def test_phase_history_convention_against_direct_sum(model_params, scene, circle
         tn = 2 * block.range_start_m[p] / C + np.arange(block.num_samples) / fs
         r0 = np.linalg.norm(pos[p])
         for i in range(scene.num_targets):
-            r, amplitude = syn._amplitude(pos[p : p + 1], np.zeros(3), i, 2.0)
+            r, amplitude = syn.target_amplitude(pos[p : p + 1], np.zeros(3), i, 2.0)
             tau = 2 * r[0] / C
             u = tn - tau
             chirp = np.exp(1j * math.pi * kr * u**2) * (np.abs(u) <= tp / 2)

@@ -168,7 +168,7 @@ class EchoSynthesizer:
         else:
             iq = self._fast(apc, vel, acc, aim, gate, ns, radar_power_w, presum)
             if noise:
-                iq += self._noise(t, (t.size, ns), self.noise_power_w / presum)
+                iq += self.receiver_noise(t, (t.size, ns), self.noise_power_w / presum)
         if self.clutter_field is not None:
             iq += self._clutter(apc, aim, gate, ns, radar_power_w)
         return EchoBlock(
@@ -204,7 +204,9 @@ class EchoSynthesizer:
         aim = np.broadcast_to(np.zeros(3) if aim_m is None else np.asarray(aim_m, dtype=float), apc.shape)
         return t, apc, vel, acc, aim
 
-    def _amplitude(self, apc: NDArray, aim: NDArray, target: int, radar_power_w: float) -> tuple[NDArray, NDArray]:
+    def target_amplitude(
+        self, apc: NDArray, aim: NDArray, target: int, radar_power_w: float
+    ) -> tuple[NDArray, NDArray]:
         """(slant range, echo amplitude in sqrt(W)) of one target seen from ``apc`` (..., 3)."""
         r = self.radar
         los = self.scene.positions_m[target] - apc
@@ -218,7 +220,7 @@ class EchoSynthesizer:
         )
         return slant, np.sqrt(power) * one_way_pattern(off, math.radians(r.beamwidth_deg))
 
-    def _subgroups(self, apc, vel, acc, presum) -> int:
+    def presum_subgroups(self, apc, vel, acc, presum) -> int:
         """Sub-groups per presum span so that the quadratic range term stays below the phase tolerance."""
         if presum == 1:
             return 1
@@ -242,7 +244,7 @@ class EchoSynthesizer:
             self.chirp_rate_hz_per_s,
             self.sample_rate_hz,
         )
-        groups = self._subgroups(apc, vel, acc, presum)
+        groups = self.presum_subgroups(apc, vel, acc, presum)
         bounds = np.linspace(0, presum, groups + 1).round().astype(int)
         max_rate = (
             float(np.max(np.linalg.norm(vel, axis=-1))) + float(np.max(np.linalg.norm(acc, axis=-1))) * presum / prf
@@ -258,7 +260,7 @@ class EchoSynthesizer:
             apc_g = apc + vel * tau + 0.5 * acc * tau**2
             vel_g = vel + acc * tau
             for target in range(self.scene.num_targets):
-                slant, amp = self._amplitude(apc_g, aim, target, radar_power_w)
+                slant, amp = self.target_amplitude(apc_g, aim, target, radar_power_w)
                 rdot = np.sum((apc_g - self.scene.positions_m[target]) * vel_g, axis=-1) / slant
                 delay = 2.0 * slant / C
                 step = 2.0 * rdot / (C * prf)  # delay change per raw pulse (s)
@@ -291,7 +293,7 @@ class EchoSynthesizer:
             tau = (k - (presum - 1) / 2.0) / r.prf_hz
             apc_k = apc + vel * tau + 0.5 * acc * tau**2
             for target in range(self.scene.num_targets):
-                slant, amp = self._amplitude(apc_k, aim, target, radar_power_w)
+                slant, amp = self.target_amplitude(apc_k, aim, target, radar_power_w)
                 delay = 2.0 * slant[:, None] / C
                 u = fast - delay
                 inside = np.abs(u) <= tp / 2.0
@@ -299,10 +301,10 @@ class EchoSynthesizer:
                     inside, amp[:, None] * np.exp(1j * (math.pi * kr * u**2 - 2.0 * math.pi * fc * delay)), 0.0
                 )
             if noise:
-                total += self._noise(t + tau, total.shape, self.noise_power_w)
+                total += self.receiver_noise(t + tau, total.shape, self.noise_power_w)
         return total / presum  # clutter (if any) is added by synthesize at the presummed pulse
 
-    def _noise(self, t: NDArray, shape: tuple[int, int], power_w: float) -> NDArray:
+    def receiver_noise(self, t: NDArray, shape: tuple[int, int], power_w: float) -> NDArray:
         """Circular Gaussian noise with density power_w / B_w over |f| <= B_w / 2 and none outside (a receiver
         filter), so the in-band power is power_w; seeded by (seed, first pulse time in ns): reproducible."""
         key = int(round(float(t[0]) * 1e9)) % (2**63)

@@ -361,6 +361,15 @@ class PlatformSimNode(Node):
                 throttle_duration_sec=5.0,
             )
 
+    def queue_echo_deliveries(self, deliveries) -> None:
+        """Queue echo blocks for the downlink topic (the path the flown blocks take; benchmarks/sim.py)."""
+        self._pending.extend(deliveries)
+
+    def publish_queued_echo(self) -> int:
+        """Publish what one step may of the queued blocks; returns how many are still queued."""
+        self._publish_pending()
+        return len(self._pending)
+
     def _publish_pending(self) -> None:
         from haps_interfaces.echo_codec import block_to_msg
 
