@@ -138,3 +138,11 @@ def test_no_module_reaches_into_another_objects_private_state(package):
         if (hits := private_accesses(path.read_text()))
     }
     assert not wrong, f"private attributes of other objects used: {wrong}"
+
+
+def test_benchmarks_measure_through_public_api():
+    """The benchmarks drive nodes and synthesisers the way users do (public methods), so a refactor of an
+    object's internals cannot silently change what a benchmark measures."""
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    wrong = {path.name: hits for path in sorted(root.glob("*.py")) if (hits := private_accesses(path.read_text()))}
+    assert not wrong, f"private attributes of other objects used: {wrong}"
