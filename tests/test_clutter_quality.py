@@ -176,6 +176,9 @@ def test_weak_targets_over_clutter_are_judged_by_their_snr(model_params, circle)
     assert clutter["subapertures_measured"] == 2
     assert abs(clutter["measured_minus_predicted_db"]) <= 1.5, clutter  # eq. (25) / tan(beta)
     assert clutter["prediction"]["eq25_snr_db"] == pytest.approx(radar.snr_min_db, abs=1e-6)
+    # the stated prediction (docs/model.md deviation 6a): eq. (23) as printed over tan(beta), +3.31 dB at 25 deg
+    tan_beta_db = 10.0 * math.log10(math.tan(radar.look_angle_rad))
+    assert clutter["prediction"]["predicted_db"] == pytest.approx(clutter["prediction"]["eq25_snr_db"] - tan_beta_db)
     for sub in report["subapertures"]:
         assert sub["targets_failing"] == [] and sub["pass"], sub
         for target in sub["targets"]:

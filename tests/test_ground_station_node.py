@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -153,6 +155,14 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
         )
         assert geometry["report"]["subapertures"] == [0, 1, 2] and not geometry["report"]["full_circle"]
         assert (tmp_path / "coherent_image.png").exists() and (tmp_path / "subapertures.json").exists()
+        # every product under its one listed name (the process runner lists them from that table), and
+        # quality.json written last: the runner takes its existence for "the products are complete"
+        from ground_station.station import OUTPUT_FILES
+
+        assert {key: Path(path).name for key, path in result.outputs.items()} == OUTPUT_FILES
+        written_ns = {key: Path(path).stat().st_mtime_ns for key, path in result.outputs.items()}
+        assert written_ns["quality_json"] == max(written_ns.values())
+        assert not list(tmp_path.glob("*.partial"))
     finally:
         executor.shutdown()
         node.destroy_node()

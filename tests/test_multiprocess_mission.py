@@ -226,8 +226,20 @@ def test_both_runners_write_one_summary_schema(run, reduced_run):
         assert set(summary["completion"]) == {"plan_flown", "processes_clean", "recorded_equals_published"}
         assert set(summary["echo_rejected"]) == {"count", "reasons"}
     assert (processes["mode"], one_process["mode"]) == ("processes", "one process")
-    station_files = {"quality_json", "final_image_png", "subaperture_png"}
+    station_files = {
+        "quality_json",
+        "final_image_png",
+        "subaperture_png",
+        "subapertures_json",
+        "coherent_npy",
+        "coherent_json",
+        "coherent_png",
+        "coherent_chips_png",
+    }
     assert set(processes["outputs"]) == set(one_process["outputs"]) == station_files
+    for summary in (processes, one_process):  # each listed product is in that run's own folder
+        assert all(Path(path).parent == Path(summary["run_dir"]) for path in summary["outputs"].values())
+        assert all(Path(path).is_file() for path in summary["outputs"].values()), summary["outputs"]
     assert set(processes["figures"]) == set(one_process["figures"]) and processes["figures"]
     for key in ("N_star", "altitudes_m", "coverage_km2", "coverage_paper_km2"):
         assert processes[key] == pytest.approx(one_process[key], rel=1e-6), key  # plan/status prints 6 decimals

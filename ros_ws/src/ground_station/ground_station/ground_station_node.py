@@ -55,6 +55,7 @@ from .config import NODE_SECTION, GroundStationConfig, config_from_parameters
 from .station import GroundStation, StationResult
 
 _FINALIZE = object()  # the worker's job that forms the final image
+_WRITE = object()  # then the products on disk, with the flow released (the simulator flies on meanwhile)
 _STOP = object()
 LOG_THROTTLE_S = 5.0
 
@@ -235,7 +236,10 @@ class GroundStationNode(Node):
                 if job is _FINALIZE:
                     with self._lock:
                         trigger_s = self._outstanding[0]
-                    self.finalize(stamp=seconds_to_time(trigger_s))
+                    self.finalize(stamp=seconds_to_time(trigger_s), write_outputs=False)
+                    self._jobs.put(_WRITE)
+                elif job is _WRITE:
+                    self.result = self.station.finalize()
                 else:
                     self._image(*job)
             except Exception as exc:  # noqa: BLE001 - one bad job must not end imaging; say what it was
@@ -244,7 +248,8 @@ class GroundStationNode(Node):
                 )
             finally:
                 with self._lock:
-                    self._outstanding.popleft()
+                    if job is not _WRITE:  # the only job not held in the acknowledgement
+                        self._outstanding.popleft()
                 self._jobs.task_done()
                 self.flow.ack(self._handled_s())
         self._jobs.task_done()
@@ -288,11 +293,12 @@ class GroundStationNode(Node):
         return done.wait(timeout_s)
 
     # ------------------------------------------------------------- outputs
-    def finalize(self, stamp=None) -> StationResult:
+    def finalize(self, stamp=None, write_outputs: bool = True) -> StationResult:
         """Form the last sub-aperture, combine, publish the final image (latched), write outputs.
 
-        Called from the worker when the sweep is over; called directly (the runner, shutdown) it first waits
-        for the worker to image what is queued."""
+        Called from the worker when the sweep is over (the outputs then follow as a job of their own, so the
+        flow acknowledgement waits for the final image only); called directly (the runner, shutdown) it first
+        waits for the worker to image and write what is queued."""
         if threading.current_thread() is not self._worker:
             self.wait_idle()
         if stamp is None:  # the worker stamps the final products with the sweep's end
@@ -300,7 +306,7 @@ class GroundStationNode(Node):
         if self.result is None:  # the last sub-aperture is published like every other
             self._publish_subapertures(self.station.flush(), stamp)
         first = self.result is None
-        self.result = self.station.finalize()  # later calls bring the C8 summary up to date
+        self.result = self.station.finalize(write_outputs)  # later calls bring the C8 summary up to date
         if first:
             if self.station.former.results and not self._closing:
                 self.final_pub.publish(self._image_msg(self.result.combined_image, stamp))

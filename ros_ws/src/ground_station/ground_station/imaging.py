@@ -669,7 +669,8 @@ class ImageFormer:
         }
 
     def clutter_report(self) -> dict[str, Any] | None:
-        """Clutter-to-noise ratio measured over the sub-apertures (ratio of mean powers) against eq. (25)."""
+        """Clutter-to-noise ratio measured over the sub-apertures (ratio of mean powers) against eq. (23) / tan(beta)
+        (``radar.image_clutter_to_noise``) and eq. (23) as printed (``eq25_snr_db``: issue 11 calls it eq. (25))."""
         if self.scene.clutter is None:
             return None
         usable = [

@@ -16,6 +16,7 @@ image at ``finalize`` (products.py: .npy + JSON sidecar).
 from __future__ import annotations
 
 import math
+import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -38,6 +39,19 @@ from .coherent import SectorImage
 from .config import GroundStationConfig
 from .imaging import ImageFormer, SubapertureResult
 from .products import write_complex
+
+#: the station's products in output_dir (the keys of StationResult.outputs); quality.json is written last, so
+#: once it exists the others are complete (the process runner waits for it)
+OUTPUT_FILES = {
+    "quality_json": "quality.json",
+    "final_image_png": "final_image.png",
+    "subaperture_png": "subaperture.png",
+    "subapertures_json": "subapertures.json",
+    "coherent_npy": "coherent_image.npy",
+    "coherent_json": "coherent_image.json",
+    "coherent_png": "coherent_image.png",
+    "coherent_chips_png": "coherent_chips.png",
+}
 
 MAP_CONVENTION = (
     "rows north to south (row 0 = north edge), columns west to east, centred on the map origin: "
@@ -75,6 +89,7 @@ class GroundStation:
         # echo blocks generated minus dropped on board by the first telemetry at or after the sweep's end
         self.blocks_expected_by_sweep_end: int | None = None
         self._result: StationResult | None = None
+        self._outputs_written = False  # output_dir's products (finalize)
         self._imaging_lock = threading.Lock()  # image_block vs finalize (worker vs executor thread)
         self._reject_lock = threading.Lock()  # reject is called from both threads
         self._monitor_lock = threading.Lock()  # account_block / on_link_state vs the summary in finalize
@@ -243,20 +258,25 @@ class GroundStation:
             self._schedule_coherent(results)
             return results
 
-    def finalize(self) -> StationResult:
+    def finalize(self, write_outputs: bool = True) -> StationResult:
         """Form what is left, combine, measure, write outputs (once; later calls return the same images and
         quality, with the C8 summary brought up to date, since the monitor keeps running after the sweep).
         Whatever arrived (nothing at all included) gives a result: with no sub-aperture formed the combined
-        image is all zero and the report says so (``subapertures_formed`` 0, ``combined`` None)."""
+        image is all zero and the report says so (``subapertures_formed`` 0, ``combined`` None).
+        ``write_outputs=False`` leaves the files to a later call (the node publishes the final image first)."""
         with self._imaging_lock:
-            return self._finalize()
+            result = self._finalize()
+            if write_outputs and self.config.output_dir and not self._outputs_written:
+                self._outputs_written = True
+                result.outputs = self.write_outputs(Path(self.config.output_dir))
+            return result
 
     def _finalize(self) -> StationResult:
         if self._result is not None:
             c8 = self._c8_summary()
             if c8 != self._result.c8:
                 self._result.c8 = c8
-                if self.config.output_dir:
+                if self._outputs_written:
                     self._write_quality(Path(self.config.output_dir))
             return self._result
         self._schedule_coherent(self._save_subapertures(self.former.flush()))
@@ -276,8 +296,6 @@ class GroundStation:
             rejected_blocks=rejected,
             rejections=rejections,
         )
-        if self.config.output_dir:
-            self._result.outputs = self.write_outputs(Path(self.config.output_dir))
         return self._result
 
     def _save_subapertures(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
@@ -329,7 +347,8 @@ class GroundStation:
             self.sector_files[sector.index] = write_complex(path, sector.image, geometry)[0]
 
     def _write_quality(self, directory: Path) -> str:
-        path = directory / "quality.json"
+        """quality.json, replaced in one step (a reader never sees half a file)."""
+        path = directory / OUTPUT_FILES["quality_json"]
         result = self._result
         assert result is not None, "finalize() first"
         report = {
@@ -338,7 +357,9 @@ class GroundStation:
             "rejected_blocks": result.rejected_blocks,
             "rejections": result.rejections,
         }
-        write_json(path, report, indent=2)
+        partial = path.with_name(path.name + ".partial")
+        write_json(partial, report, indent=2)
+        os.replace(partial, path)
         return str(path)
 
     def write_outputs(self, directory: Path) -> dict[str, str]:
@@ -346,10 +367,9 @@ class GroundStation:
         result = self._result
         assert result is not None, "finalize() first"
         grid = self.former.grid
-        paths = {"quality_json": self._write_quality(directory)}
-        paths.update(self._write_coherent(directory))
+        paths = self._write_coherent(directory)
         if self.former.results:
-            paths["final_image_png"] = str(directory / "final_image.png")
+            paths["final_image_png"] = str(directory / OUTPUT_FILES["final_image_png"])
             quality.write_png(
                 paths["final_image_png"],
                 result.combined_image,
@@ -359,7 +379,7 @@ class GroundStation:
             )
             last = self.former.last_image
             assert last is not None and last.image is not None  # the newest image is kept
-            paths["subaperture_png"] = str(directory / "subaperture.png")
+            paths["subaperture_png"] = str(directory / OUTPUT_FILES["subaperture_png"])
             quality.write_png(
                 paths["subaperture_png"],
                 last.image,
@@ -367,13 +387,14 @@ class GroundStation:
                 self.scene.positions_m,
                 f"sub-aperture {last.index} (azimuth {math.degrees(last.centre_azimuth_rad):.0f} deg, PFA)",
             )
+        paths["quality_json"] = self._write_quality(directory)  # last: it marks the products complete
         return paths
 
     def _write_coherent(self, directory: Path) -> dict[str, str]:
         """coherent_image.npy + .json + .png, and subapertures.json listing the sub-aperture files."""
         paths: dict[str, str] = {}
         if self.subaperture_files:
-            paths["subapertures_json"] = str(directory / "subapertures.json")
+            paths["subapertures_json"] = str(directory / OUTPUT_FILES["subapertures_json"])
             entries = [{**e, "sector_file": self.sector_files.get(e["index"])} for e in self.subaperture_files]
             write_json(paths["subapertures_json"], {"subapertures": entries}, indent=2)
         former = self.former.coherent
@@ -382,8 +403,10 @@ class GroundStation:
             return paths
         report = self._result.quality.get("coherent") if self._result is not None else None
         geometry = {**former.geometry(), "product": "coherent full-circle CSAR image", "report": report}
-        paths["coherent_npy"], paths["coherent_json"] = write_complex(directory / "coherent_image.npy", image, geometry)
-        paths["coherent_png"] = str(directory / "coherent_image.png")
+        paths["coherent_npy"], paths["coherent_json"] = write_complex(
+            directory / OUTPUT_FILES["coherent_npy"], image, geometry
+        )
+        paths["coherent_png"] = str(directory / OUTPUT_FILES["coherent_png"])
         display, fine = former.display(), former.grid
         assert display is not None and fine is not None  # a sub-aperture was added
         quality.write_png(
@@ -393,6 +416,6 @@ class GroundStation:
             self.scene.positions_m,
             f"coherent CSAR, {former.count} sub-apertures (max of {fine.factor}x{fine.factor} fine px)",
         )
-        paths["coherent_chips_png"] = str(directory / "coherent_chips.png")
+        paths["coherent_chips_png"] = str(directory / OUTPUT_FILES["coherent_chips_png"])
         coherent.write_chips_png(paths["coherent_chips_png"], former, self.scene.positions_m)
         return paths

@@ -9,15 +9,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from ground_station.station import OUTPUT_FILES as STATION_OUTPUTS  # key -> file name in the run folder
 from haps_model.jsonio import write_json
 
 WH = 3600.0
-#: files of the ground station's outputs (the keys of StationResult.outputs)
-STATION_OUTPUTS = {
-    "quality_json": "quality.json",
-    "final_image_png": "final_image.png",
-    "subaperture_png": "subaperture.png",
-}
 MAX_REJECTION_REASONS = 20
 
 
