@@ -375,6 +375,7 @@ def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
 
 def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     """summary.json (+ plan.json and the mission figures when the plan was recorded); returns the summary."""
+    from ground_station.station import OUTPUT_FILES  # the station's products: key -> file name in the run folder
     from haps_interfaces.plan_codec import msg_to_schedule
     from haps_model.jsonio import read_json, write_json
     from haps_model.params import load_params
@@ -383,7 +384,6 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     from .mission_figures import mission_figures
     from .report import (
         MAX_REJECTION_REASONS,
-        STATION_OUTPUTS,
         LinkSummary,
         MessageSummary,
         MissionSummary,
@@ -451,7 +451,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
             downlink=None,
         ),
         image=image_summary(quality),
-        outputs={key: str(out_dir / name) for key, name in STATION_OUTPUTS.items() if (out_dir / name).exists()},
+        outputs={key: str(out_dir / name) for key, name in OUTPUT_FILES.items() if (out_dir / name).exists()},
         echo_rejected={
             "count": quality.get("rejected_blocks", 0),
             "reasons": list(quality.get("rejections", [])[:MAX_REJECTION_REASONS]),

@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ground_station.station import OUTPUT_FILES as STATION_OUTPUTS  # key -> file name in the run folder
 from haps_model.jsonio import write_json
 
 WH = 3600.0
