@@ -12,12 +12,6 @@ import numpy as np
 from haps_model.jsonio import write_json
 
 WH = 3600.0
-#: files of the ground station's outputs (the keys of StationResult.outputs)
-STATION_OUTPUTS = {
-    "quality_json": "quality.json",
-    "final_image_png": "final_image.png",
-    "subaperture_png": "subaperture.png",
-}
 MAX_REJECTION_REASONS = 20
 
 
