@@ -5,14 +5,16 @@
   what a straightforward implementation does every iteration), and against the project's former
   slow path (a new DPP problem compiled and solved). Interleaved at the same linearisation points,
   so machine noise affects all alike and the ratios are meaningful.
-* The issue-13 scenarios (default, strong sun with charging slots, base station far off-centre,
-  infeasible strong sun): Algorithm 1 and the exact reference over the whole N range.
+* The scenario suite (exactly the files tests/data/scenario_*.yaml, each with its own planner settings) and
+  the issue-13 report's own off-default cases (base station far with eta A 0.3446 m^2, infeasible strong
+  sun): Algorithm 1 and the exact reference over the whole N range, each in its own subprocess.
 * Scaling: M in {3, 4, 6} sweeps x slot lengths {20, 10, 5} s, Algorithm 1's (P5) SCA and the
   exact reference at one N (the ring-1 stall limit N_hi, where the default's N* sits; a whole
   search costs about this per feasible N), each in its own subprocess. Peak memory is that
   process's ru_maxrss (resident set high-water mark, Python and the solver libraries included).
 
-Run under a memory cap on a shared machine: ``( ulimit -v 8000000; python benchmarks/planner.py )``.
+Run under a memory cap on a shared machine: ``( ulimit -v 8000000; python benchmarks/planner.py )``;
+``--section scenarios`` reruns only the scenario cases and replaces them in the existing planner.json.
 """
 
 from __future__ import annotations
@@ -32,15 +34,20 @@ import numpy as np
 
 OUT = Path(__file__).resolve().parent / "results" / "planner.json"
 
-SCENARIOS: dict[str, dict[str, Any]] = {
-    "default": {},
-    "strong_sun": {"energy": {"solar_efficiency_area_m2": 0.40, "battery_initial_wh": 1500.0}},
-    "base_station_far": {
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "tests" / "data"
+# the issue-13 report's cases that are not suite files (the suite's strong sun and bs_far are close to them)
+ISSUE_CASES: dict[str, dict[str, Any]] = {
+    "base_station_far_sun_0.3446": {
         "energy": {"solar_efficiency_area_m2": 0.3446},
         "link": {"base_station_m": [60000.0, -30000.0, 0.0]},
     },
     "strong_sun_infeasible": {"energy": {"solar_efficiency_area_m2": 0.40, "battery_initial_wh": 1200.0}},
 }
+
+
+def scenario_files() -> dict[str, Path]:
+    """The scenario suite: every tests/data/scenario_*.yaml, named by what follows ``scenario_``."""
+    return {p.stem.removeprefix("scenario_"): p for p in sorted(SCENARIO_DIR.glob("scenario_*.yaml"))}
 
 # Larger M needs a larger battery (more rings to fly) and, for M = 6, a lower stall speed: with the
 # default C_L^max the outer ring's V_max limit and ring 1's stall limit leave no N at all (N_lo 187 > N_hi 186).
@@ -100,16 +107,28 @@ def run_one_n(changes: dict[str, Any], method: str) -> dict[str, Any]:
     return out
 
 
-def run_case(changes: dict[str, Any], method: str) -> dict[str, Any]:
-    """One plan (whole N range) in this process; its time, outcome and this process's peak RSS."""
+def run_case(changes: dict[str, Any], method: str, path: str | None = None) -> dict[str, Any]:
+    """One plan (whole N range) in this process; its time, outcome and this process's peak RSS.
+
+    With ``path`` the parameters and planner settings come from that file (a suite scenario), else from
+    the defaults with ``changes``."""
+    from dataclasses import replace
+
+    from haps_model.params import load_document, load_params, ros_parameters
     from haps_planner.algorithm1 import PlanInfeasibleError, PlannerSettings, plan
+    from haps_planner.settings import planner_settings_from_mapping
 
     warnings.simplefilter("ignore", UserWarning)
-    params = _params(changes)
+    if path is None:
+        params, settings = _params(changes), PlannerSettings()
+    else:
+        params = load_params(path)
+        settings = planner_settings_from_mapping(ros_parameters(load_document(path), "planner"))
+    settings = replace(settings, method=method)
     t = time.perf_counter()
     out: dict[str, Any] = {"method": method}
     try:
-        result = plan(params, PlannerSettings(method=method))
+        result = plan(params, settings)
         out.update(
             feasible=True,
             N_star=result.n_star,
@@ -130,9 +149,9 @@ def run_case(changes: dict[str, Any], method: str) -> dict[str, Any]:
 
 
 def in_subprocess(
-    changes: dict[str, Any], method: str, one_n: bool = False, timeout_s: float = 900.0
+    changes: dict[str, Any], method: str, one_n: bool = False, timeout_s: float = 900.0, path: Path | None = None
 ) -> dict[str, Any]:
-    spec = {"changes": changes, "method": method, "one_n": one_n}
+    spec = {"changes": changes, "method": method, "one_n": one_n, "path": None if path is None else str(path)}
     cmd = [sys.executable, __file__, "--case", json.dumps(spec)]
     t = time.perf_counter()
     try:
@@ -186,13 +205,26 @@ def dpp_vs_rebuild(repeats: int) -> dict[str, Any]:
     }
 
 
-def main(repeats: int = 15) -> dict[str, Any]:
+def scenarios() -> dict[str, Any]:
+    """The suite's files and the issue's extra cases, Algorithm 1 and the exact reference each."""
+    methods = ("algorithm1", "exact")
+    doc = {name: {m: in_subprocess({}, m, path=path) for m in methods} for name, path in scenario_files().items()}
+    doc.update({name: {m: in_subprocess(changes, m) for m in methods} for name, changes in ISSUE_CASES.items()})
+    return doc
+
+
+def main(repeats: int = 15, section: str = "all") -> dict[str, Any]:
     t0 = time.perf_counter()
+    if section == "scenarios":
+        from haps_model.jsonio import read_json, write_json
+
+        doc = read_json(OUT)
+        doc["scenarios"] = scenarios()
+        doc["scenarios_wall_s"] = time.perf_counter() - t0
+        write_json(OUT, doc)
+        return doc
     doc: dict[str, Any] = {"sca_iteration": dpp_vs_rebuild(repeats)}
-    doc["scenarios"] = {
-        name: {method: in_subprocess(changes, method) for method in ("algorithm1", "exact")}
-        for name, changes in SCENARIOS.items()
-    }
+    doc["scenarios"] = scenarios()
     scaling = []
     for m, changes in SCALING_M.items():
         for slot_s in SLOT_LENGTHS_S:
@@ -215,10 +247,15 @@ def main(repeats: int = 15) -> dict[str, Any]:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--case", help="internal: run one case (JSON) and print its result")
+    parser.add_argument(
+        "--section", choices=("all", "scenarios"), default="all", help="scenarios: rerun only the scenario cases"
+    )
     args = parser.parse_args()
     if args.case:
         spec = json.loads(args.case)
-        runner = run_one_n if spec.get("one_n") else run_case
-        print(json.dumps(runner(spec["changes"], spec["method"])))
+        if spec.get("one_n"):
+            print(json.dumps(run_one_n(spec["changes"], spec["method"])))
+        else:
+            print(json.dumps(run_case(spec["changes"], spec["method"], spec.get("path"))))
     else:
-        print(json.dumps(main(), indent=1))
+        print(json.dumps(main(section=args.section), indent=1))

@@ -2,11 +2,12 @@
 independent C8 check over each slot's arc.
 
 test_scenarios_plan.py, test_scenarios_flight.py and test_c8_in_slot.py share the plans: the first module
-that asks for a scenario pays for planning it (about 9 s, strong sun 20 s), the others reuse it.
+that asks for a scenario pays for planning it, the others reuse it.
 
-Planning here runs Algorithm 1 without the exact reference (``with_exact=False``): on the strong-sun scenario
-the exact reference takes minutes and gigabytes while slots charge (issue 13 point 1, another branch); the
-SCA's plan is what the node publishes and what is checked and flown here.
+Planning here runs Algorithm 1 together with the exact reference over the same N range (``with_exact=True``,
+full resolution, certified to TEST_EXACT_TOL_RADIUS; a few seconds per scenario): the SCA's plan is
+what the node publishes and what is checked and flown here, the exact search's certified optimum is what
+test_scenarios_plan.py holds it against.
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ SCENARIOS = {
 }
 FEASIBLE = ("default", "bs_near", "bs_far", "strong_sun", "four_sweeps")
 INSTANTS_PER_SLOT = 1000
+# the exact search's radius tolerance in the suite (the mission's default is 2e-4): coverage gap <= 5e-5, tight
+# enough that its certified upper bound can judge a plan 1e-4 from the optimum (test_scenarios_plan.py)
+TEST_EXACT_TOL_RADIUS = 2.5e-5
 
 _PLANS: dict[str, Any] = {}
 
@@ -47,6 +51,8 @@ class ScenarioPlan:
 def plan_scenario(name: str) -> ScenarioPlan:
     """The scenario planned by Algorithm 1 with its own planner settings (cached for the session)."""
     if name not in _PLANS:
+        from dataclasses import replace
+
         from haps_model.params import load_document, load_params, ros_parameters
         from haps_planner.algorithm1 import plan
         from haps_planner.settings import planner_settings_from_mapping
@@ -54,7 +60,8 @@ def plan_scenario(name: str) -> ScenarioPlan:
         path = SCENARIOS[name]
         params = load_params(path)
         settings = planner_settings_from_mapping(ros_parameters(load_document(path), "planner"))
-        _PLANS[name] = ScenarioPlan(params, plan(params, settings, with_exact=False))
+        settings = replace(settings, exact=replace(settings.exact, tol_radius_rel=TEST_EXACT_TOL_RADIUS))
+        _PLANS[name] = ScenarioPlan(params, plan(params, settings, with_exact=True))
     return _PLANS[name]
 
 

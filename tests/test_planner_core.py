@@ -347,26 +347,34 @@ def test_infeasible_message_gives_the_least_energy_over_the_whole_range(params):
     assert found, str(info.value)
     n_lo, n_hi, least_wh, at_n = int(found[1]), int(found[2]), float(found[3]), int(found[4])
     assert (n_lo, n_hi) == kinematic_n_range(small, 2000)
-    coarse = np.arange(20_000.0, 32_000.0 + 1, 1_000.0)
-    grid = np.array(list(itertools.product(coarse, repeat=3)))
-    best_wh = math.inf
-    for n in (at_n - 1, at_n) if at_n > n_lo else (at_n,):
-        kin = sweep_kinematics(small, grid, n)
-        ok = np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1) & np.all(
-            kin["speed_mps"] <= small.platform.speed_max_mps, axis=1
-        )
-        used = small.energy.battery_initial_j - flown_lowest_levels_j(small, grid[ok], n)
-        centre = grid[ok][np.argmin(used)]
-        fine_axes = [np.clip(np.arange(c - 1_000.0, c + 1_001.0, 100.0), 20_000.0, 32_000.0) for c in centre]
-        fine = np.unique(np.array(list(itertools.product(*fine_axes))), axis=0)
-        kin = sweep_kinematics(small, fine, n)
-        ok = np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1) & np.all(
-            kin["speed_mps"] <= small.platform.speed_max_mps, axis=1
-        )
-        used = small.energy.battery_initial_j - flown_lowest_levels_j(small, fine[ok], n)
-        best_wh = min(best_wh, float(np.min(used)) / 3600.0)
+    best_wh = grid_least_energy_wh(small, at_n, n_lo)
     assert least_wh <= best_wh + 0.05  # printed to 0.1 Wh
     assert least_wh >= 0.98 * best_wh  # and not an understatement (the 100 m grid is within 2 % of the optimum)
+
+
+def grid_least_energy_wh(params, at_n: int, n_lo: int) -> float:
+    """Independent least energy (Wh, C14 ignored, transfers booked) at N = at_n and at_n - 1: a 1 km grid of
+    the altitudes within the speed limits, then a 100 m grid around its best point (flown_lowest_levels_j)."""
+    best_wh = math.inf
+    m = params.mission
+    coarse = np.arange(m.altitude_min_m, m.altitude_max_m + 1, 1_000.0)
+    grid = np.array(list(itertools.product(coarse, repeat=m.num_sweeps)))
+    for n in (at_n - 1, at_n) if at_n > n_lo else (at_n,):
+        kin = sweep_kinematics(params, grid, n)
+        ok = np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1) & np.all(
+            kin["speed_mps"] <= params.platform.speed_max_mps, axis=1
+        )
+        used = params.energy.battery_initial_j - flown_lowest_levels_j(params, grid[ok], n)
+        centre = grid[ok][np.argmin(used)]
+        fine_axes = [np.clip(np.arange(c - 1_000.0, c + 1_001.0, 100.0), m.altitude_min_m, m.altitude_max_m) for c in centre]
+        fine = np.unique(np.array(list(itertools.product(*fine_axes))), axis=0)
+        kin = sweep_kinematics(params, fine, n)
+        ok = np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1) & np.all(
+            kin["speed_mps"] <= params.platform.speed_max_mps, axis=1
+        )
+        used = params.energy.battery_initial_j - flown_lowest_levels_j(params, fine[ok], n)
+        best_wh = min(best_wh, float(np.min(used)) / 3600.0)
+    return best_wh
 
 
 STRICT_YAML = """/**:

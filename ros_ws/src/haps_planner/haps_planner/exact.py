@@ -14,11 +14,14 @@ polish. Each box B (centre z_c, half-widths w) is
   terms in the altitudes); then no point of B is feasible;
 * pruned as dominated if its largest objective c . z_c + |c| . w does not exceed the best
   feasible value found (LB);
+* set aside if its largest objective is within the tolerance of LB ((1 - tol) (c . z_c + |c| . w)
+  <= LB): no point in it beats LB by more than the tolerance, so splitting it cannot change the
+  certificate's verdict; its bound stays in UB;
 * otherwise split into 2^M children.
 
-Certificate: every feasible point lies in a kept box or in a box pruned as dominated, so the
-optimum is at most UB = max over kept boxes of c . z_c + |c| . w, and the best feasible point
-found (a box centre or the polished point, both checked exactly) gives LB. The search stops when
+Certificate: every feasible point lies in a kept box, a box set aside or a box pruned as dominated,
+so the optimum is at most UB = max over kept and set-aside boxes of c . z_c + |c| . w, and the best
+feasible point found (a box centre or the polished point, both checked exactly) gives LB. It stops when
 (UB - LB) / UB <= tol on the radius (coverage is pi radius^2, so its relative gap is at most
 2 tol). Both prunes use only proven bounds (the objective is linear; the margin bounds are
 interval bounds), so the certificate is a proof, up to floating-point rounding.
@@ -109,19 +112,30 @@ def solve_exact(
         start = np.clip(np.asarray(start_m, dtype=float), lo, hi)
         if np.all(ev.margins(start)[0] >= 0.0):
             best_z, best_val = start, float(c @ start)
+            # polished at once, LB is near the optimum from the first level on and prunes by the objective
+            polished = polish(ev, start, lo, hi)
+            if polished is not None and c @ polished > best_val:
+                best_val, best_z = float(c @ polished), polished
     result = ExactResult(
         slots_per_sweep=slots_per_sweep, feasible=False, tol_coverage_rel=2.0 * settings.tol_radius_rel
     )
     stop = "level limit"
     children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
     upper = math.inf
+    set_aside = -math.inf  # largest objective bound of the boxes set aside as within the tolerance
     for level in range(settings.max_levels):
-        bounds = _chunked(ev.margin_upper_bounds, settings.chunk_boxes, centres - w, centres + w)
-        possibly = np.all(bounds >= 0.0, axis=1)
-        result.boxes_evaluated += len(centres)
+        # a box dominated by LB needs no margin bounds; of the others, those the bounds prove empty go
+        box_upper = centres @ c + np.abs(c) @ w
+        open_boxes = np.flatnonzero(box_upper > best_val)
+        bounds = _chunked(
+            ev.margin_upper_bounds, settings.chunk_boxes, centres[open_boxes] - w, centres[open_boxes] + w
+        )
+        possibly = np.zeros(len(centres), dtype=bool)
+        possibly[open_boxes] = np.all(bounds >= 0.0, axis=1)
+        result.boxes_evaluated += len(open_boxes)
         result.levels = level + 1
-        # a box whose bounds prove it empty has an infeasible centre: only the others are evaluated
-        candidates = centres[possibly]
+        # only a centre above LB can raise it (a box proved empty has an infeasible centre)
+        candidates = centres[possibly & (centres @ c > best_val)]
         g = _chunked(ev.margins, settings.chunk_boxes, candidates)
         ok = np.all(g >= 0.0, axis=1)
         if np.any(ok):
@@ -141,9 +155,13 @@ def solve_exact(
                 polished = polish(ev, best_z, lo, hi)
                 if polished is not None and c @ polished > best_val:
                     best_val, best_z = float(c @ polished), polished
-        box_upper = centres @ c + np.abs(c) @ w
-        keep = possibly & (box_upper > best_val)
-        upper = float(np.max(box_upper[keep])) if np.any(keep) else best_val
+        # a box whose largest objective is within the tolerance of LB cannot hold a point better by more
+        # than the tolerance: it is set aside (its bound kept in the certificate), not split further
+        within = possibly & (box_upper > best_val) & ((1.0 - settings.tol_radius_rel) * box_upper <= best_val)
+        if np.any(within):
+            set_aside = max(set_aside, float(np.max(box_upper[within])))
+        keep = possibly & (box_upper > best_val) & ~within
+        upper = max(float(np.max(box_upper[keep])) if np.any(keep) else best_val, set_aside)
         if best_z is not None and upper - best_val <= settings.tol_radius_rel * abs(upper):
             stop = "certified"
             break
