@@ -49,6 +49,7 @@ def scenario_files() -> dict[str, Path]:
     """The scenario suite: every tests/data/scenario_*.yaml, named by what follows ``scenario_``."""
     return {p.stem.removeprefix("scenario_"): p for p in sorted(SCENARIO_DIR.glob("scenario_*.yaml"))}
 
+
 # Larger M needs a larger battery (more rings to fly) and, for M = 6, a lower stall speed: with the
 # default C_L^max the outer ring's V_max limit and ring 1's stall limit leave no N at all (N_lo 187 > N_hi 186).
 SCALING_M = {

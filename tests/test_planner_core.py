@@ -366,7 +366,9 @@ def grid_least_energy_wh(params, at_n: int, n_lo: int) -> float:
         )
         used = params.energy.battery_initial_j - flown_lowest_levels_j(params, grid[ok], n)
         centre = grid[ok][np.argmin(used)]
-        fine_axes = [np.clip(np.arange(c - 1_000.0, c + 1_001.0, 100.0), m.altitude_min_m, m.altitude_max_m) for c in centre]
+        fine_axes = [
+            np.clip(np.arange(c - 1_000.0, c + 1_001.0, 100.0), m.altitude_min_m, m.altitude_max_m) for c in centre
+        ]
         fine = np.unique(np.array(list(itertools.product(*fine_axes))), axis=0)
         kin = sweep_kinematics(params, fine, n)
         ok = np.all(kin["speed_mps"] >= kin["stall_speed_mps"], axis=1) & np.all(

@@ -110,9 +110,7 @@ SCA_PER_N_OPEN = pytest.mark.xfail(
 )
 
 
-@pytest.mark.parametrize(
-    "name", [pytest.param(n, marks=SCA_PER_N_OPEN) if n == "four_sweeps" else n for n in FEASIBLE]
-)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=SCA_PER_N_OPEN) if n == "four_sweeps" else n for n in FEASIBLE])
 def test_sca_within_1e4_of_exact_at_every_n(name):
     """At every N of the range: the SCA converged, within 1e-4 of the exact point and not above that N's
     certified upper bound; where the exact search proves N infeasible the SCA has no plan either."""
