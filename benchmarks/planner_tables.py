@@ -1,6 +1,6 @@
 """Print docs/planner.md's timing tables (scenarios, scaling) from benchmarks/results/planner.json.
 
-    python benchmarks/planner_tables.py   (after python benchmarks/planner.py)
+python benchmarks/planner_tables.py   (after python benchmarks/planner.py)
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ def scenario_table(doc: dict[str, Any]) -> str:
 
 def scaling_table(doc: dict[str, Any]) -> str:
     rows = [
-        "| M | slot (s) | N (slots) | SCA time | SCA peak RSS | exact time | exact peak RSS | exact boxes | exact status |",
+        "| M | slot (s) | N (slots) | SCA time | SCA peak RSS | exact time | exact peak RSS | exact boxes "
+        "| exact status |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in doc["scaling"]:
