@@ -13,7 +13,8 @@
   search costs about this per feasible N), each in its own subprocess. Peak memory is that
   process's ru_maxrss (resident set high-water mark, Python and the solver libraries included).
 
-Run under a memory cap on a shared machine: ``( ulimit -v 8000000; python benchmarks/planner.py )``;
+The headline keys (N_star, algorithm1_s, exact_s, gap_rel, dpp_speedup) are the default scenario's figures,
+taken from those sections. Run under a memory cap on a shared machine: ``( ulimit -v 8000000; python benchmarks/planner.py )``;
 ``--section scenarios`` reruns only the scenario cases and replaces them in the existing planner.json.
 """
 
@@ -214,6 +215,29 @@ def scenarios() -> dict[str, Any]:
     return doc
 
 
+def headline(doc: dict[str, Any]) -> dict[str, Any]:
+    """The default scenario's figures at the top of planner.json (the keys the issues' targets name), taken
+    from the measured sections: Algorithm 1's and the exact reference's search times, the relative gap of
+    Algorithm 1's coverage below the exact optimum, and the DPP speed-up against a plain rebuild."""
+    default = doc["scenarios"]["default"]
+    sca, exact = default["algorithm1"], default["exact"]
+    return {
+        "N_star": sca["N_star"],
+        "algorithm1_s": sca["search_s"],
+        "exact_s": exact["search_s"],
+        "coverage_sca_km2": sca["coverage_km2"],
+        "coverage_exact_km2": exact["coverage_km2"],
+        "gap_rel": 1.0 - sca["coverage_km2"] / exact["coverage_km2"],
+        "dpp_speedup": doc["sca_iteration"]["dpp_speedup_vs_plain_rebuild"],
+    }
+
+
+def with_headline(doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` with a fresh headline first (an older headline in a reread planner.json is replaced)."""
+    top = headline(doc)
+    return top | {key: value for key, value in doc.items() if key not in top}
+
+
 def main(repeats: int = 15, section: str = "all") -> dict[str, Any]:
     t0 = time.perf_counter()
     if section == "scenarios":
@@ -222,7 +246,7 @@ def main(repeats: int = 15, section: str = "all") -> dict[str, Any]:
         doc = read_json(OUT)
         doc["scenarios"] = scenarios()
         doc["scenarios_wall_s"] = time.perf_counter() - t0
-        write_json(OUT, doc)
+        write_json(OUT, with_headline(doc))
         return doc
     doc: dict[str, Any] = {"sca_iteration": dpp_vs_rebuild(repeats)}
     doc["scenarios"] = scenarios()
@@ -241,6 +265,7 @@ def main(repeats: int = 15, section: str = "all") -> dict[str, Any]:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     from haps_model.jsonio import write_json
 
+    doc = with_headline(doc)
     write_json(OUT, doc)
     return doc
 
