@@ -14,7 +14,8 @@
   process's ru_maxrss (resident set high-water mark, Python and the solver libraries included).
 
 The headline keys (N_star, algorithm1_s, exact_s, gap_rel, dpp_speedup) are the default scenario's figures,
-taken from those sections. Run under a memory cap on a shared machine: ``( ulimit -v 8000000; python benchmarks/planner.py )``;
+taken from those sections. Run under a memory cap on a shared machine:
+``( ulimit -v 8000000; python benchmarks/planner.py )``;
 ``--section scenarios`` reruns only the scenario cases and replaces them in the existing planner.json.
 """
 
