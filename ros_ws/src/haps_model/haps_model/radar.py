@@ -41,6 +41,21 @@ def receiver_noise_power_w(radar: RadarParams) -> float:
     )
 
 
+def point_echo_power_w(radar: RadarParams, radar_power_w: ArrayLike, rcs_m2: ArrayLike, slant_m: ArrayLike) -> NDArray:
+    """Received power of a point scatterer on boresight, the monostatic radar equation
+    P_Rad G_t G_r lambda^2 sigma / ((4 pi)^3 R^4 L_s) (the point-target form of which eq. (19) is the
+    distributed-target SNR); W. The simulator synthesises both its targets and its clutter cells with it."""
+    gains = db_to_linear(radar.tx_gain_db + radar.rx_gain_db - radar.system_loss_db)
+    slant = np.asarray(slant_m, dtype=float)
+    return (
+        np.asarray(radar_power_w)
+        * gains
+        * radar.wavelength_m**2
+        * np.asarray(rcs_m2)
+        / ((4.0 * math.pi) ** 3 * slant**4)
+    )
+
+
 def snr_coefficient(radar: RadarParams) -> float:
     """The altitude- and speed-free factor k of eq. (23): SNR = k P_Rad / (z^3 V).
 

@@ -208,17 +208,20 @@ class EchoSynthesizer:
         self, apc: NDArray, aim: NDArray, target: int, radar_power_w: float
     ) -> tuple[NDArray, NDArray]:
         """(slant range, echo amplitude in sqrt(W)) of one target seen from ``apc`` (..., 3)."""
-        r = self.radar
-        los = self.scene.positions_m[target] - apc
+        return self._scatterer(apc, aim, self.scene.positions_m[target], self.scene.rcs_m2[target], radar_power_w)
+
+    def _scatterer(
+        self, apc: NDArray, aim: NDArray, position_m: NDArray, rcs_m2: float, radar_power_w: float
+    ) -> tuple[NDArray, NDArray]:
+        """(slant range, amplitude in sqrt(W)) of a point scatterer: the radar equation
+        (haps_model.radar.point_echo_power_w) times the two-way pattern at its angle off the boresight."""
+        los = position_m - apc
         slant = np.linalg.norm(los, axis=-1)
         boresight = aim - apc
         cos_off = np.sum(los * boresight, axis=-1) / (slant * np.linalg.norm(boresight, axis=-1))
         off = np.arccos(np.clip(cos_off, -1.0, 1.0))
-        gains = db_to_linear(r.tx_gain_db + r.rx_gain_db - r.system_loss_db)
-        power = (
-            radar_power_w * gains * r.wavelength_m**2 * self.scene.rcs_m2[target] / ((4.0 * math.pi) ** 3 * slant**4)
-        )
-        return slant, np.sqrt(power) * one_way_pattern(off, math.radians(r.beamwidth_deg))
+        power = radar_model.point_echo_power_w(self.radar, radar_power_w, rcs_m2, slant)
+        return slant, np.sqrt(power) * one_way_pattern(off, math.radians(self.radar.beamwidth_deg))
 
     def presum_subgroups(self, apc, vel, acc, presum) -> int:
         """Sub-groups per presum span so that the quadratic range term stays below the phase tolerance."""
@@ -319,15 +322,8 @@ class EchoSynthesizer:
     def clutter_amplitude(self, apc_m: NDArray, aim_m: NDArray, radar_power_w: float) -> NDArray:
         """Echo amplitude (sqrt W) of one clutter cell (RCS sigma_0 d^2) at the scene centre, per pulse."""
         assert self.scene.clutter is not None, "no clutter in the scene"
-        r = self.radar
-        slant = np.linalg.norm(apc_m, axis=-1)
-        boresight = aim_m - apc_m
-        cos_off = np.sum(-apc_m * boresight, axis=-1) / (slant * np.linalg.norm(boresight, axis=-1))
-        off = np.arccos(np.clip(cos_off, -1.0, 1.0))
-        rcs = db_to_linear(r.sigma0_db) * self.scene.clutter.cell_m**2
-        gains = db_to_linear(r.tx_gain_db + r.rx_gain_db - r.system_loss_db)
-        power = radar_power_w * gains * r.wavelength_m**2 * rcs / ((4.0 * math.pi) ** 3 * slant**4)
-        return np.sqrt(power) * one_way_pattern(off, math.radians(r.beamwidth_deg))
+        rcs = db_to_linear(self.radar.sigma0_db) * self.scene.clutter.cell_m**2
+        return self._scatterer(apc_m, aim_m, np.zeros(3), rcs, radar_power_w)[1]
 
     def _clutter(self, apc: NDArray, aim: NDArray, gate: NDArray, ns: int, radar_power_w: float) -> NDArray:
         """Clutter echoes (haps_sim.clutter): far-field phase history of the field on each pulse's k-space line,
