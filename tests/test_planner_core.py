@@ -284,6 +284,41 @@ def test_margin_upper_bounds_hold_everywhere_in_the_box(params, n):
             assert np.all(ev.margins(corner) <= bounds + 1e-12)
 
 
+@pytest.mark.parametrize("n", [140, 152])
+def test_objective_bound_of_a_box_matches_a_linear_program(params, n):
+    """The exact search bounds c . z over a box cut by the linear radius limits (C16_max, C6): the
+    fractional knapsack must equal scipy's LP optimum over the same set (random boxes, M = 3 and 4),
+    and the constraints it uses must be the model's: a point meets rows . z <= limit exactly when its
+    C16_max and C6 margins are >= 0."""
+    from haps_planner.exact import objective_upper_bounds
+    from scipy.optimize import linprog
+
+    rng = np.random.default_rng(n)
+    for p in (params, params.replace(mission={"num_sweeps": 4})):
+        ev = SweepEvaluator(p, n)
+        m = p.mission.num_sweeps
+        rows, limit = ev.radius_limit()
+        lo = rng.uniform(20_000.0, 31_000.0, (60, m))
+        hi = np.minimum(lo + rng.uniform(0.0, 6_000.0, (60, m)), 32_000.0)
+        bounds = objective_upper_bounds(ev.outer_coeffs, lo, hi, rows, limit)
+        for b, (low, high) in zip(bounds, zip(lo, hi)):
+            lp = linprog(-ev.outer_coeffs, A_ub=rows, b_ub=np.full(m, limit), bounds=list(zip(low, high)))
+            if lp.status == 2:  # the box holds no point within the limits
+                assert b == -np.inf
+            else:
+                assert lp.status == 0 and b == pytest.approx(-lp.fun, rel=1e-12, abs=1e-6)
+        z = rng.uniform(20_000.0, 32_000.0, (4000, m))
+        z *= (limit / np.max(z @ rows.T, axis=1) * rng.uniform(0.98, 1.02, len(z)))[:, None]  # around the limit
+        z = z[np.all((z >= 20_000.0) & (z <= 32_000.0), axis=1)]
+        inside = np.all(z @ rows.T <= limit, axis=1)
+        g = ev.margins(z)
+        names = ev.names
+        speed_bank = [j for j, name in enumerate(names) if name.startswith(("C16_max", "C6_bank_max"))]
+        near = np.any(np.abs(z @ rows.T - limit) < 1e-6 * limit, axis=1)
+        assert np.array_equal(inside[~near], np.all(g[:, speed_bank] >= 0.0, axis=1)[~near])
+        assert 0 < np.count_nonzero(inside) < len(z)  # the sample straddles the limit
+
+
 def _independent_best(params, n, starts):
     """Look for a better plan than the published one with no planner code: SLSQP (scipy) over the
     altitudes, each point judged by haps_model alone: build_schedule + evaluate (every inequality

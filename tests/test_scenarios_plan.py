@@ -103,14 +103,7 @@ def test_plan_is_within_1e4_of_the_certified_optimum(name):
     assert result.coverage_km2 <= upper * (1.0 + 1e-12)
 
 
-SCA_PER_N_OPEN = pytest.mark.xfail(
-    strict=True,
-    reason="N = 147 of four sweeps: the SCA ends converged (its SLSQP fallback finds no ascent) 1.7e-4 below "
-    "the exact optimum; issue 13 point 2 not met there (N* = 152 is 2.4e-6 from it)",
-)
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=SCA_PER_N_OPEN) if n == "four_sweeps" else n for n in FEASIBLE])
+@pytest.mark.parametrize("name", FEASIBLE)
 def test_sca_within_1e4_of_exact_at_every_n(name):
     """At every N of the range: the SCA converged, within 1e-4 of the exact point and not above that N's
     certified upper bound; where the exact search proves N infeasible the SCA has no plan either."""

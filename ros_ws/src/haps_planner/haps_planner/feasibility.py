@@ -94,6 +94,18 @@ class SweepEvaluator:
         self.outer_coeffs = geometry.outer_radius_coefficients(params.radar, self.m)
         self.names = [f"{name}[{k + 1}]" for name in PER_SWEEP for k in range(self.m)] + list(SCALAR)
 
+    def radius_limit(self) -> tuple[NDArray, float]:
+        """The constraints of (P2) that are linear in the altitudes: x_m = rows[m] . z <= limit_m.
+
+        C16_max (V_m = omega x_m <= V_max) and C6 (tan zeta_m = omega^2 x_m / g <= tan zeta_max) both
+        bound every ring radius by one constant at this N; ``rows`` (M, M) is the ring-radius map of
+        C1-C2 (non-negative coefficients). The exact search bounds its boxes' objective with them.
+        """
+        omega = float(geometry.angular_rate_rad_s(self.n, self.params.mission.slot_duration_s))
+        pl = self.params.platform
+        limit = min(pl.speed_max_mps / omega, pl.gravity_mps2 * math.tan(pl.bank_angle_max_rad) / omega**2)
+        return self._radius_map.copy(), float(limit)
+
     # ---- per-sweep quantities -------------------------------------------------------------
     def sweep_terms(self, z: NDArray) -> dict[str, NDArray]:
         """Kinematics and powers per sweep, (B, M) arrays; P_Com as sweep sum, min and max over slots."""

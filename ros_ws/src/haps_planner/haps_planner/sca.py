@@ -751,14 +751,20 @@ def _feasible_step(
     transitions: bool,
 ) -> float:
     """The largest t in [0, 1] (to 1/32^3) with every margin of ``SweepEvaluator`` at z + t d at least
-    ``margin_rel`` (the convex program's own margin; z is such a point), found on three rounds of 32
-    batched samples, and that point passing the exact check; 0 if none does."""
+    ``margin_rel`` (the convex program's own margin), found on three rounds of 32 batched samples, and
+    that point passing the exact check; 0 if none does.
+
+    A margin that z itself holds only to within the solver's round-off (an accurate Clarabel step
+    lands on an active constraint at margin_rel minus ~1e-8) is required to stay at z's value
+    instead: demanding the full margin there would refuse every step along that constraint and
+    stall the SCA short of the optimum (four sweeps, N = 147: 1.7e-4)."""
     ev = SweepEvaluator(params, n, policy, transitions=transitions)
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
+    required = np.minimum(margin_rel, ev.margins(z)[0, cols])
     a, b = 0.0, 1.0
     for _ in range(3):
         fractions = np.linspace(a, b, 33)[1:]
-        ok = np.all(ev.margins(z + fractions[:, None] * direction)[:, cols] >= margin_rel, axis=1)
+        ok = np.all(ev.margins(z + fractions[:, None] * direction)[:, cols] >= required, axis=1)
         if not np.any(ok):
             b = fractions[0]
             continue
