@@ -5,9 +5,12 @@
   violations in the simulator's check and in the monitor, D_c recomputed at every step end from the true
   position, battery never below the reserve.
 * The headline: the off-default scenario (tests/data/offdefault_mission.yaml: base station at (15 km, -8 km),
-  2.4 kWh, stronger sun, five targets) on the reduced slot count through the whole graph in-process
-  (haps_bringup.mission.run_mission): zero C8 violations in the simulator's telemetry and in the ground
-  station's monitor, every recorded /downlink/state sample checked against the recorded /odom position.
+  five targets) with the strong sun of tests/data/scenario_strong_sun.yaml over it (eta A 0.40 m^2, 1500 Wh
+  in a 2400 Wh battery: the whole CSAR sweep charges the battery, and energy binds the plan) on the reduced
+  slot count through the whole graph in-process (haps_bringup.mission.run_mission): zero C8 violations in the
+  simulator's telemetry and in the ground station's monitor, every recorded /downlink/state sample checked
+  against the recorded /odom position, the recorded battery rising through the charging slots and never
+  below the reserve.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from scenario_runs import DATA, FEASIBLE, capacity_bps, fly, plan_scenario
 from test_sim_helpers import independent_raw_rate_bps
 
 OFF_DEFAULT = DATA / "offdefault_mission.yaml"
+STRONG_SUN = DATA / "scenario_strong_sun.yaml"
 TELEMETRY_PERIOD_S = 10.0  # every simulator step of the reduced mission: C8 at the simulator's own rate
 
 
@@ -49,14 +53,15 @@ def test_scenario_flies_without_violating_c8_or_the_reserve(name):
 
 @pytest.fixture(scope="module")
 def off_default_run(tmp_path_factory):
-    """The reduced mission's resolution with the off-default scenario over it, telemetry every step, flown
-    in-process once (about 30 s)."""
+    """The reduced mission's resolution with the off-default scenario and the strong sun over it, telemetry
+    every step, flown in-process once (about 30 s)."""
     from haps_bringup.mission import MissionOptions, run_mission
     from haps_model.jsonio import read_json
     from haps_model.params import deep_merge, normalise_node_keys, read_yaml
 
     folder = tmp_path_factory.mktemp("offdefault_flight")
     merged = deep_merge(normalise_node_keys(read_yaml(REDUCED_PARAMS)), normalise_node_keys(read_yaml(OFF_DEFAULT)))
+    merged = deep_merge(merged, normalise_node_keys(read_yaml(STRONG_SUN)))
     telemetry = {"platform_sim": {"ros__parameters": {"platform_sim": {"telemetry_period_s": TELEMETRY_PERIOD_S}}}}
     merged = deep_merge(merged, normalise_node_keys(telemetry))
     params_path = folder / "offdefault_reduced.yaml"
@@ -167,3 +172,34 @@ def test_off_default_battery_never_below_the_reserve(off_default_run, recorded):
     assert levels.size > 0 and float(levels.min()) >= e.battery_reserve_j - 2.0**-24 * e.battery_capacity_j
     assert summary["battery_min_ratio"] * e.battery_capacity_j >= e.battery_reserve_j
     assert Path(out_dir / "mission.mcap").exists()
+
+
+@pytest.mark.ros
+def test_off_default_flight_charges_where_the_plan_charges(recorded):
+    """The strong sun makes slots with P_Har > P_Mot + P_Rad + P_Com: the plan books them (C9 with eta_b) and the
+    recorded battery rises through them in flight, then the plan spends the energy down to the reserve
+    (energy binds: the least planned level, transfers included, is within 0.1 % of the capacity of the reserve)."""
+    params, schedule, messages = recorded
+    e = params.energy
+    surplus = schedule.p_har_w - schedule.p_mot_w - schedule.p_rad_w - schedule.p_com_w
+    charging = np.flatnonzero(surplus > 0.0)
+    assert charging.size > 0
+    from haps_model.transitions import mission_battery_j, slot_start_times_s
+
+    assert float(np.min(mission_battery_j(params, schedule))) - e.battery_reserve_j <= 1e-3 * e.battery_capacity_j
+
+    starts = slot_start_times_s(params, schedule)
+    first, last = int(charging[0]), int(charging[-1])
+    t0, t1 = float(starts[first]), float(starts[last]) + params.mission.slot_duration_s
+    levels = [(t, msg.percentage * e.battery_capacity_j) for t, msg in messages["/battery"] if t0 <= t <= t1]
+    assert len(levels) >= 2
+    rise = levels[-1][1] - levels[0][1]
+    booked = float(np.sum(energy_model_step(params, surplus[first : last + 1])))
+    # the recorded percentage is float32: 2^-24 of the capacity per sample, two samples
+    assert levels[0][0] == pytest.approx(t0) and levels[-1][0] == pytest.approx(t1)
+    assert rise > 0.0 and rise == pytest.approx(booked, rel=1e-9, abs=2 * 2.0**-24 * e.battery_capacity_j)
+
+
+def energy_model_step(params, surplus_w):
+    """C9 on charge, written out here: eta_b P_Re Delta per slot (no slot of these reaches the capacity)."""
+    return params.energy.charge_efficiency * np.asarray(surplus_w) * params.mission.slot_duration_s
