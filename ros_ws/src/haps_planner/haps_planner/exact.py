@@ -31,6 +31,10 @@ feasible point found (a box centre or the polished point, both checked exactly) 
 2 tol). Both prunes use only proven bounds (the objective is linear; the margin bounds are
 interval bounds), so the certificate is a proof, up to floating-point rounding.
 
+Per-coordinate bounds (re-planning from a flight state: the committed sweeps' altitudes fixed,
+lo = hi): a zero-width axis gets one cell in the initial subdivision and is never split, so the
+children are 2^(free axes) per box, not 2^M; the polish moves only the free coordinates.
+
 The polish maximises c . z with SLSQP from the best box centre and then bisects back along the
 segment to that centre until the exact margins hold, so the returned point is feasible.
 """
@@ -46,7 +50,7 @@ from haps_model.params import ModelParams
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from .feasibility import PowerPolicy, SweepEvaluator, coverage_km2, grid_samples
+from .feasibility import BookingStart, PowerPolicy, SweepEvaluator, coverage_km2, grid_samples
 
 
 @dataclass
@@ -95,23 +99,28 @@ def solve_exact(
     settings: ExactSettings = ExactSettings(),
     start_m: NDArray | None = None,
     transitions: bool = True,
+    lower_m: NDArray | None = None,
+    upper_m: NDArray | None = None,
+    booking: BookingStart | None = None,
 ) -> ExactResult:
     """Certified maximum of the outer radius at one N (see module docstring).
 
     ``start_m`` (e.g. the optimum of a neighbouring N) seeds LB if it is feasible here.
     ``transitions`` books the ring transfers (functions of the altitudes) in C14.
+    ``lower_m``/``upper_m`` (default the mission's altitude box) bound each altitude; lo = hi fixes it.
+    ``booking`` books the battery from a flight state (``feasibility.BookingStart``).
     """
     policy = policy or PowerPolicy()
-    ev = SweepEvaluator(params, slots_per_sweep, policy, transitions=transitions)
+    ev = SweepEvaluator(params, slots_per_sweep, policy, transitions=transitions, start=booking)
     m = params.mission.num_sweeps
-    lo = np.full(m, params.mission.altitude_min_m)
-    hi = np.full(m, params.mission.altitude_max_m)
+    lo, hi = altitude_bounds(params, lower_m, upper_m)
+    free = hi > lo
     c = ev.outer_coeffs
     radius_rows, radius_limit = ev.radius_limit()
 
     k0 = settings.initial_cells_per_axis
     w = (hi - lo) / (2.0 * k0)
-    axes = [lo[i] + w[i] * (2 * np.arange(k0) + 1) for i in range(m)]
+    axes = [lo[i] + w[i] * (2 * np.arange(k0) + 1) if free[i] else lo[i : i + 1] for i in range(m)]
     centres = np.array(list(itertools.product(*axes)))
     best_z, best_val = None, -math.inf
     if start_m is not None:
@@ -126,7 +135,7 @@ def solve_exact(
         slots_per_sweep=slots_per_sweep, feasible=False, tol_coverage_rel=2.0 * settings.tol_radius_rel
     )
     stop = "level limit"
-    children = np.array(list(itertools.product((-0.5, 0.5), repeat=m)))
+    children = np.array(list(itertools.product(*[(-0.5, 0.5) if free[i] else (0.0,) for i in range(m)])))
     upper = math.inf
     set_aside = -math.inf  # largest objective bound of the boxes set aside as within the tolerance
     for level in range(settings.max_levels):
@@ -198,6 +207,25 @@ def solve_exact(
     return result
 
 
+def altitude_bounds(
+    params: ModelParams, lower_m: NDArray | None = None, upper_m: NDArray | None = None
+) -> tuple[NDArray, NDArray]:
+    """Per-coordinate altitude bounds (M,), default the mission box; checked to lie in it with lo <= hi."""
+    m, mission = params.mission.num_sweeps, params.mission
+    lo = np.full(m, mission.altitude_min_m) if lower_m is None else np.asarray(lower_m, dtype=float).copy()
+    hi = np.full(m, mission.altitude_max_m) if upper_m is None else np.asarray(upper_m, dtype=float).copy()
+    if lo.shape != (m,) or hi.shape != (m,):
+        raise ValueError(f"altitude bounds: expected {m} values each, got shapes {lo.shape} and {hi.shape}")
+    bad = ~((mission.altitude_min_m <= lo) & (lo <= hi) & (hi <= mission.altitude_max_m))
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"altitude bounds of sweep {i + 1}: [{lo[i]!r}, {hi[i]!r}] m must satisfy "
+            f"{mission.altitude_min_m:g} <= lo <= hi <= {mission.altitude_max_m:g}"
+        )
+    return lo, hi
+
+
 def objective_upper_bounds(c: NDArray, lo: NDArray, hi: NDArray, rows: NDArray, limit: float) -> NDArray:
     """Upper bound of c . z over each box [lo, hi] (B, M) intersected with {rows[k] . z <= limit} for every k.
 
@@ -258,20 +286,26 @@ def _chunked(function, rows: int, *arrays: NDArray) -> NDArray:
 def polish(ev: SweepEvaluator, start: NDArray, lo: NDArray, hi: NDArray) -> NDArray | None:
     """SLSQP on max c . z from a feasible start, pulled back along the segment until exactly feasible."""
     c = ev.outer_coeffs
-    scale = hi - lo
+    free = hi > lo  # fixed coordinates (lo = hi) stay at their value
+    if not np.any(free):
+        return None
+    scale = (hi - lo)[free]
 
     def to_z(u: NDArray) -> NDArray:
-        return lo + u * scale
+        u = np.asarray(u, dtype=float)
+        z = np.broadcast_to(lo, u.shape[:-1] + lo.shape).copy()
+        z[..., free] = lo[free] + u * scale
+        return z
 
-    u0 = (start - lo) / scale
+    u0 = (start[free] - lo[free]) / scale
     try:
         res = minimize(
             lambda u: -float(c @ to_z(u)) / 1e4,
             u0,
-            jac=lambda u: -(c * scale) / 1e4,
-            bounds=[(0.0, 1.0)] * lo.size,
+            jac=lambda u: -(c[free] * scale) / 1e4,
+            bounds=[(0.0, 1.0)] * scale.size,
             method="SLSQP",
-            constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u)), lo.size)],
+            constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u)), scale.size)],
             options={"maxiter": 100, "ftol": 1e-12},
         )
     except (ValueError, FloatingPointError):
@@ -316,8 +350,8 @@ def batched_constraint(rows_of, size: int, step: float = 1e-7) -> dict:
 
 def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: int = 9) -> list[str]:
     """For an infeasible N: the constraints violated at the grid point that comes closest to feasibility."""
-    samples = grid_samples(lo.size, samples)
-    axes = [np.linspace(lo[i], hi[i], samples) for i in range(lo.size)]
+    samples = grid_samples(int(np.sum(hi > lo)) or 1, samples)
+    axes = [np.linspace(lo[i], hi[i], samples) if hi[i] > lo[i] else lo[i : i + 1] for i in range(lo.size)]
     grid = np.array(list(itertools.product(*axes)))
     g = ev.margins(grid)
     worst = np.min(g, axis=1)
@@ -326,19 +360,27 @@ def binding_constraints(ev: SweepEvaluator, lo: NDArray, hi: NDArray, samples: i
 
 
 def least_energy_j(
-    params: ModelParams, slots_per_sweep: int, samples: int = 13, transitions: bool = True
+    params: ModelParams,
+    slots_per_sweep: int,
+    samples: int = 13,
+    transitions: bool = True,
+    lower_m: NDArray | None = None,
+    upper_m: NDArray | None = None,
+    booking: BookingStart | None = None,
 ) -> tuple[float, NDArray]:
     """The least energy a plan at this N needs, ignoring C14 (grid, then SLSQP), and its altitudes.
 
     Used to explain an infeasible problem; the other constraints are kept (kinematics, C11), and
-    the ring transfers are booked when ``transitions``.
+    the ring transfers are booked when ``transitions``. With bounds and a booking start (a re-plan from
+    a flight state) the fixed coordinates stay put and the energy is E_Ini minus the lowest level after
+    the booking start.
     """
-    ev = SweepEvaluator(params, slots_per_sweep, transitions=transitions)
+    ev = SweepEvaluator(params, slots_per_sweep, transitions=transitions, start=booking)
     m = params.mission.num_sweeps
-    lo = np.full(m, params.mission.altitude_min_m)
-    hi = np.full(m, params.mission.altitude_max_m)
-    samples = grid_samples(m, samples)
-    axes = [np.linspace(lo[i], hi[i], samples) for i in range(m)]
+    lo, hi = altitude_bounds(params, lower_m, upper_m)
+    free = hi > lo
+    samples = grid_samples(int(np.sum(free)) or 1, samples)
+    axes = [np.linspace(lo[i], hi[i], samples) if free[i] else lo[i : i + 1] for i in range(m)]
     grid = np.array(list(itertools.product(*axes)))
     g = ev.margins(grid)[:, :-1]
     ok = np.all(g >= 0.0, axis=1)
@@ -346,23 +388,30 @@ def least_energy_j(
         return math.inf, grid[int(np.argmax(np.min(g, axis=1)))]
     used = ev.energy_used_j(grid[ok])
     z0 = grid[ok][int(np.argmin(used))]
-    scale = hi - lo
+    if not np.any(free):
+        return float(ev.energy_used_j(z0)[0]), z0
+    scale = (hi - lo)[free]
+
+    def to_z(u: NDArray) -> NDArray:
+        z = lo.copy()
+        z[free] = lo[free] + u * scale
+        return z
 
     def feasible(z: NDArray) -> NDArray:
         return np.all(ev.margins(z)[:, :-1] >= 0.0, axis=1)
 
     res = minimize(
-        lambda u: float(ev.energy_used_j(lo + u * scale)[0]) / params.energy.battery_initial_j,
-        (z0 - lo) / scale,
-        bounds=[(0.0, 1.0)] * m,
+        lambda u: float(ev.energy_used_j(to_z(u))[0]) / params.energy.battery_initial_j,
+        (z0[free] - lo[free]) / scale,
+        bounds=[(0.0, 1.0)] * scale.size,
         method="SLSQP",
-        constraints=[{"type": "ineq", "fun": lambda u: ev.margins(lo + u * scale)[0][:-1]}],
+        constraints=[{"type": "ineq", "fun": lambda u: ev.margins(to_z(u))[0][:-1]}],
         options={"maxiter": 100, "ftol": 1e-12},
     )
-    z1 = np.clip(lo + res.x * scale, lo, hi)
+    z1 = np.clip(to_z(res.x), lo, hi)
     if feasible(z1)[0] and ev.energy_used_j(z1)[0] < ev.energy_used_j(z0)[0]:
         z0 = z1
-    z0 = _pattern_search(ev, z0, lo, hi, 0.5 * float(np.max(scale)) / (samples - 1), feasible)
+    z0 = _pattern_search(ev, z0, lo, hi, 0.5 * float(np.max(hi - lo)) / (samples - 1), feasible)
     return float(ev.energy_used_j(z0)[0]), z0
 
 

@@ -21,11 +21,18 @@ all charge raises it to at most the capacity (exact too, and its lowest level is
 a sweep with slots of both signs is booked slot by slot, with the closed form
 E(n) = min(E_0 + A_n, E_cap + A_n - max_{j<=n} A_j) (A = cumulative steps) in chunks. So the cost
 is O(B M) for sign-constant sweeps and O(B M N) only for the mixed rows, in bounded memory.
+
+Re-planning from a flight state (``BookingStart``, docs/planner.md "Re-planning from a flight state"):
+the battery is booked from the level at a known point (the end of the sweep in progress, or the start
+of the committed next sweep) instead of E_Ini, C14 counts only the checkpoints after it, and the
+per-sweep rows of the sweeps before it (flown, with the parameters of their time) are left out (set to
+1.0): the caller checks the committed remainder exactly.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +66,39 @@ class PowerPolicy:
             raise ValueError(f"power policy value_w={self.value_w!r} must be a finite non-negative power")
 
 
+@dataclass(frozen=True)
+class BookingStart:
+    """Where the battery booking starts in a re-plan from a flight state.
+
+    Sweeps ``first_sweep``.. are booked from ``level_j``: at the start of that sweep, or (``from_transfer``)
+    at the start of the transfer into it, the level at the end of sweep ``first_sweep - 1``; that transfer
+    then holds ``transfer_comm_w`` (the downlink power of the last slot of the sweep before it, which the
+    plan may keep from the plan in force). Per-sweep rows and C14 apply only from the booking start on.
+    """
+
+    first_sweep: int
+    level_j: float
+    from_transfer: bool = False
+    transfer_comm_w: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.from_transfer and self.first_sweep < 1:
+            raise ValueError(f"BookingStart: from_transfer needs first_sweep >= 1, got {self.first_sweep!r}")
+        if not math.isfinite(self.level_j):
+            raise ValueError(f"BookingStart.level_j={self.level_j!r} must be finite")
+
+
+@dataclass(frozen=True)
+class Restriction:
+    """A re-plan's restriction of (P2) at one N: per-coordinate altitude bounds (lo = hi fixes a sweep), the
+    battery booking start, and the exact check of record (z -> feasible) that replaces the start-up one."""
+
+    lower_m: NDArray
+    upper_m: NDArray
+    booking: BookingStart | None = None
+    check: Callable[[NDArray], bool] | None = None
+
+
 # Names of the margin columns, in order, for messages (m = 1..M appended for per-sweep ones).
 PER_SWEEP = ("C16_min", "C16_max", "C6_bank_max", "C11_rad_max", "C11_com_max", "C12")
 SCALAR = ("C14",)
@@ -69,7 +109,12 @@ class SweepEvaluator:
     """Constraint margins of (P2) for batches of sweep altitudes at one N (see module docstring)."""
 
     def __init__(
-        self, params: ModelParams, slots_per_sweep: int, policy: PowerPolicy | None = None, transitions: bool = True
+        self,
+        params: ModelParams,
+        slots_per_sweep: int,
+        policy: PowerPolicy | None = None,
+        transitions: bool = True,
+        start: BookingStart | None = None,
     ):
         if slots_per_sweep < 1:
             raise ValueError(f"slots_per_sweep={slots_per_sweep!r} must be a positive integer")
@@ -78,6 +123,14 @@ class SweepEvaluator:
         self.m = params.mission.num_sweeps
         self.policy = policy or PowerPolicy()
         self.transitions = bool(transitions) and self.m > 1  # book the ring transfers in C14
+        if start is not None and not 0 <= start.first_sweep < self.m:
+            raise ValueError(f"BookingStart.first_sweep={start.first_sweep!r} must be in 0..{self.m - 1}")
+        self.start = start
+        fs = 0 if start is None else start.first_sweep
+        self._unchecked = np.arange(self.m) < fs  # sweeps before the booking start: rows left out
+        leg_first = fs - 1 if (start is not None and start.from_transfer and self.transitions) else fs
+        self._leg_first = leg_first
+        self.num_checkpoints = (2 * (self.m - fs) - 1 + (fs - leg_first)) if self.transitions else self.m - fs
         bs = np.asarray(params.link.base_station_m, dtype=float)
         # each slot's farthest point from the base station on its arc: C8 over the whole slot
         starts = geometry.slot_angles_rad(self.n, 1)
@@ -146,8 +199,21 @@ class SweepEvaluator:
         kin = kin if kin is not None else self.sweep_terms(z)
         legs = leg_geometry(self.params, z, self.n)
         return leg_battery_change_j(
-            self.params, legs["z0"], legs["z1"], legs["speed_mps"], legs["duration_s"], kin["p_com_last_w"][..., :-1]
+            self.params,
+            legs["z0"],
+            legs["z1"],
+            legs["speed_mps"],
+            legs["duration_s"],
+            self._held_transfer_comm(kin["p_com_last_w"]),
         )
+
+    def _held_transfer_comm(self, p_com_last: NDArray) -> NDArray:
+        """Each transfer's P_Com (..., M - 1); the transfer into the booking start's sweep held if asked."""
+        p_com = p_com_last[..., :-1]
+        if self.start is not None and self.start.from_transfer and self.start.transfer_comm_w is not None:
+            p_com = p_com.copy()
+            p_com[..., self.start.first_sweep - 1] = self.start.transfer_comm_w
+        return p_com
 
     def energy_min_j(self, z: NDArray, kin: dict[str, NDArray]) -> NDArray:
         """Least battery level over the mission (slot ends and transfer ends), (B,)."""
@@ -163,9 +229,17 @@ class SweepEvaluator:
         drains = base - kin["p_com_min_w"] <= 0.0  # every slot of the sweep drains
         charges = base - kin["p_com_max_w"] >= 0.0  # every slot charges
         legs = self.leg_changes_j(z, kin) if self.transitions else None
-        level = np.full(z.shape[0], e.battery_initial_j)
         checkpoints = []
-        for m in range(self.m):
+        if self.start is None:
+            level = np.full(z.shape[0], e.battery_initial_j)
+            first = 0
+        else:  # a re-plan from a flight state: from the known level, checkpoints after it only
+            level = np.full(z.shape[0], self.start.level_j)
+            first = self.start.first_sweep
+            if legs is not None and self._leg_first < first:
+                level = np.minimum(e.battery_capacity_j, level + legs[:, first - 1])
+                checkpoints.append(level)
+        for m in range(first, self.m):
             end = np.where(
                 drains[:, m],
                 level + sweep_sum[:, m] * dt / e.discharge_efficiency,
@@ -239,7 +313,13 @@ class SweepEvaluator:
             cols[4] = np.minimum(cols[4], (self.policy.value_w - kin["p_com_least_max_w"]) / com_max)
         e_min = self.energy_min_j(z, kin)
         e_col = (e_min - p.energy.battery_reserve_j) / p.energy.battery_initial_j
-        return np.concatenate(cols + [e_col[:, None]], axis=-1)
+        return np.concatenate(self._mask_unchecked(cols) + [e_col[:, None]], axis=-1)
+
+    def _mask_unchecked(self, cols: list[NDArray]) -> list[NDArray]:
+        """Per-sweep columns of the sweeps before a booking start set to 1.0 (left out, see module docstring)."""
+        if not np.any(self._unchecked):
+            return cols
+        return [np.where(self._unchecked, 1.0, col) for col in cols]
 
     # ---- rigorous bounds over boxes ------------------------------------------------------------
     def margin_upper_bounds(self, lo_m: ArrayLike, hi_m: ArrayLike) -> NDArray:
@@ -305,7 +385,7 @@ class SweepEvaluator:
         com_last_lo = self._com_last_lower(lo, hi, x_lo, x_hi, rate_lo, dz2_min)
         e_hi = self._energy_upper(lo, hi, kin_lo, kin_hi, mean_surplus_hi, com_last_lo)
         e_col = (e_hi - p.energy.battery_reserve_j) / p.energy.battery_initial_j
-        return np.concatenate(cols + [e_col[:, None]], axis=-1)
+        return np.concatenate(self._mask_unchecked(cols) + [e_col[:, None]], axis=-1)
 
     def _com_last_lower(
         self, lo: NDArray, hi: NDArray, x_lo: NDArray, x_hi: NDArray, rate_lo: NDArray, dz2_min: NDArray
@@ -314,7 +394,11 @@ class SweepEvaluator:
         if self.policy.mode == FIXED_COMM:
             return np.full_like(lo, self.policy.value_w)
         d2 = _linear_quadratic_min(x_lo, x_hi, self._proj_last) + self._bs_xy2 + dz2_min
-        return link.min_comm_power_w(self.params.link, rate_lo, np.sqrt(np.maximum(d2, 0.0)))
+        least = link.min_comm_power_w(self.params.link, rate_lo, np.sqrt(np.maximum(d2, 0.0)))
+        if self.start is not None and self.start.from_transfer and self.start.transfer_comm_w is not None:
+            least = least.copy()
+            least[..., self.start.first_sweep - 1] = self.start.transfer_comm_w
+        return least
 
     def _energy_upper(
         self,
@@ -335,9 +419,16 @@ class SweepEvaluator:
         dt = self.params.mission.slot_duration_s
         sweep_hi = self.n * energy_model.battery_step_j(e, mean_surplus_hi, dt)
         legs_hi = self._leg_upper(lo, hi, kin_lo, kin_hi, com_last_lo) if self.transitions else None
-        level = np.full(lo.shape[0], e.battery_initial_j)
-        lowest = level.copy()
-        for m in range(self.m):
+        if self.start is None:
+            level = np.full(lo.shape[0], e.battery_initial_j)
+            lowest, first = level.copy(), 0
+        else:  # from the booking start's level; only later checkpoints count
+            level = np.full(lo.shape[0], self.start.level_j)
+            lowest, first = np.full(lo.shape[0], np.inf), self.start.first_sweep
+            if legs_hi is not None and self._leg_first < first:
+                level = np.minimum(e.battery_capacity_j, level + legs_hi[:, first - 1])
+                lowest = np.minimum(lowest, level)
+        for m in range(first, self.m):
             level = np.minimum(e.battery_capacity_j, level + sweep_hi[:, m])
             lowest = np.minimum(lowest, level)
             if legs_hi is not None and m < self.m - 1:
@@ -377,7 +468,8 @@ class SweepEvaluator:
         return np.where(mean_rate_hi > 0.0, duration_hi, duration_lo) * mean_rate_hi
 
     def energy_used_j(self, sweep_altitudes_m: ArrayLike) -> NDArray:
-        """E_Ini minus the least battery level, (B,): the energy a plan needs."""
+        """E_Ini minus the least battery level, (B,): the energy a plan needs (with a booking start the
+        lowest level counted is after it, so E_Ini - energy_used is still the lowest level)."""
         z = np.atleast_2d(np.asarray(sweep_altitudes_m, dtype=float))
         return self.params.energy.battery_initial_j - self.energy_min_j(z, self.sweep_terms(z))
 

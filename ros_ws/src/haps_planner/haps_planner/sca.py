@@ -25,6 +25,11 @@ one and touches it at z^k (docs/planner.md gives each bound and why it holds):
 
 Resolution 3 fixes V_m = omega x_m and the bank from C6, so the decision is the M altitudes plus
 powers, energies and slacks; P_Rad is one variable per sweep (C10, docs/model.md deviation 8).
+
+Re-planning from a flight state (``haps_planner.replan``): per-coordinate altitude bounds (a fixed
+coordinate, lo = hi, is an equality), the per-sweep rows of the fixed sweeps left out (constants the
+caller checks exactly), and the battery booked from a ``feasibility.BookingStart`` instead of E_Ini; the
+exact check of record is then the caller's (``check``), which books the battery from the state.
 """
 
 from __future__ import annotations
@@ -44,7 +49,16 @@ from haps_model.schedule import build_schedule, evaluate
 from haps_model.transitions import mission_battery_j
 from numpy.typing import NDArray
 
-from .feasibility import FIXED_COMM, FIXED_RADAR, PowerPolicy, SweepEvaluator, coverage_km2, grid_samples
+from .feasibility import (
+    FIXED_COMM,
+    FIXED_RADAR,
+    BookingStart,
+    PowerPolicy,
+    Restriction,
+    SweepEvaluator,
+    coverage_km2,
+    grid_samples,
+)
 
 ZU = 1.0e4  # length unit of the convex programs (10 km): keeps z^3, z^6 and the slacks near 1
 KPA = 1.0e3  # pressure unit (kPa)
@@ -233,12 +247,20 @@ class P5Problem:
         settings: ScaSettings = ScaSettings(),
         terms: ModelTerms | None = None,
         transitions: bool = True,
+        lower_m: NDArray | None = None,
+        upper_m: NDArray | None = None,
+        booking: BookingStart | None = None,
     ):
+        from .exact import altitude_bounds
+
         self.params, self.n, self.settings = params, int(slots_per_sweep), settings
         self.policy = policy or PowerPolicy()
         self.terms = terms or ModelTerms(params)
         self.transitions = transitions and params.mission.num_sweeps > 1
-        self.evaluator = SweepEvaluator(params, self.n, self.policy, transitions=self.transitions)
+        self.restricted = lower_m is not None or upper_m is not None or booking is not None
+        self.lower_m, self.upper_m = altitude_bounds(params, lower_m, upper_m)
+        self.booking = booking
+        self.evaluator = SweepEvaluator(params, self.n, self.policy, transitions=self.transitions, start=booking)
         self.leg_curvature = self._leg_curvature() if self.transitions else None
         self.last_status = ""
         self._build()
@@ -317,12 +339,30 @@ class P5Problem:
 
         x = T.radius_map @ z  # ring radii (ZU), affine in z
         args = {"x": x, "z": z}
-        cons = [v == omega * ZU * x, z >= p.mission.altitude_min_m / ZU, z <= p.mission.altitude_max_m / ZU]
+        if not self.restricted:
+            cons = [v == omega * ZU * x, z >= p.mission.altitude_min_m / ZU, z <= p.mission.altitude_max_m / ZU]
+        else:  # per-coordinate bounds; a fixed coordinate is an equality (no empty interior for the solver)
+            lo, hi = self.lower_m, self.upper_m
+            free, fixed = np.flatnonzero(hi > lo), np.flatnonzero(hi <= lo)
+            cons = [v == omega * ZU * x]
+            if free.size:
+                cons += [z[free] >= lo[free] / ZU, z[free] <= hi[free] / ZU]
+            if fixed.size:
+                cons.append(z[fixed] == lo[fixed] / ZU)
+        # rows of the sweeps whose altitude is free (all without a restriction): the fixed ones are constants
+        rows = np.flatnonzero(self.upper_m > self.lower_m) if self.restricted else None
+
+        def sel(expr):
+            return expr if rows is None else expr[rows]
+
         # C6 bank: tan zeta = omega V / g <= tan zeta_max
-        cons.append(omega * v / g <= math.tan(p.platform.bank_angle_max_rad) * (1.0 - eps))
+        cons.append(omega * sel(v) / g <= math.tan(p.platform.bank_angle_max_rad) * (1.0 - eps))
         # C16: V_min(z) <= V (tangent of the concave ln V_min) and V <= V_max
         stall0, stall1 = param("stall0"), param("stall1")
-        cons += [cp.exp(stall0 + cp.multiply(stall1, z)) <= (1.0 - eps) * v, v <= vs * (1.0 - eps)]
+        cons += [
+            cp.exp(sel(stall0) + cp.multiply(sel(stall1), sel(z))) <= (1.0 - eps) * sel(v),
+            sel(v) <= vs * (1.0 - eps),
+        ]
         # P_Mot = h4 + h5 (eq. 63-69) with the bank factor in g6, g8
         bank2 = (omega / g) ** 2
         s4, s4i, s5i = param("s4", True), param("s4_inv", True), param("s5_inv", True)
@@ -359,9 +399,9 @@ class P5Problem:
         # C11 and the benchmarks' constant powers
         cons += [
             p_rad >= 0.0,
-            p_rad <= p.radar.power_max_w * (1.0 - eps),
+            sel(p_rad) <= p.radar.power_max_w * (1.0 - eps),
             com_sum >= 0.0,
-            com_max <= p.link.power_max_w * (1.0 - eps),
+            sel(com_max) <= p.link.power_max_w * (1.0 - eps),
         ]
         if self.policy.mode == FIXED_RADAR:
             cons.append(p_rad == self.policy.value_w)
@@ -388,6 +428,12 @@ class P5Problem:
         dt = p.mission.slot_duration_s
         e_start = cp.Constant(np.array([en.battery_initial_j / MJ]))
         reserve = (en.battery_reserve_j + eps * en.battery_initial_j) / MJ
+        if self.booking is not None:
+            cons += self._booked_battery(e, zk, p_har, p_mot, p_rad, com_sum, param, reserve)
+            self.problem = cp.Problem(cp.Maximize(T.outer @ z), cons)
+            if constants is None:
+                self.par = par
+            return
         if self.transitions and mc > 1:
             # level after transfer m: E'_m <= E_m + (tangent of the transfer's change at z^k) - L_m/2 |z - z^k|^2,
             # a concave minorant of the change when L_m bounds its curvature (``leg_curvature``), and <= E_cap
@@ -415,6 +461,47 @@ class P5Problem:
         self.problem = cp.Problem(cp.Maximize(T.outer @ z), cons)
         if constants is None:
             self.par = par
+
+    def _booked_battery(self, e, zk, p_har, p_mot, p_rad, com_sum, param, reserve: float) -> list:
+        """C9, the transfers and C14 from a booking start (a re-plan): sweeps first_sweep.. from its level,
+        the transfer into first_sweep booked first when ``from_transfer``; no rows before it."""
+        p, n, mc = self.params, self.n, self.params.mission.num_sweeps
+        en, dt = p.energy, p.mission.slot_duration_s
+        b = self.booking
+        assert b is not None
+        fs, start = b.first_sweep, cp.Constant(b.level_j / MJ)
+        cons: list = []
+        prev: list = []
+        leg_first = self.evaluator._leg_first
+        if self.transitions and mc > 1:
+            e_leg = cp.Variable(mc - 1, name="E_after_transfer_MJ")
+            radius2 = cp.Variable(nonneg=True, name="step_radius2")
+            leg0 = param("leg0", shape=mc - 1)
+            leg_grad = param("leg_grad", shape=(mc - 1, mc))
+            leg_curv = param("leg_curv", nonneg=True, shape=mc - 1)
+            legs = list(range(leg_first, mc - 1))
+            if legs:
+                before = cp.hstack([start if k < fs else e[k] for k in legs])
+                cons += [
+                    radius2 >= cp.sum_squares(self.z - zk),
+                    e_leg[legs]
+                    <= before + leg0[legs] + leg_grad[legs, :] @ self.z - 0.5 * cp.multiply(leg_curv[legs], radius2),
+                    e_leg[legs] <= en.battery_capacity_j / MJ,
+                    e_leg[legs] >= reserve,
+                ]
+            prev = [e_leg[fs - 1] if leg_first < fs else start] + [e_leg[k - 1] for k in range(fs + 1, mc)]
+        else:
+            prev = [start] + [e[k - 1] for k in range(fs + 1, mc)]
+        e_prev = cp.hstack(prev)
+        booked = slice(fs, mc)
+        surplus = n * (p_har[booked] - p_mot[booked] - p_rad[booked]) - com_sum[booked]
+        cons += [
+            e[booked] - e_prev <= en.charge_efficiency * dt / MJ * surplus,
+            e[booked] - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
+            e[booked] <= en.battery_capacity_j / MJ,
+            e[booked] >= reserve,
+        ]
+        return cons
 
     def plain_problem_at(self, z_m: NDArray) -> tuple[cp.Problem, cp.Variable]:
         """The restriction around z_m built from scratch with plain constants (no Parameters): what
@@ -519,7 +606,10 @@ class P5Problem:
             self.last_status = str(self.problem.status)
             if self.z.value is None:
                 continue
-            z_new = np.clip(self.z.value * ZU, mission.altitude_min_m, mission.altitude_max_m)
+            if self.restricted:
+                z_new = np.clip(self.z.value * ZU, self.lower_m, self.upper_m)
+            else:
+                z_new = np.clip(self.z.value * ZU, mission.altitude_min_m, mission.altitude_max_m)
             if self.problem.status == cp.OPTIMAL:
                 return z_new, True
             if self.problem.status == cp.OPTIMAL_INACCURATE and fallback is None:
@@ -532,9 +622,23 @@ class P5Problem:
             self.leg_curvature = 2.0 * self.leg_curvature
 
 
-def exactly_feasible(params: ModelParams, z_m: NDArray, n: int, policy: PowerPolicy, transitions: bool = True) -> bool:
+def exactly_feasible(
+    params: ModelParams,
+    z_m: NDArray,
+    n: int,
+    policy: PowerPolicy,
+    transitions: bool = True,
+    restriction: Restriction | None = None,
+) -> bool:
     """The check of record: build_schedule with the policy's powers, evaluate every constraint of (P1)
-    at 1e-9, and (with ``transitions``) C14 for the flown battery with the ring transfers booked."""
+    at 1e-9, and (with ``transitions``) C14 for the flown battery with the ring transfers booked.
+    A restriction's own check (a re-plan: the battery booked from the flight state) replaces it."""
+    if restriction is not None:
+        inside = np.all(z_m >= restriction.lower_m) and np.all(z_m <= restriction.upper_m)
+        if not inside:
+            return False
+        if restriction.check is not None:
+            return bool(restriction.check(np.asarray(z_m, dtype=float)))
     schedule = schedule_for(params, z_m, n, policy)
     if not evaluate(params, schedule).satisfied(1e-9):
         return False
@@ -562,22 +666,33 @@ def feasible_start(
     samples: int = 11,
     margin: float = 1.0e-5,
     transitions: bool = True,
+    restriction: Restriction | None = None,
 ) -> NDArray | None:
-    """A feasible starting point: the warm start if feasible, else the most interior point of a grid."""
+    """A feasible starting point: the warm start if feasible, else the most interior point of a grid.
+
+    With a restriction (a re-plan) the warm start (the plan in force) is taken when it is feasible at all
+    (margins >= 0: at an optimum some are active), and the grid spans the free coordinates only."""
     import itertools
 
-    ev = SweepEvaluator(params, n, policy, transitions=transitions)
+    booking = restriction.booking if restriction is not None else None
+    ev = SweepEvaluator(params, n, policy, transitions=transitions, start=booking)
 
     def ok(z: NDArray) -> bool:
-        return exactly_feasible(params, z, n, policy, transitions)
+        return exactly_feasible(params, z, n, policy, transitions, restriction)
 
     if warm_m is not None:
         gm = ev.margins(warm_m)[0]
-        if np.all(gm >= margin) and ok(warm_m):
+        if np.all(gm >= (margin if restriction is None else 0.0)) and ok(warm_m):
             return np.asarray(warm_m, dtype=float)
     m = params.mission.num_sweeps
-    axis = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, grid_samples(m, samples))
-    grid = np.array(list(itertools.product(*([axis] * m))))
+    if restriction is None:
+        axis = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, grid_samples(m, samples))
+        grid = np.array(list(itertools.product(*([axis] * m))))
+    else:
+        lo, hi = restriction.lower_m, restriction.upper_m
+        k = grid_samples(max(1, int(np.sum(hi > lo))), samples)
+        axes = [np.linspace(lo[i], hi[i], k) if hi[i] > lo[i] else lo[i : i + 1] for i in range(m)]
+        grid = np.array(list(itertools.product(*axes)))
     gm = ev.margins(grid)
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
     worst = np.min(gm[:, cols], axis=1)
@@ -585,7 +700,12 @@ def feasible_start(
     if good.size == 0:
         from .exact import least_energy_j  # a point of least energy, found without the coverage objective
 
-        _, z0 = least_energy_j(params, n, transitions=transitions)
+        if restriction is None:
+            _, z0 = least_energy_j(params, n, transitions=transitions)
+        else:
+            _, z0 = least_energy_j(
+                params, n, transitions=transitions, lower_m=lo, upper_m=hi, booking=restriction.booking
+            )
         if np.all(ev.margins(z0)[0][cols] >= margin) and ok(z0):
             return z0
         return None
@@ -605,26 +725,40 @@ def run_p5(
     problem: P5Problem | None = None,
     terms: ModelTerms | None = None,
     transitions: bool = True,
+    restriction: Restriction | None = None,
 ) -> ScaResult:
     """SCA iterations of (P5) at one N from a feasible start; every iterate is checked exactly.
 
     An iterate that fails the exact check (possible only through the transfers' curvature
     estimate) doubles that estimate and the step is solved again, up to ``CURVATURE_RETRIES`` times.
+    ``restriction`` (a re-plan from a flight state): per-coordinate bounds, booking start, exact check.
     """
     policy = policy or PowerPolicy()
     t0 = time.perf_counter()
     result = ScaResult(slots_per_sweep=n, feasible=False)
-    z = feasible_start(params, n, policy, start_m, transitions=transitions)
+    z = feasible_start(params, n, policy, start_m, transitions=transitions, restriction=restriction)
     if z is None:
         result.status = "no feasible start"
         result.solve_time_s = time.perf_counter() - t0
         return result
+    if problem is None and restriction is not None:
+        problem = P5Problem(
+            params,
+            n,
+            policy,
+            settings,
+            terms,
+            transitions=transitions,
+            lower_m=restriction.lower_m,
+            upper_m=restriction.upper_m,
+            booking=restriction.booking,
+        )
     problem = problem or P5Problem(params, n, policy, settings, terms, transitions=transitions)
     obj = coverage_km2(params, z)
     result.history_km2.append(obj)
     result.status = "max iterations"
     for k in range(settings.max_iterations):
-        step = _checked_step(problem, params, z, n, policy, settings, transitions)
+        step = _checked_step(problem, params, z, n, policy, settings, transitions, restriction)
         if isinstance(step, str):
             result.status = f"{step} at iteration {k + 1}; kept iterate {k}"
             break
@@ -662,6 +796,7 @@ def _checked_step(
     policy: PowerPolicy,
     settings: ScaSettings,
     transitions: bool,
+    restriction: Restriction | None = None,
 ) -> tuple[NDArray, str] | str:
     """The next iterate, exactly feasible, and how it was found ("optimal", "direction", "local"); or why none.
 
@@ -679,7 +814,7 @@ def _checked_step(
     for retry in range(CURVATURE_RETRIES):
         z_new, accurate = problem.solve_at(z)
         if z_new is not None and accurate:
-            if exactly_feasible(params, z_new, n, policy, transitions):
+            if exactly_feasible(params, z_new, n, policy, transitions, restriction):
                 if coverage_km2(params, z_new) >= obj * (1.0 - settings.rel_tol):
                     return z_new, "optimal"
                 # below z^k, which the restriction contains up to the margins' normalisation: ask the fallback
@@ -690,11 +825,11 @@ def _checked_step(
             # otherwise an accurate answer outside the exact feasible set (round-off at the margins):
             # used as a direction like a reduced-accuracy one
         if z_new is not None:
-            step = _feasible_step(params, z, z_new - z, n, policy, settings.margin_rel, transitions)
+            step = _feasible_step(params, z, z_new - z, n, policy, settings.margin_rel, transitions, restriction)
             candidate = z + step * (z_new - z)
             if coverage_km2(params, candidate) > obj * (1.0 + settings.rel_tol):
                 return candidate, "direction"
-        local = local_step(params, z, n, policy, settings.margin_rel, transitions)
+        local = local_step(params, z, n, policy, settings.margin_rel, transitions, restriction)
         if local is None:
             return f"Clarabel {problem.last_status} and the SLSQP fallback failed"
         return local, "local"
@@ -702,7 +837,13 @@ def _checked_step(
 
 
 def local_step(
-    params: ModelParams, z: NDArray, n: int, policy: PowerPolicy, margin_rel: float, transitions: bool
+    params: ModelParams,
+    z: NDArray,
+    n: int,
+    policy: PowerPolicy,
+    margin_rel: float,
+    transitions: bool,
+    restriction: Restriction | None = None,
 ) -> NDArray | None:
     """Fallback step: SLSQP on max c . z subject to every margin of (P2) >= margin_rel (the battery at
     each checkpoint, ``SweepEvaluator.smooth_margins``) from the feasible z, pulled back along the
@@ -711,28 +852,39 @@ def local_step(
 
     from .exact import batched_constraint
 
-    ev = SweepEvaluator(params, n, policy, transitions=transitions)
+    ev = SweepEvaluator(params, n, policy, transitions=transitions, start=restriction and restriction.booking)
     mission = params.mission
-    lo, hi = np.full(z.size, mission.altitude_min_m), np.full(z.size, mission.altitude_max_m)
-    scale, c = hi - lo, ev.outer_coeffs
+    if restriction is None:
+        lo, hi = np.full(z.size, mission.altitude_min_m), np.full(z.size, mission.altitude_max_m)
+    else:
+        lo, hi = restriction.lower_m, restriction.upper_m
+    free = hi > lo
+    if not np.any(free):
+        return z
+    scale, c = (hi - lo)[free], ev.outer_coeffs
     names = ev.names[:-1]
     cols = [j for j, name in enumerate(names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
-    cols += list(range(len(names), len(names) + 2 * z.size - 1 if ev.transitions else len(names) + z.size))
+    if restriction is not None:  # the fixed sweeps' rows are the constant 1.0 (left out)
+        cols = [j for j in cols if not ev._unchecked[j % z.size]]
+    cols += list(range(len(names), len(names) + ev.num_checkpoints))
 
     def to_z(u: NDArray) -> NDArray:
-        return lo + u * scale
+        u = np.asarray(u, dtype=float)
+        out = np.broadcast_to(lo, u.shape[:-1] + lo.shape).copy()
+        out[..., free] = lo[free] + u * scale
+        return out
 
     res = minimize(
         lambda u: -float(c @ to_z(u)) / 1e4,
-        (z - lo) / scale,
-        jac=lambda u: -(c * scale) / 1e4,
-        bounds=[(0.0, 1.0)] * z.size,
+        (z[free] - lo[free]) / scale,
+        jac=lambda u: -(c[free] * scale) / 1e4,
+        bounds=[(0.0, 1.0)] * scale.size,
         method="SLSQP",
-        constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u))[:, cols] - margin_rel, z.size)],
+        constraints=[batched_constraint(lambda u: ev.smooth_margins(to_z(u))[:, cols] - margin_rel, scale.size)],
         options={"maxiter": 200, "ftol": 1e-14},
     )
     candidate = np.clip(to_z(res.x), lo, hi)
-    step = _feasible_step(params, z, candidate - z, n, policy, margin_rel, transitions)
+    step = _feasible_step(params, z, candidate - z, n, policy, margin_rel, transitions, restriction)
     point = z + step * (candidate - z)
     if c @ point <= c @ z:
         # no gain: z is SLSQP's KKT point (success), or its line search found no ascent from z (status 8,
@@ -749,6 +901,7 @@ def _feasible_step(
     policy: PowerPolicy,
     margin_rel: float,
     transitions: bool,
+    restriction: Restriction | None = None,
 ) -> float:
     """The largest t in [0, 1] (to 1/32^3) with every margin of ``SweepEvaluator`` at z + t d at least
     ``margin_rel`` (the convex program's own margin), found on three rounds of 32 batched samples, and
@@ -758,7 +911,7 @@ def _feasible_step(
     lands on an active constraint at margin_rel minus ~1e-8) is required to stay at z's value
     instead: demanding the full margin there would refuse every step along that constraint and
     stall the SCA short of the optimum (four sweeps, N = 147: 1.7e-4)."""
-    ev = SweepEvaluator(params, n, policy, transitions=transitions)
+    ev = SweepEvaluator(params, n, policy, transitions=transitions, start=restriction and restriction.booking)
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
     required = np.minimum(margin_rel, ev.margins(z)[0, cols])
     a, b = 0.0, 1.0
@@ -773,7 +926,7 @@ def _feasible_step(
         if i == len(fractions) - 1:
             break
         b = fractions[i + 1]
-    if a > 0.0 and not exactly_feasible(params, z + a * direction, n, policy, transitions):
+    if a > 0.0 and not exactly_feasible(params, z + a * direction, n, policy, transitions, restriction):
         return 0.0
     return a
 
