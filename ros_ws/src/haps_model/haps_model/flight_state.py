@@ -86,6 +86,9 @@ def locate(params: ModelParams, schedule: Schedule, sim_time_s: float) -> StateP
         nxt = j + 1
         adoption_time = float(starts[nxt]) if nxt < len(starts) else end  # after the transfer if one follows
         return StatePosition(j, None, t - float(starts[j]), nxt, adoption_time, j // n_per + 1)
+    if (j + 1) % n_per:  # not a sweep's last slot: t is the round-off between this slot's end and the next start
+        committed = (j + 1) // n_per + 1
+        return StatePosition(None, None, 0.0, j + 1, float(starts[j + 1]), committed)
     m = j // n_per  # after the last slot of sweep m, before sweep m + 1: in transfer m
     leg_start = float(starts[j] + dt)
     return StatePosition(None, m, t - leg_start, (m + 1) * n_per, float(starts[(m + 1) * n_per]), m + 2)

@@ -1,0 +1,144 @@
+"""When to re-plan in flight: the battery watched against the plan in force (issue 15 point 2), ROS-free.
+
+The planner node feeds every /battery sample to ``BatteryWatch.on_battery``; a reason string back means
+"re-plan from this state". Two triggers, both on the deviation d(t) = measured - predicted battery, where the
+prediction runs the plan in force's model (C9 and the transfers, ``haps_model.flight_state.model_change_to_j``)
+from the reference state (the mission start at E_Ini, then the state each re-plan started from):
+
+* level: d(t) < -``deviation_wh`` (the battery is that much below what the plan expected);
+* trend: the least-squares slope of d over the last ``trend_window_s`` of samples, carried to the mission's end,
+  takes the lowest level still to come (the plan's slot-end levels shifted to the measured one) below the
+  reserve: a harvest or consumption trend that predicts a
+  brown-out before the end, caught while the deviation is still small.
+
+After a re-plan (``set_reference``) no automatic trigger fires for ``min_interval_s`` of sim time, so one
+cloud does not start a re-plan per sample; the trend restarts from the new reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from haps_model.energy import battery_step_j
+from haps_model.flight_state import FlightState, mission_end_time_s, model_change_to_j
+from haps_model.params import ModelParams
+from haps_model.schedule import Schedule
+from haps_model.transitions import slot_start_times_s
+
+J_PER_WH = 3600.0
+
+
+@dataclass(frozen=True)
+class WatchSettings:
+    deviation_wh: float = 20.0  # level trigger: battery this far below the plan's prediction
+    trend_window_s: float = 600.0  # sim seconds of samples in the trend fit
+    min_interval_s: float = 300.0  # sim seconds after a re-plan before an automatic trigger
+
+    def __post_init__(self) -> None:
+        for name in ("deviation_wh", "trend_window_s", "min_interval_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"planner.replan_{name}={value!r}: must be a finite value > 0")
+
+
+class BatteryWatch:
+    """The deviation of the measured battery from the plan in force, and whether it calls for a re-plan."""
+
+    def __init__(self, params: ModelParams, schedule: Schedule, settings: WatchSettings = WatchSettings()):
+        self.settings = settings
+        self.set_reference(params, schedule, FlightState(params.mission.start_time_s, params.energy.battery_initial_j))
+        self._quiet_until_s = -math.inf  # no hold-off before the first re-plan
+
+    def set_reference(self, params: ModelParams, schedule: Schedule, state: FlightState) -> None:
+        """A new plan in force, predicted from ``state`` on (the state its re-plan started from)."""
+        self.params, self.schedule, self.reference = params, schedule, state
+        self._end_s = mission_end_time_s(params, schedule)
+        # the model's change at every slot start and end: exact in between (a slot holds its powers, so C9 is
+        # linear in the time flown); in a transfer the change is booked directly
+        starts = slot_start_times_s(params, schedule)
+        self._slot_start_s = starts
+        ends = starts + params.mission.slot_duration_s
+        self._change_at_start_j = np.array([self._booked_change_j(t) for t in starts])
+        self._change_at_end_j = np.array([self._booked_change_j(t) for t in ends[:-1]] + [self._booked_change_j(None)])
+        self._reference_change_j = self._model_change_j(state.sim_time_s)
+        self._samples: deque[tuple[float, float]] = deque()
+        self._quiet_until_s = state.sim_time_s + self.settings.min_interval_s
+
+    def predicted_j(self, sim_time_s: float) -> float:
+        """The plan in force's battery at ``sim_time_s``, from the reference state (no clipping assumed)."""
+        return self.reference.battery_j + self._model_change_j(sim_time_s) - self._reference_change_j
+
+    def deviation_j(self, sim_time_s: float, battery_j: float) -> float:
+        return battery_j - self.predicted_j(sim_time_s)
+
+    def on_battery(self, sim_time_s: float, battery_j: float) -> str | None:
+        """Take a sample; the reason to re-plan from it, or None."""
+        t = float(sim_time_s)
+        if not (self.params.mission.start_time_s <= t < self._end_s):
+            return None  # lead-in or after the end: no plan slot to compare with
+        deviation = self.deviation_j(t, battery_j)
+        window = self.settings.trend_window_s
+        self._samples.append((t, deviation))
+        while self._samples and self._samples[0][0] < t - window:
+            self._samples.popleft()
+        if t < self._quiet_until_s:
+            return None
+        limit = self.settings.deviation_wh * J_PER_WH
+        if deviation < -limit:
+            return (
+                f"battery {battery_j / J_PER_WH:.1f} Wh at t = {t:.0f} s is {-deviation / J_PER_WH:.1f} Wh below "
+                f"the plan's {self.predicted_j(t) / J_PER_WH:.1f} Wh (threshold {self.settings.deviation_wh:g} Wh)"
+            )
+        slope = self.trend_j_per_s()
+        if slope is None or slope >= 0.0:
+            return None
+        lowest = self.lowest_ahead_j(t, battery_j) + slope * (self._end_s - t)
+        reserve = self.params.energy.battery_reserve_j
+        if lowest < reserve:
+            return (
+                f"battery trend {slope * 3600.0 / J_PER_WH:.2f} Wh/h against the plan at t = {t:.0f} s predicts "
+                f"{lowest / J_PER_WH:.1f} Wh at the lowest point, below the reserve {reserve / J_PER_WH:g} Wh"
+            )
+        return None
+
+    def trend_j_per_s(self) -> float | None:
+        """Least-squares slope of the deviation over the window; None until the window is half full."""
+        if len(self._samples) < 3:
+            return None
+        times, values = np.array(self._samples).T
+        if times[-1] - times[0] < 0.5 * self.settings.trend_window_s:
+            return None
+        return float(np.polyfit(times - times[-1], values, 1)[0])
+
+    def lowest_ahead_j(self, sim_time_s: float, battery_j: float) -> float:
+        """The lowest level the plan in force books from the measured state on (slot ends, no clipping)."""
+        ahead = self._change_at_end_j[self._slot_start_s + self.params.mission.slot_duration_s > sim_time_s]
+        lowest_change = float(np.min(ahead)) if ahead.size else self._model_change_j(sim_time_s)
+        return battery_j + min(0.0, lowest_change - self._model_change_j(sim_time_s))
+
+    def _model_change_j(self, sim_time_s: float) -> float:
+        """The model's change from the mission start (slot 1, E_Ini) to ``sim_time_s``."""
+        starts, dt = self._slot_start_s, self.params.mission.slot_duration_s
+        if sim_time_s <= starts[0]:
+            return 0.0
+        if sim_time_s >= self._end_s:
+            return float(self._change_at_end_j[-1])
+        j = int(np.searchsorted(starts, sim_time_s, side="right") - 1)
+        if sim_time_s < starts[j] + dt:  # inside slot j: linear between its start and end
+            fraction = (sim_time_s - starts[j]) / dt
+            return float(self._change_at_start_j[j] + fraction * (self._change_at_end_j[j] - self._change_at_start_j[j]))
+        return self._booked_change_j(sim_time_s)  # in a transfer
+
+    def _booked_change_j(self, sim_time_s: float | None) -> float:
+        """``flight_state.model_change_to_j`` at a time (None: the mission's end)."""
+        end = self._end_s
+        t = end - 1e-9 * max(1.0, end) if sim_time_s is None else sim_time_s
+        change = model_change_to_j(self.params, self.schedule, t)[0]
+        if sim_time_s is None:  # the last instant of the last slot: add the sliver left out
+            surplus = self.schedule.p_har_w[-1] - self.schedule.p_mot_w[-1] - self.schedule.p_rad_w[-1]
+            surplus -= self.schedule.p_com_w[-1]
+            change += float(battery_step_j(self.params.energy, surplus, end - t))
+        return change

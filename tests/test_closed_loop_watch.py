@@ -1,0 +1,94 @@
+"""No graph: the planner's battery watch (haps_planner.closed_loop.BatteryWatch) against simulated flights.
+
+The simulator (haps_sim.MissionSimulator) flies the plan; every step's battery goes to the watch as the node
+gives it the /battery samples. Nominal: the prediction follows the flight (the model and the simulator agree to
+the transfers' quadrature) and nothing triggers. A battery below the plan triggers on the first sample; a cloud
+the plan did not know triggers through the trend while the deviation is still under the level threshold.
+"""
+
+from __future__ import annotations
+
+import pytest
+from haps_model.flight_state import FlightState
+from haps_planner.closed_loop import BatteryWatch, WatchSettings
+from haps_sim.simulator import MissionSimulator, SimConfig
+from test_sim_helpers import default_plan, with_battery
+
+STEP_S = 10.0
+
+
+def _tight_plan():
+    """The test plan with a battery 1 % above what its nominal flight draws (energy binds, as in a real plan)."""
+    params, schedule = default_plan(with_battery(default_plan()[0], 4000.0))
+    sim = MissionSimulator(params, schedule, SimConfig(step_s=STEP_S, echo_sweeps="none"))
+    sim.run()
+    needed_wh = (params.energy.battery_initial_j - sim.battery_min_j) / 3600.0
+    return default_plan(with_battery(params, 1.01 * needed_wh))
+
+
+def _watch_flight(params, schedule, sim_params=None, **faults):
+    sim = MissionSimulator(sim_params or params, schedule, SimConfig(step_s=STEP_S, echo_sweeps="none", **faults))
+    watch = BatteryWatch(params, schedule, WatchSettings(deviation_wh=20.0, trend_window_s=600.0))
+    worst = 0.0
+    while (report := sim.step()) is not None:
+        reason = watch.on_battery(report.t_end_s, report.battery_j)
+        worst = max(worst, abs(watch.deviation_j(report.t_end_s, report.battery_j)))
+        if reason is not None:
+            return report, reason, watch, worst
+    return None, None, watch, worst
+
+
+def test_a_nominal_flight_follows_the_prediction_and_never_triggers():
+    params, schedule = _tight_plan()
+    report, reason, _, worst = _watch_flight(params, schedule)
+    assert reason is None
+    # the simulator's midpoint steps on the transfers against the planner's Gauss-Legendre booking: O(step^2),
+    # far below the 20 Wh threshold (on a sweep the two are equal to round-off)
+    assert worst < 0.5 * 3600.0
+
+
+def test_a_battery_below_the_plan_triggers_on_the_first_sample():
+    params, schedule = _tight_plan()
+    short = with_battery(params, 0.85 * params.energy.battery_initial_wh)
+    short = short.replace(energy={"battery_capacity_wh": params.energy.battery_capacity_wh})
+    report, reason, watch, _ = _watch_flight(params, schedule, sim_params=short)
+    assert report is not None and report.t_end_s <= params.mission.start_time_s + 2 * STEP_S
+    assert "below the plan" in reason
+    assert watch.deviation_j(report.t_end_s, report.battery_j) == pytest.approx(
+        -0.15 * params.energy.battery_initial_j, rel=1e-6
+    )
+
+
+def test_a_cloud_triggers_through_the_trend_before_the_level_threshold():
+    params, schedule = _tight_plan()
+    watch0 = BatteryWatch(params, schedule)
+    sweep2 = float(watch0._slot_start_s[schedule.slots_per_sweep])  # noqa: SLF001 (test reads the grid)
+    report, reason, watch, _ = _watch_flight(
+        params, schedule, harvest_factor=0.7, harvest_factor_start_s=sweep2 + 100.0, harvest_factor_end_s=sweep2 + 3700.0
+    )
+    assert report is not None and "trend" in reason, reason
+    deviation_wh = -watch.deviation_j(report.t_end_s, report.battery_j) / 3600.0
+    assert 0.0 < deviation_wh < 20.0  # caught early: the level trigger alone would wait
+    # the trend carried to the end is the lost harvest rate: 0.3 P_Har / eta_c, from haps_model directly
+    from haps_model import energy as energy_model
+
+    z2 = float(schedule.sweep_altitudes_m[1])
+    p_har = float(energy_model.harvest_power_w(params.energy, params.atmosphere, z2, params.platform.gravity_mps2))
+    assert -watch.trend_j_per_s() == pytest.approx(0.3 * p_har / params.energy.discharge_efficiency, rel=1e-3)
+
+
+def test_after_a_re_plan_the_watch_holds_off_and_predicts_from_the_new_reference():
+    params, schedule = _tight_plan()
+    watch = BatteryWatch(params, schedule, WatchSettings(min_interval_s=300.0))
+    t = params.mission.start_time_s + 1000.0
+    low = watch.predicted_j(t) - 30 * 3600.0
+    assert watch.on_battery(t, low) is not None
+    watch.set_reference(params, schedule, FlightState(t, low))
+    assert watch.deviation_j(t, low) == pytest.approx(0.0, abs=1e-6)
+    assert watch.on_battery(t + 100.0, watch.predicted_j(t + 100.0) - 30 * 3600.0) is None  # held off
+    assert watch.on_battery(t + 400.0, watch.predicted_j(t + 400.0) - 30 * 3600.0) is not None
+
+
+def test_bad_watch_settings_are_refused_naming_the_value():
+    with pytest.raises(ValueError, match=r"planner.replan_deviation_wh=-1"):
+        WatchSettings(deviation_wh=-1.0)
