@@ -57,7 +57,7 @@ def reduced_run(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def reduced_live_image(reduced_run):
-    """The combined image the reduced mission's live ground station published, as recorded."""
-    from mission_runs import recorded_final_image
+    """The multi-look the reduced mission's live ground station published (latched, once), as recorded."""
+    from mission_runs import recorded_multilook_image
 
-    return recorded_final_image(reduced_run.mcap)
+    return recorded_multilook_image(reduced_run.mcap)

@@ -80,8 +80,9 @@ def reduced_mission(tmp_root: Path) -> MissionRun:
     return _RUNS["reduced"]
 
 
-def recorded_final_image(mcap: Path, topic: str = "/ground_station/image"):
-    """The combined image the live ground station published (float32, latched), as the recording holds it."""
+def recorded_multilook_image(mcap: Path, topic: str = "/ground_station/multilook_image"):
+    """The non-coherent multi-look the live ground station published (float32, latched, once), as the
+    recording holds it."""
     import numpy as np
     from haps_interfaces.mcap_reader import McapBagReader
     from rclpy.serialization import deserialize_message
@@ -89,3 +90,27 @@ def recorded_final_image(mcap: Path, topic: str = "/ground_station/image"):
 
     (msg,) = [deserialize_message(m.data, Image) for m in McapBagReader(mcap).messages([topic])]
     return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
+
+
+#: relative rounding of a float32 value (half an ulp): each published image pixel carries at most this error
+FLOAT32_ROUNDING = 2.0**-24
+
+
+def image_array(msg):
+    """A recorded sensor_msgs/Image 32FC1 as a float32 (height, width) array."""
+    import numpy as np
+
+    assert msg.encoding == "32FC1", msg.encoding
+    return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
+
+
+def running_multilook(subapertures):
+    """sqrt(mean |I_j|^2) over the first k sub-aperture magnitudes, for k = 1..K: the multi-look after each
+    sub-aperture, recomputed from the published (float32) sub-aperture images, independently of the station.
+    Against what the station published (float64 magnitudes combined, then rounded to float32) each pixel
+    differs by at most 2 x FLOAT32_ROUNDING relative, plus float64 round-off: one rounding of the inputs
+    (sqrt of a mean of (1 + e_j)^2 is within e of 1), one of the output; tests allow 2.5 x."""
+    import numpy as np
+
+    power = np.cumsum([np.asarray(s, dtype=float) ** 2 for s in subapertures], axis=0)
+    return np.sqrt(power / np.arange(1, len(subapertures) + 1)[:, None, None])

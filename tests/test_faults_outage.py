@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from faults_helpers import assert_nothing_lost, c8_statuses, link_states, run_scenario, scenario_extra
+from faults_helpers import assert_nothing_lost, c8_statuses, decoded, link_states, run_scenario, scenario_extra
 from test_sim_helpers import independent_raw_rate_bps
 
 pytestmark = pytest.mark.ros
@@ -68,6 +68,28 @@ def test_image_formed_from_what_arrived_and_gaps_reported(run):
     assert (run.out_dir / "final_image.png").exists() and (run.out_dir / "quality.json").exists()
     window = run.summary["faults"]["downlink_outage"]["time_window_s"]
     assert window[1] - window[0] == pytest.approx(4 * 80.0)
+
+
+def test_image_topic_carries_the_running_multilook_with_the_coherent_image_off(run):
+    """tests/data/faults_small.yaml has ground_station.coherent_image false: /ground_station/image carries,
+    after each sub-aperture formed, the multi-look of those formed so far (recomputed here from the recorded
+    sub-aperture images, mission_runs.running_multilook), sub-apertures skipped for the outage included in
+    neither; the last one is the final multi-look, published once on /ground_station/multilook_image."""
+    from haps_model.jsonio import read_json
+    from mission_runs import FLOAT32_ROUNDING, image_array, running_multilook
+    from sensor_msgs.msg import Image
+
+    imaging = read_json(run.out_dir / "quality.json")["imaging"]
+    assert imaging["config"]["coherent_image"] is False and imaging["coherent"] is None
+    formed = imaging["subapertures_formed"]
+    images = [image_array(m) for _, m in decoded(run.mcap, "/ground_station/image", Image)]
+    subapertures = [image_array(m) for _, m in decoded(run.mcap, "/ground_station/subaperture_image", Image)]
+    assert len(images) == len(subapertures) == formed > 1
+    expected = running_multilook(subapertures)
+    for k, (published, recomputed) in enumerate(zip(images, expected)):
+        np.testing.assert_allclose(published, recomputed, rtol=2.5 * FLOAT32_ROUNDING, atol=0.0, err_msg=f"k={k}")
+    ((_, multilook),) = decoded(run.mcap, "/ground_station/multilook_image", Image)
+    np.testing.assert_array_equal(image_array(multilook), images[-1])  # the same combination, the same rounding
 
 
 def test_no_recorded_message_lost(run):

@@ -54,7 +54,7 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
     diagnostics, images, finals = [], [], []
     peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diagnostics.append, topics.QOS[topics.DIAGNOSTICS])
     peer.create_subscription(Image, topics.SUBAPERTURE_IMAGE, images.append, topics.QOS[topics.SUBAPERTURE_IMAGE])
-    peer.create_subscription(Image, topics.FINAL_IMAGE, finals.append, topics.QOS[topics.FINAL_IMAGE])
+    peer.create_subscription(Image, topics.MULTILOOK_IMAGE, finals.append, topics.QOS[topics.MULTILOOK_IMAGE])
     echo_pub = peer.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
     state_pub = peer.create_publisher(JointState, topics.DOWNLINK_STATE, topics.QOS[topics.DOWNLINK_STATE])
 
@@ -107,9 +107,15 @@ def test_node_monitors_c8_and_forms_subaperture(ros_context, model_params, tmp_p
         peer.destroy_node()
 
 
+def _magnitude(msg: Image) -> np.ndarray:
+    return np.frombuffer(bytes(msg.data), dtype="<f4").reshape(msg.height, msg.width)
+
+
 def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, model_params, tmp_path):
-    """Three sub-apertures, the last formed only at finalize: all three on the topic, a coherent image after
-    each, and the complex products on disk with their geometry."""
+    """Three sub-apertures, the last formed only at finalize: all three on the topic, the coherent image so
+    far after each on ground_station/image (the last one the full product on disk, reduced to the map grid
+    by the max over each pixel's fine pixels), the multi-look once, and the complex products on disk with
+    their geometry."""
     from ground_station.products import read_complex
 
     scene = scene_from_parameters(default_scene())
@@ -125,9 +131,10 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(peer)
-    images, coherent_images = [], []
+    images, coherent_images, multilooks = [], [], []
     peer.create_subscription(Image, topics.SUBAPERTURE_IMAGE, images.append, topics.QOS[topics.SUBAPERTURE_IMAGE])
-    peer.create_subscription(Image, topics.COHERENT_IMAGE, coherent_images.append, topics.QOS[topics.COHERENT_IMAGE])
+    peer.create_subscription(Image, topics.IMAGE, coherent_images.append, topics.QOS[topics.IMAGE])
+    peer.create_subscription(Image, topics.MULTILOOK_IMAGE, multilooks.append, topics.QOS[topics.MULTILOOK_IMAGE])
     echo_pub = peer.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
     try:
         assert spin_until(executor, lambda: echo_pub.get_subscription_count() > 0, 10.0)
@@ -138,12 +145,14 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
         result = node.finalize()
         formed = result.quality["subapertures_formed"]
         assert formed == 3
-        spin_until(executor, lambda: len(images) >= formed and len(coherent_images) >= formed, 20.0)
-        assert (len(images), len(coherent_images)) == (formed, formed)
-        assert node.subapertures_published == node.coherent_published == formed
-        last = np.frombuffer(bytes(coherent_images[-1].data), dtype="<f4").reshape(200, 200)
-        assert coherent_images[-1].header.frame_id == "map"
+        spin_until(executor, lambda: len(images) >= formed and len(coherent_images) >= formed and multilooks, 20.0)
+        spin_until(executor, lambda: False, 0.3)  # nothing more arrives
+        assert (len(images), len(coherent_images), len(multilooks)) == (formed, formed, 1)
+        assert node.subapertures_published == node.images_published == formed
+        last = _magnitude(coherent_images[-1])
+        assert coherent_images[-1].header.frame_id == "map" and coherent_images[-1].encoding == "32FC1"
         np.testing.assert_array_equal(last, node.station.former.coherent.display())
+        np.testing.assert_array_equal(_magnitude(multilooks[0]), result.combined_image.astype("<f4"))
         for j in range(formed):
             for name in (f"subaperture_{j:03d}.npy", f"sector_{j:03d}.npy"):
                 array, geometry = read_complex(tmp_path / "subapertures" / name)
@@ -153,6 +162,11 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
         assert array.shape == (200 * factor, 200 * factor) and geometry["pixel_spacing_m"] == pytest.approx(
             0.9 / factor
         )
+        # the last image message is the coherent product on disk, shown on the map grid (max over each pixel's
+        # factor x factor fine pixels, docs/imaging.md); the earlier ones are partial sums, not the product
+        on_grid = np.abs(array).reshape(200, factor, 200, factor).max(axis=(1, 3))
+        np.testing.assert_array_equal(last, on_grid)
+        assert not np.array_equal(_magnitude(coherent_images[0]), on_grid)
         assert geometry["report"]["subapertures"] == [0, 1, 2] and not geometry["report"]["full_circle"]
         assert (tmp_path / "coherent_image.png").exists() and (tmp_path / "subapertures.json").exists()
         # every product under its one listed name (the process runner lists them from that table), and

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from haps_interfaces.stamps import time_to_seconds
-from mission_runs import PLAN_FIGURES, RUN_OUTPUTS
+from mission_runs import FLOAT32_ROUNDING, PLAN_FIGURES, RUN_OUTPUTS, image_array, running_multilook
 
 ROOT = Path(__file__).resolve().parents[1]
 INTERFACES_MD = ROOT / "docs" / "interfaces.md"
@@ -255,15 +255,18 @@ def test_combined_image_puts_every_target_within_a_tenth_of_a_cell(reduced_run):
         assert entry["combined_position_error_m"] <= 0.1 * cell_m
 
 
-def test_final_image_is_published_when_the_csar_sweep_ends(messages, schedule, model):
+def test_final_images_are_published_when_the_csar_sweep_ends(messages, schedule, model):
     """The end-of-sweep trigger (telemetry after the sweep + every generated block arrived) fires without
-    echoes of later sweeps: the latched image is recorded before sweep 2 starts, not at mission end."""
+    echoes of later sweeps: the latched multi-look and the last (full) CSAR image are recorded before sweep 2
+    starts, not at mission end."""
     from haps_model.transitions import slot_start_times_s
 
-    ((_, image),) = messages["/ground_station/image"]
-    assert (image.encoding, image.height, image.width) == ("32FC1", 448, 448)
+    ((_, multilook),) = messages["/ground_station/multilook_image"]
+    (_, last) = messages["/ground_station/image"][-1]
     sweep2_start = slot_start_times_s(model, schedule)[schedule.slots_per_sweep]
-    assert time_to_seconds(image.header.stamp) < sweep2_start
+    for image in (multilook, last):
+        assert (image.encoding, image.height, image.width) == ("32FC1", 448, 448)
+        assert time_to_seconds(image.header.stamp) < sweep2_start
 
 
 # ---------------------------------------------------------------------------------------------- recording
@@ -387,7 +390,9 @@ def test_summary_and_outputs(reduced_run, schedule, model):
 
 def test_coherent_image_of_the_circle_meets_the_j0_theory(reduced_run, messages):
     """The coherent full-circle image: every lattice target within the issue-11 bounds of the annulus PSF,
-    a coherent image on the topic after every sub-aperture, and each sub-aperture on disk as complex data."""
+    the coherent image so far on /ground_station/image after every sub-aperture (the last one the full
+    product on disk, shown on the map grid), the multi-look once on its own topic, and each sub-aperture
+    on disk as complex data."""
     from ground_station.products import read_complex
     from haps_model.jsonio import read_json
 
@@ -396,8 +401,21 @@ def test_coherent_image_of_the_circle_meets_the_j0_theory(reduced_run, messages)
     assert coherent["full_circle"] and coherent["pass"] and coherent["targets_passing"] == 9
     assert imaging["coherent_errors"] == [] and coherent["errors"] == []
     formed = imaging["subapertures_formed"]
-    assert (
-        len(messages["/ground_station/coherent_image"]) == len(messages["/ground_station/subaperture_image"]) == formed
+    images = [image_array(m) for _, m in messages["/ground_station/image"]]
+    subapertures = [image_array(m) for _, m in messages["/ground_station/subaperture_image"]]
+    assert len(images) == len(subapertures) == formed == 36
+    # the last message is the final product: coherent_image.npy's magnitude reduced to the map grid as the
+    # node does (the largest of each pixel's factor x factor fine pixels; both float32 |complex64|: equal)
+    array, geometry = read_complex(reduced_run.out_dir / "coherent_image.npy")
+    n, factor = images[-1].shape[0], geometry["factor"]
+    assert array.shape == (n * factor, n * factor)
+    np.testing.assert_array_equal(images[-1], np.abs(array).reshape(n, factor, n, factor).max(axis=(1, 3)))
+    # ... and the images before it are partial sums: the first (one sub-aperture) is not the product
+    assert not np.allclose(images[0], images[-1], rtol=0.1)
+    # the multi-look: once, equal to the combination of the published sub-apertures, recomputed here
+    ((_, multilook),) = messages["/ground_station/multilook_image"]
+    np.testing.assert_allclose(
+        image_array(multilook), running_multilook(subapertures)[-1], rtol=2.5 * FLOAT32_ROUNDING, atol=0.0
     )
     listing = read_json(reduced_run.out_dir / "subapertures.json")["subapertures"]
     assert [e["index"] for e in listing] == [s["index"] for s in imaging["subapertures"]]

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import private_domain
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, RUN_OUTPUTS
+from mission_runs import REDUCED_PARAMS, RUN_OUTPUTS, image_array
 
 STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
 GRAPHS = {"a": ("/m1", 0), "b": ("/m2", 0), "c": ("/m1", 1)}  # name: (namespace, which domain)
@@ -193,11 +193,15 @@ def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
     assert recorded[topic("odom")] == recorded[topic("battery")] == recorded[topic("downlink/state")] == telemetry
     assert recorded[topic("plan/setpoint")] == schedule.num_slots
     assert recorded[topic("diagnostics")] == telemetry + 1
-    assert recorded[topic("plan/schedule")] == recorded[topic("ground_station/image")] == 1
+    assert recorded[topic("plan/schedule")] == recorded[topic("ground_station/multilook_image")] == 1
     assert summary["link"]["c8"]["telemetry_samples"] == telemetry
 
 
-def test_outputs_and_image_quality(run):
+def test_outputs_and_image_quality(run, recording):
+    """Every output; the CSAR image so far after each sub-aperture, the last one the coherent product on disk
+    on the map grid (max over each pixel's fine pixels), across processes as in-process; the combined image."""
+    from ground_station.products import read_complex
+
     out_dir, summary = run
     for name in RUN_OUTPUTS:
         assert (out_dir / name).is_file(), name
@@ -205,6 +209,12 @@ def test_outputs_and_image_quality(run):
         read_json(path)  # strict JSON: ValueError on NaN or Infinity
     quality = read_json(out_dir / "quality.json")["imaging"]
     assert quality["subapertures_formed"] == 36
+    images = recording[topic("ground_station/image")]
+    assert len(images) == len(recording[topic("ground_station/subaperture_image")]) == 36
+    array, geometry = read_complex(out_dir / "coherent_image.npy")
+    n, factor = images[-1].height, geometry["factor"]
+    on_grid = np.abs(array).reshape(n, factor, n, factor).max(axis=(1, 3))
+    np.testing.assert_array_equal(image_array(images[-1]), on_grid)
     cell_m = quality["combined"]["theory_width_east_m"]
     errors = [math.hypot(t["error_east_m"], t["error_north_m"]) for t in quality["combined"]["targets"]]
     assert len(errors) == 9 and max(errors) <= 0.1 * cell_m

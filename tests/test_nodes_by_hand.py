@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, recorded_final_image, reduced_mission
+from mission_runs import REDUCED_PARAMS, recorded_multilook_image, reduced_mission
 
 ENTRIES = {
     "recorder": ("haps_bringup", "recorder"),
@@ -103,7 +103,9 @@ def test_shuffled_start_gives_the_in_process_mission(by_hand, tmp_path_factory):
     reference = reduced_mission(tmp_path_factory.getbasetemp())
     assert recorded_counts(out_dir / "mission.mcap") == recorded_counts(reference.mcap), order
     # the same data through the same code: the same final image (float32 as published)
-    np.testing.assert_array_equal(recorded_final_image(out_dir / "mission.mcap"), recorded_final_image(reference.mcap))
+    np.testing.assert_array_equal(
+        recorded_multilook_image(out_dir / "mission.mcap"), recorded_multilook_image(reference.mcap)
+    )
     live = read_json(out_dir / "quality.json")["imaging"]
     ref = read_json(reference.out_dir / "quality.json")["imaging"]
     assert live["subapertures_formed"] == ref["subapertures_formed"] == 36

@@ -1,12 +1,19 @@
-"""The ``ground_station`` node: C8 monitor on /diagnostics, streaming PFA imaging, final image.
+"""The ``ground_station`` node: C8 monitor on /diagnostics, streaming PFA imaging, the CSAR images.
 
 Subscribes downlink/echo (PointCloud2 echo blocks, decoded and validated by haps_interfaces.echo_codec;
 a malformed or oversized block is logged with the reason, counted and skipped), downlink/state (link
-telemetry), plan/schedule (latched) and clock. Publishes diagnostics (C8 level per slot), each sub-aperture
-image as soon as it is formed on ground_station/subaperture_image, the coherent image of the sub-apertures
-formed so far on ground_station/coherent_image (after each one: the resolution sharpens as the circle is
-flown) and the non-coherent combination on ground_station/image (latched) when the CSAR sweep is over or on
-``finalize()``.
+telemetry), plan/schedule (latched) and clock. Publishes diagnostics (C8 level per slot) and three image
+topics, one per product:
+
+* ground_station/subaperture_image: each sub-aperture image as soon as it is formed;
+* ground_station/image: the CSAR image so far, one message per sub-aperture formed: the coherent image of
+  the sub-apertures added so far (the resolution sharpens as the circle is flown), or, with
+  ``ground_station.coherent_image`` false, the running non-coherent multi-look of those formed so far (the
+  station's one combination, ``ImageFormer.combined_magnitude``). Its last message is the final product:
+  the full coherent image, or the full multi-look (then equal to ground_station/multilook_image). A
+  sub-aperture the coherent thread fails to add publishes nothing here (quality.json coherent_errors);
+* ground_station/multilook_image: the final non-coherent multi-look (latched, once) when the CSAR sweep is
+  over or on ``finalize()``, after the last ground_station/image message.
 
 Threads: the executor thread only decodes, does the link accounting (cheap) and queues each block; one
 worker thread images the queue (range compression, PFA, the final combination and the output files), so
@@ -54,7 +61,7 @@ from .c8_monitor import C8Status
 from .config import NODE_SECTION, GroundStationConfig, config_from_parameters
 from .station import GroundStation, StationResult
 
-_FINALIZE = object()  # the worker's job that forms the final image
+_FINALIZE = object()  # the worker's job that forms the final products (last sub-aperture, multi-look)
 _WRITE = object()  # then the products on disk, with the flow released (the simulator flies on meanwhile)
 _STOP = object()
 LOG_THROTTLE_S = 5.0
@@ -96,8 +103,8 @@ class GroundStationNode(Node):
         self.subaperture_pub = self.ledger.publisher(
             Image, topics.SUBAPERTURE_IMAGE, topics.QOS[topics.SUBAPERTURE_IMAGE]
         )
-        self.final_pub = self.ledger.publisher(Image, topics.FINAL_IMAGE, topics.QOS[topics.FINAL_IMAGE])
-        self.coherent_pub = self.ledger.publisher(Image, topics.COHERENT_IMAGE, topics.QOS[topics.COHERENT_IMAGE])
+        self.image_pub = self.ledger.publisher(Image, topics.IMAGE, topics.QOS[topics.IMAGE])
+        self.multilook_pub = self.ledger.publisher(Image, topics.MULTILOOK_IMAGE, topics.QOS[topics.MULTILOOK_IMAGE])
         self._subs = [
             self.create_subscription(
                 PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO]
@@ -114,7 +121,7 @@ class GroundStationNode(Node):
         self._last_diag_s: float | None = None
         self._last_level: int | None = None
         self.subapertures_published = 0
-        self.coherent_published = 0
+        self.images_published = 0  # on ground_station/image (coherent or running multi-look)
         self.result: StationResult | None = None
         self.blocks_received = 0
         self._finalize_queued = False
@@ -225,7 +232,7 @@ class GroundStationNode(Node):
     def _finalize_if_over(self) -> None:
         if not self._finalize_queued and self.station.sweep_over(self.blocks_received):
             self._finalize_queued = True
-            with self._lock:  # held in the acknowledgement until the final image is out
+            with self._lock:  # held in the acknowledgement until the final images are out
                 self._outstanding.append(self._clock_s)
             self._jobs.put(_FINALIZE)
 
@@ -262,6 +269,9 @@ class GroundStationNode(Node):
             if not self._closing:
                 self.subaperture_pub.publish(self._image_msg(np.abs(result.image), stamp))
                 self.subapertures_published += 1
+                if result.multilook is not None:  # coherent image off: the multi-look so far is the image
+                    self.image_pub.publish(self._image_msg(result.multilook, stamp))
+                    self.images_published += 1
             passes = quality.all_pass(result.targets)
             log_info(
                 self,
@@ -270,14 +280,15 @@ class GroundStationNode(Node):
             )
 
     def _publish_coherent(self, sectors) -> None:
-        """From the station's coherent thread: the coherent image with the sub-apertures just added."""
+        """From the station's coherent thread: the coherent image with the sub-apertures just added, on
+        ground_station/image (``finalize`` waits for this thread, so the last one precedes the multi-look)."""
         coherent = self.station.former.coherent
         if self._closing or coherent is None:
             return
         display = coherent.display()
         assert display is not None  # a sub-aperture was added
-        self.coherent_pub.publish(self._image_msg(display, seconds_to_time(self._clock_s)))
-        self.coherent_published += 1
+        self.image_pub.publish(self._image_msg(display, seconds_to_time(self._clock_s)))
+        self.images_published += 1
         log_info(self, f"coherent image: {coherent.count} sub-apertures (last {sectors[-1].index})")
 
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
@@ -294,10 +305,10 @@ class GroundStationNode(Node):
 
     # ------------------------------------------------------------- outputs
     def finalize(self, stamp=None, write_outputs: bool = True) -> StationResult:
-        """Form the last sub-aperture, combine, publish the final image (latched), write outputs.
+        """Form the last sub-aperture, combine, publish the multi-look image (latched), write outputs.
 
         Called from the worker when the sweep is over (the outputs then follow as a job of their own, so the
-        flow acknowledgement waits for the final image only); called directly (the runner, shutdown) it first
+        flow acknowledgement waits for the images only); called directly (the runner, shutdown) it first
         waits for the worker to image and write what is queued."""
         if threading.current_thread() is not self._worker:
             self.wait_idle()
@@ -309,10 +320,10 @@ class GroundStationNode(Node):
         self.result = self.station.finalize(write_outputs)  # later calls bring the C8 summary up to date
         if first:
             if self.station.former.results and not self._closing:
-                self.final_pub.publish(self._image_msg(self.result.combined_image, stamp))
+                self.multilook_pub.publish(self._image_msg(self.result.combined_image, stamp))
             log_info(
                 self,
-                f"final image from {len(self.station.former.results)} sub-apertures; "
+                f"multi-look image from {len(self.station.former.results)} sub-apertures; "
                 f"C8 violations {self.result.c8['violations']}, missing blocks "
                 f"{self.result.c8['missing_blocks']}, rejected blocks {self.result.rejected_blocks}",
             )

@@ -29,10 +29,12 @@ no assumption on the order, contiguity or uniqueness of the blocks it is given:
   when PFA cannot form it. Bins with no pulse in their arc between the first and the last bin seen are
   reported as missing.
 
-The final image is the non-coherent combination sqrt(mean |I_j|^2) of the sub-aperture images formed, on
-the common map grid. Nothing the stream contains makes ``ingest`` or ``flush`` raise, except a block that
-is itself invalid (layout change, non-finite times or positions): it raises ValueError before any state
-changes, so the caller can reject it and go on.
+The multi-look image is the non-coherent combination sqrt(mean |I_j|^2) of the sub-aperture images formed,
+on the common map grid (``combined_magnitude``; with the coherent image off each result also carries the
+multi-look up to itself, ``multilook``, the running product the node publishes). Nothing the stream
+contains makes ``ingest`` or ``flush`` raise, except a block that is itself invalid (layout change,
+non-finite times or positions): it raises ValueError before any state changes, so the caller can reject it
+and go on.
 """
 
 from __future__ import annotations
@@ -101,6 +103,9 @@ class SubapertureResult:
     coverage: float = 1.0  # pulses received in the arc / nominal pulses of the arc
     background: quality.Background | None = None  # noise and clutter power measured in the image
     sector: SectorImage | None = None  # its part of the coherent image (None once released, or coherent off)
+    # with the coherent image off: the multi-look of the sub-apertures formed up to this one included
+    # (combined_magnitude at that point, the running product; None once released)
+    multilook: NDArray | None = None
 
     def summary(self) -> dict[str, Any]:
         out = quality.summary(self.targets, self.theory)
@@ -575,6 +580,8 @@ class ImageFormer:
         self.supports.append(pfa.support)
         self.last_image = result
         self.results.append(result)
+        if self.coherent is None:  # the running product is then the multi-look so far (one per sub-aperture)
+            result.multilook = self.combined_magnitude()
         return result
 
     def _release_images(self) -> None:
@@ -582,7 +589,7 @@ class ImageFormer:
         for result in self._holding:
             if result is not self.last_image:
                 result.image = None
-            result.sector = None
+            result.sector = result.multilook = None
         self._holding = [] if self.last_image is None else [self.last_image]
 
     def _keep(self, results: list[SubapertureResult]) -> list[SubapertureResult]:
@@ -607,6 +614,7 @@ class ImageFormer:
         return self._keep(done)
 
     def combined_magnitude(self) -> NDArray:
+        """The non-coherent multi-look sqrt(mean |I_j|^2) of the sub-apertures formed so far (map grid)."""
         count = max(len(self.results), 1)
         return np.sqrt(self._intensity / count)
 

@@ -4,7 +4,7 @@ Names are relative (``-r __ns:=/haps1`` moves the whole graph, ``/clock`` includ
 project remaps its time source to its namespace's ``clock``, see ``node_arguments``); the service is private
 to the planner. ``absolute`` gives the name a recording holds for a graph in a namespace.
 
-Latched topics (the plan, the final image) are reliable + transient_local with depth 1 so a late
+Latched topics (the plan, the final multi-look image) are reliable + transient_local with depth 1 so a late
 subscriber gets the last value; streams are reliable with a history deep enough that a burst
 (one slot of echo blocks, a backlog flush) never overwrites an undelivered sample in-process.
 
@@ -31,8 +31,10 @@ DOWNLINK_STATE = "downlink/state"
 DOWNLINK_ECHO = "downlink/echo"
 DIAGNOSTICS = "diagnostics"
 SUBAPERTURE_IMAGE = "ground_station/subaperture_image"
-FINAL_IMAGE = "ground_station/image"
-COHERENT_IMAGE = "ground_station/coherent_image"
+#: the CSAR image so far, one message per sub-aperture formed: the coherent image (or, with
+#: ground_station.coherent_image false, the running multi-look); the last one is the final product
+IMAGE = "ground_station/image"
+MULTILOOK_IMAGE = "ground_station/multilook_image"  # the final non-coherent multi-look, latched, once
 
 #: The remap every node of the project adds for itself: rclpy's time source subscribes the absolute /clock;
 #: this points it at ``<namespace>/clock``, where the graph's simulator publishes (a no-op in the root
@@ -108,8 +110,8 @@ def _qos_table() -> dict[str, QoSProfile]:
         DOWNLINK_ECHO: stream(200),
         DIAGNOSTICS: kept(5000),  # one C8 status per telemetry sample: 1927 by default
         SUBAPERTURE_IMAGE: kept(40),  # 36 of 10 deg per CSAR circle (4 MB each at the default grid)
-        FINAL_IMAGE: latched(),
-        COHERENT_IMAGE: kept(40),  # the coherent image after each sub-aperture (4 MB each at the default grid)
+        IMAGE: kept(40),  # the CSAR image after each sub-aperture (4 MB each at the default grid)
+        MULTILOOK_IMAGE: latched(),
     }
 
 
