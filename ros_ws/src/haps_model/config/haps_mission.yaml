@@ -104,6 +104,11 @@
       buffer_capacity_bits: 8.0e+9      # on-board raw-data buffer (bits), 1 GB: about 200 s of D_min, 8 default blocks
       seed: 0                           # seed of the echo thermal noise
       transition_climb_power: false     # add W dz/dt / (eta_p eta_e) to eq. (29) during ring transitions (eq. 29 is level flight)
+      harvest_factor: 1.0               # weather fault: P_Har x this over [start, end) below (cloud, low sun); 1 = the plan's model
+      harvest_factor_start_s: 0.0       # sim time (s) the harvest factor starts
+      harvest_factor_end_s: 0.0         # sim time (s) it ends; 0 = never
+      propulsion_factor: 1.0            # efficiency fault: P_Mot x this from the start below on (headwind, worn propeller); 1 = the plan's model
+      propulsion_factor_start_s: 0.0    # sim time (s) the propulsion factor starts
       battery_nominal_voltage_v: 0.0    # fixed pack voltage (V) for current and Ah in /battery; 0 = not modelled (NaN)
       max_echo_per_step: 1              # echo messages published per step at most; the rest wait (sim time holds) for later turns
       max_echo_rate_hz: 0.0             # echo messages per wall second at most (a bound for viewers); 0 = no bound

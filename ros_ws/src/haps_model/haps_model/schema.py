@@ -439,6 +439,23 @@ _FIELDS: tuple[Field, ...] = (
             ("seed", I, "", NON_NEGATIVE, "seed of the echo thermal noise"),
             ("transition_climb_power", B, "", None, "add W dz/dt / (eta_p eta_e) to eq. (29) during ring transitions"),
             (
+                "harvest_factor",
+                D,
+                "",
+                Range(0.0, 10.0),
+                "weather fault: P_Har (eq. 34) x this over the interval below; 1 = the plan's model",
+            ),
+            ("harvest_factor_start_s", D, "s", NON_NEGATIVE, "sim time the harvest factor starts"),
+            ("harvest_factor_end_s", D, "s", NON_NEGATIVE, "sim time the harvest factor ends; 0 = never"),
+            (
+                "propulsion_factor",
+                D,
+                "",
+                Range(0.0, 10.0),
+                "efficiency fault: P_Mot (eq. 29) x this from the start below on; 1 = the plan's model",
+            ),
+            ("propulsion_factor_start_s", D, "s", NON_NEGATIVE, "sim time the propulsion factor starts"),
+            (
                 "battery_nominal_voltage_v",
                 D,
                 "V",

@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 from haps_model import radar, schema
-from haps_model.params import ModelParams
+from haps_model.params import ModelParams, ParameterError
 from haps_model.schedule import Schedule
 
+from .disturbances import PowerDisturbances
 from .downlink import DownlinkQueue, QueuedBlock
 from .echo_stream import BlockSpec, Synthesizer, parse_echo_sweeps, plan_sweep_blocks
 from .flight import (
@@ -53,6 +54,11 @@ class SimConfig:
     buffer_capacity_bits: float = 8.0e9
     seed: int = 0
     transition_climb_power: bool = False
+    harvest_factor: float = 1.0
+    harvest_factor_start_s: float = 0.0
+    harvest_factor_end_s: float = 0.0
+    propulsion_factor: float = 1.0
+    propulsion_factor_start_s: float = 0.0
     record_history: bool = False
 
     @classmethod
@@ -67,6 +73,20 @@ class SimConfig:
         """Each value within its ``platform_sim.*`` field of haps_model.schema (ParameterError naming it)."""
         values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "record_history"}
         schema.validate(schema.prefixed(values, "platform_sim"), "platform_sim", partial=True)
+        try:
+            self.disturbances()
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+
+    def disturbances(self) -> PowerDisturbances:
+        """The weather and efficiency faults of these settings (haps_sim.disturbances)."""
+        return PowerDisturbances(
+            self.harvest_factor,
+            self.harvest_factor_start_s,
+            self.harvest_factor_end_s,
+            self.propulsion_factor,
+            self.propulsion_factor_start_s,
+        )
 
 
 @dataclass
@@ -111,6 +131,7 @@ class MissionSimulator:
         self.config.validate()
         check_plan(params, schedule)
         self.flight = FlightPlan(params, schedule, self.config.step_s, self.config.transition_climb_power)
+        self.disturbances = self.config.disturbances()
         self.echo_sweeps = parse_echo_sweeps(self.config.echo_sweeps, schedule.num_sweeps) if synthesizer else ()
         self.synthesizer = synthesizer
         self.queue = DownlinkQueue(self.config.buffer_capacity_bits, 0.0, self.config.record_history)
@@ -191,7 +212,7 @@ class MissionSimulator:
             if phase.kind == SWEEP and phase.index in self.echo_sweeps:
                 self._schedule_sweep_blocks(phase.index)
         mid = self.flight.state_at(0.5 * (t0 + t1), phase)
-        powers = self.flight.step_powers(mid)
+        powers = self.disturbances.apply(self.flight.step_powers(mid), t0, t1)
         if phase.kind == LEAD_IN:
             flown, exhausted, curtailed = h, False, 0.0
         else:
