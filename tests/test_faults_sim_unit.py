@@ -45,6 +45,52 @@ def test_adoption_takes_p_com_from_the_next_slot_and_refuses_another_shape():
         sim.adopt_plan(shorter)
 
 
+def test_a_plan_that_keeps_the_committed_rings_is_flown_whole_from_the_next_slot():
+    """Mid-sweep 2 a new plan that keeps rings 1-2 and moves ring 3: adopted whole from the next slot (P_Rad,
+    P_Com, ring 3 and the transfer to it); the flown steps and slots are unchanged, and the rest of the flight is
+    the new plan's own (compared with a simulator that flew the merged plan from the start)."""
+    params, schedule, sim = _sim()
+    n = schedule.slots_per_sweep
+    target = sim.flight.slot_start_s[n + 10] + 5.0  # inside slot n + 11 (sweep 2)
+    while sim.time_s < target:
+        sim.step()
+    assert sim.committed_sweeps() == 2
+    z = schedule.sweep_altitudes_m.copy()
+    z[2] -= 1500.0
+    other = build_schedule(params, list(z), n, comm_power_w=np.full(schedule.num_slots, 6.0))
+    record = sim.adopt_plan(other)
+    assert (record["kind"], record["first_slot"], record["version"]) == ("full", n + 12, 1)
+    assert np.array_equal(sim.schedule.columns()[: n + 11], schedule.columns()[: n + 11])
+    assert np.array_equal(sim.schedule.columns()[n + 11 :], other.columns()[n + 11 :])
+    assert sim.flight.altitudes_m[2] == z[2]
+    while (report := sim.step()) is not None:
+        last = report
+    # the same merged plan flown from the start ends in the same state: the flight was re-derived, not patched
+    reference = MissionSimulator(params, sim.schedule, SimConfig(step_s=10.0))
+    reference.run()
+    assert sim.finished and last.state.position_m == pytest.approx(reference.flight.state_at(
+        reference.flight.end_time_s, reference.flight.phases[-1]).position_m, abs=1e-6)  # fmt: skip
+    assert sim.battery_j == pytest.approx(reference.battery_j, rel=1e-12)
+
+
+def test_a_plan_that_moves_a_committed_ring_gives_only_its_p_com():
+    """In the transfer to ring 2 both rings 1 and 2 are committed: a plan with another ring 2 is not flown
+    whole (its P_Com only, as the node warns)."""
+    params, schedule, sim = _sim()
+    n = schedule.slots_per_sweep
+    while sim.flight.phase_of_step(sim.step_index).kind != "transition":
+        sim.step()
+    sim.step()
+    assert sim.committed_sweeps() == 2
+    z = schedule.sweep_altitudes_m.copy()
+    z[1] += 800.0
+    other = build_schedule(params, list(z), n)
+    record = sim.adopt_plan(other)
+    assert record["kind"] == "p_com_only" and record["committed_ring_change_max_m"] == pytest.approx(800.0)
+    assert np.array_equal(sim.schedule.z_m, schedule.z_m)
+    assert np.array_equal(sim.schedule.p_com_w[n:], other.p_com_w[n:])
+
+
 def test_each_active_fault_is_one_class_in_summary_order():
     from haps_bringup.faults import build_faults, parse_faults
 

@@ -243,7 +243,7 @@ class PlatformSimNode(Node):
                 self._diagnose(DiagnosticStatus.WARN, TRANSITION_STATUS, text, 0.0)
 
     def _adopt_plan(self, msg: JointTrajectory) -> None:
-        """A plan during the flight: its P_Com from the next slot on (MissionSimulator.adopt_plan)."""
+        """A plan in flight: adopted from the next slot on, whole or its P_Com only (MissionSimulator.adopt_plan)."""
         assert self.sim is not None  # a plan is being flown
         p = self.params
         try:
@@ -254,17 +254,25 @@ class PlatformSimNode(Node):
             self.get_logger().warning(text)
             self._diagnose(DiagnosticStatus.WARN, PLAN_STATUS, text, self.sim.time_s)
             return
-        text = (
-            f"new plan adopted at t = {record['time_s']:.1f} s: P_Com from slot {record['first_slot']} on "
-            f"(largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad kept"
-        )
         level = DiagnosticStatus.OK
-        if record["geometry_difference_max_m"] > 1.0:
-            level = DiagnosticStatus.WARN
-            text += (
-                f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
-                "from the flown one, so its P_Com may not meet C8 here"
+        if record["kind"] == "full":
+            text = (
+                f"new plan (adoption {record['version']}) adopted at t = {record['time_s']:.1f} s from slot "
+                f"{record['first_slot']} on: powers, the remaining rings and their transfers "
+                f"({record['committed_sweeps']} committed rings kept)"
             )
+        else:
+            text = (
+                f"new plan (adoption {record['version']}) at t = {record['time_s']:.1f} s: P_Com from slot "
+                f"{record['first_slot']} on (largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad "
+                f"kept, since it moves a committed ring by {record['committed_ring_change_max_m']:.1f} m"
+            )
+            if record["geometry_difference_max_m"] > 1.0:
+                level = DiagnosticStatus.WARN
+                text += (
+                    f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
+                    "from the flown one, so its P_Com may not meet C8 here"
+                )
         self.get_logger().info(text) if level == DiagnosticStatus.OK else self.get_logger().warning(text)
         self._diagnose(level, PLAN_STATUS, text, self.sim.time_s)
 

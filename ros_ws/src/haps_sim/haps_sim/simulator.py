@@ -44,6 +44,9 @@ ENERGY_KEYS = (
 )
 
 
+COMMITTED_RING_TOL_M = 1e-6  # a new plan that moves a committed ring by more than this is not flown whole
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """The simulator's own parameters (``platform_sim.*`` in the mission YAML)."""
@@ -312,13 +315,25 @@ class MissionSimulator:
         self.flight.params = self.params
         self.base_station_moves.append({"time_s": self.time_s, "position_m": list(self.params.link.base_station_m)})
 
-    def adopt_plan(self, schedule: Schedule) -> dict[str, Any]:
-        """Take a new plan's P_Com from the first slot that starts at or after the current sim time.
+    def committed_sweeps(self) -> int:
+        """How many rings, from ring 1, the platform is committed to: those flown, the one in progress, and the
+        next one during the transfer to it (the lead-in flies onto ring 1)."""
+        phase = self.flight.phase_of_step(min(self.step_index, self.flight.end_step - 1))
+        if phase.kind == SWEEP:
+            return phase.index + 1
+        if phase.kind == LEAD_IN:
+            return 1
+        return phase.index + 2  # transfer from sweep index to index + 1
 
-        The geometry (rings, altitudes, speeds, transitions) and P_Rad stay those of the plan being flown:
-        the sweeps already flown cannot change and the flight was built from them. The slot in progress
-        finishes with the old P_Com. The plans must have the same M, N and Delta (ValueError otherwise).
-        Returns the adoption record (also kept in ``plan_adoptions``).
+    def adopt_plan(self, schedule: Schedule) -> dict[str, Any]:
+        """Take a new plan from the first slot that starts at or after the current sim time (never mid-slot).
+
+        If the new plan keeps the altitudes of every committed ring (``committed_sweeps``: flown, in progress,
+        or being transferred to) it is adopted whole from that slot: powers, the remaining rings and the
+        transfers to them, the flight re-derived (``kind`` "full"). The flown slots keep their rows. Otherwise
+        the flown geometry cannot follow it and only its P_Com is taken (``kind`` "p_com_only"; the caller
+        warns: C8 is not assured). The plans must have the same M, N and Delta (ValueError otherwise).
+        Returns the adoption record (also kept in ``plan_adoptions``); ``version`` counts adoptions from 1.
         """
         old = self.schedule
         shape_old = (old.num_sweeps, old.slots_per_sweep, old.slot_duration_s)
@@ -331,18 +346,40 @@ class MissionSimulator:
         first = int(np.searchsorted(self.flight.slot_start_s, self.time_s - 1e-9 * max(self.time_s, 1.0)))
         if first >= old.num_slots:
             raise ValueError(f"new plan arrived at t = {self.time_s:.1f} s, after the last slot started")
-        p_com = old.p_com_w.copy()
-        p_com[first:] = schedule.p_com_w[first:]
+        committed = self.committed_sweeps()
+        ring_change_m = np.abs(schedule.sweep_altitudes_m - old.sweep_altitudes_m)
         geometry_m = float(
             np.max(
                 np.abs(np.stack([schedule.x_m - old.x_m, schedule.y_m - old.y_m, schedule.z_m - old.z_m])[:, first:])
             )
         )
-        self.schedule = self.flight.schedule = dataclasses.replace(old, p_com_w=p_com)
+        full = bool(np.all(ring_change_m[:committed] <= COMMITTED_RING_TOL_M))
+        if full:
+            table = old.columns().copy()
+            table[first:] = schedule.columns()[first:]
+            merged = Schedule.from_columns(
+                table, old.slots_per_sweep, old.num_sweeps, old.slot_duration_s, old.energy_initial_j
+            )
+            check_plan(self.params, merged)
+            flight = FlightPlan(self.params, merged, self.config.step_s, self.config.transition_climb_power)
+            done = self.step_index
+            flown_bounds = self.flight.step_bounds_s[: done + 1]
+            if not np.allclose(flight.step_bounds_s[: done + 1], flown_bounds, rtol=0.0, atol=1e-9):
+                raise ValueError("new plan changes the steps already flown")  # committed rings kept: cannot happen
+            self.schedule, self.flight = merged, flight
+            self.raw_rate_bps = np.asarray(radar.raw_data_rate_bps(self.params.radar, flight.altitudes_m), dtype=float)
+        else:
+            p_com = old.p_com_w.copy()
+            p_com[first:] = schedule.p_com_w[first:]
+            self.schedule = self.flight.schedule = dataclasses.replace(old, p_com_w=p_com)
         record = {
+            "version": len(self.plan_adoptions) + 1,
             "time_s": self.time_s,
             "first_slot": first + 1,
-            "p_com_change_max_w": float(np.max(np.abs(p_com[first:] - old.p_com_w[first:]))),
+            "kind": "full" if full else "p_com_only",
+            "committed_sweeps": committed,
+            "committed_ring_change_max_m": float(np.max(ring_change_m[:committed])),
+            "p_com_change_max_w": float(np.max(np.abs(schedule.p_com_w[first:] - old.p_com_w[first:]))),
             "geometry_difference_max_m": geometry_m,
         }
         self.plan_adoptions.append(record)
