@@ -61,6 +61,29 @@ def test_planner_replans_and_sim_adopts_from_the_next_slot(run):
         assert state["p_com_w"] == pytest.approx(expected, rel=1e-12), slot
 
 
+def test_the_plan_in_force_is_recorded_per_version_and_followed_by_the_monitor(run):
+    """platform_sim/plan: the start-up plan, then after the adoption the flown plan (old geometry, the new P_Com
+    from the adoption slot): every version is in the recording, the second stamped at the adoption. The
+    re-plan moves the ring in progress, so it is not flown whole: the altitudes stay the flown ones (which the
+    station's C8 monitor takes from this topic, not from /plan/schedule)."""
+    from haps_model.schedule import Schedule
+    from trajectory_msgs.msg import JointTrajectory
+
+    old, new = _plans(run)
+    versions = list(decoded(run.mcap, "/platform_sim/plan", JointTrajectory))
+    assert len(versions) == 2
+    first_version, adopted = (np.array([p.positions for p in msg.points]) for _, msg in versions)
+    assert np.array_equal(first_version, old)
+    adoption = run.summary["faults"]["base_station_move"]["adoption"]
+    stamp = versions[1][1].header.stamp
+    assert stamp.sec + stamp.nanosec * 1e-9 == pytest.approx(adoption["time_s"], abs=1e-6)
+    first = adoption["first_slot"] - 1
+    z, p_com = Schedule.COLUMNS.index("z_m"), Schedule.COLUMNS.index("p_com_w")
+    assert np.array_equal(adopted[:, z], old[:, z]) and np.max(np.abs(new[:, z] - old[:, z])) > 1.0
+    assert np.array_equal(adopted[first:, p_com], new[first:, p_com])
+    assert np.array_equal(adopted[:first, p_com], old[:first, p_com])
+
+
 def test_distances_use_the_new_position_after_the_move(run):
     from haps_interfaces.stamps import time_to_seconds
     from nav_msgs.msg import Odometry

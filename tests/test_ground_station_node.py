@@ -181,3 +181,45 @@ def test_node_publishes_every_subaperture_and_the_coherent_image(ros_context, mo
         executor.shutdown()
         node.destroy_node()
         peer.destroy_node()
+
+
+def test_c8_follows_the_plan_the_simulator_flies(ros_context, model_params, tmp_path):
+    """plan/schedule until platform_sim/plan arrives; from then on a new plan/schedule (a re-plan the simulator
+    may not fly whole) does not change the monitor's D_min, the simulator's next plan in force does."""
+    from haps_interfaces.plan_codec import schedule_to_msg
+    from haps_model import build_schedule, radar
+    from trajectory_msgs.msg import JointTrajectory
+
+    overrides = [Parameter("ground_station.output_dir", value=str(tmp_path))]
+    node = GroundStationNode(context=ros_context, parameter_overrides=overrides)
+    peer = __import__("rclpy").create_node("gs_plan_peer", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    planner_pub = peer.create_publisher(JointTrajectory, topics.PLAN_SCHEDULE, topics.QOS[topics.PLAN_SCHEDULE])
+    sim_pub = peer.create_publisher(JointTrajectory, topics.PLAN_IN_FORCE, topics.QOS[topics.PLAN_IN_FORCE])
+    plans = {z3: build_schedule(model_params, [20000.0, 25000.0, z3], 152) for z3 in (28000.0, 29000.0, 30000.0)}
+
+    def publish_and_wait(pub, z3):
+        applied = node.plans_applied
+        pub.publish(schedule_to_msg(plans[z3], seconds_to_time(0.0)))
+        spin_until(executor, lambda: node.plans_applied > applied or node.plans_applied == applied + 0.5, 2.0)
+
+    def judged_altitude_m():
+        required = node.station.monitor.required_by_slot[-1]
+        candidates = {z3: float(radar.raw_data_rate_bps(model_params.radar, z3)) for z3 in plans}
+        return min(candidates, key=lambda z3: abs(candidates[z3] - required))
+
+    try:
+        publish_and_wait(planner_pub, 28000.0)
+        assert (node.plans_applied, judged_altitude_m()) == (1, 28000.0)
+        publish_and_wait(sim_pub, 29000.0)
+        assert (node.plans_applied, judged_altitude_m()) == (2, 29000.0)
+        publish_and_wait(planner_pub, 30000.0)  # the planner's re-plan: not applied, the simulator decides
+        assert (node.plans_applied, judged_altitude_m()) == (2, 29000.0)
+        publish_and_wait(sim_pub, 30000.0)
+        assert (node.plans_applied, judged_altitude_m()) == (3, 30000.0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()

@@ -2,8 +2,9 @@
 
 Subscribes downlink/echo (PointCloud2 echo blocks, decoded and validated by haps_interfaces.echo_codec;
 a malformed or oversized block is logged with the reason, counted and skipped), downlink/state (link
-telemetry), plan/schedule (latched) and clock. Publishes diagnostics (C8 level per slot) and three image
-topics, one per product:
+telemetry), plan/schedule (latched: the plan until the simulator's arrives), platform_sim/plan (the plan the
+simulator flies, after every in-flight adoption: C8 follows it) and clock. Publishes diagnostics (C8 level
+per slot) and three image topics, one per product:
 
 * ground_station/subaperture_image: each sub-aperture image as soon as it is formed;
 * ground_station/image: the CSAR image so far, one message per sub-aperture formed: the coherent image of
@@ -105,6 +106,8 @@ class GroundStationNode(Node):
         )
         self.image_pub = self.ledger.publisher(Image, topics.IMAGE, topics.QOS[topics.IMAGE])
         self.multilook_pub = self.ledger.publisher(Image, topics.MULTILOOK_IMAGE, topics.QOS[topics.MULTILOOK_IMAGE])
+        self._plan_in_force_seen = False  # once the simulator says which plan it flies, C8 follows that one
+        self.plans_applied = 0
         self._subs = [
             self.create_subscription(
                 PointCloud2, topics.DOWNLINK_ECHO, self._on_echo, topics.QOS[topics.DOWNLINK_ECHO]
@@ -116,6 +119,10 @@ class GroundStationNode(Node):
                 JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, topics.QOS[topics.PLAN_SCHEDULE]
             ),
         ]
+        # not a readiness condition: a replayed recording from before this topic existed has no such publisher
+        self.create_subscription(
+            JointTrajectory, topics.PLAN_IN_FORCE, self._on_plan_in_force, topics.QOS[topics.PLAN_IN_FORCE]
+        )
         self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
         self.flow = FlowAcknowledger(self, ready=self._ready)
         self._last_diag_s: float | None = None
@@ -182,6 +189,18 @@ class GroundStationNode(Node):
 
     # -------------------------------------------------------------- callbacks
     def _on_plan(self, msg: JointTrajectory) -> None:
+        """plan/schedule: the plan until the simulator says which one it flies (then its re-plans wait for that)."""
+        if self._plan_in_force_seen:
+            self.get_logger().info("plan/schedule: a new plan; C8 follows platform_sim/plan, the one flown")
+            return
+        self._set_plan(msg, "plan/schedule")
+
+    def _on_plan_in_force(self, msg: JointTrajectory) -> None:
+        """platform_sim/plan: the plan the simulator flies (its first one, then after every in-flight adoption)."""
+        self._plan_in_force_seen = True
+        self._set_plan(msg, "platform_sim/plan")
+
+    def _set_plan(self, msg: JointTrajectory, topic: str) -> None:
         p = self.station.params
         try:
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
@@ -189,10 +208,11 @@ class GroundStationNode(Node):
             starts = slot_start_times_s(p, schedule)
             self._mission_end_s = float(starts[-1] + schedule.slot_duration_s)
         except ValueError as exc:
-            self.get_logger().error(f"plan/schedule rejected: {exc}")
+            self.get_logger().error(f"{topic} rejected: {exc}")
             return
+        self.plans_applied += 1
         self.get_logger().info(
-            f"plan received: {schedule.num_slots} slots, CSAR window {self.station.sweep_window_s} s"
+            f"plan received on {topic}: {schedule.num_slots} slots, CSAR window {self.station.sweep_window_s} s"
         )
 
     def _on_state(self, msg: JointState) -> None:

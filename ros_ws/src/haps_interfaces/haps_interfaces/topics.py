@@ -24,6 +24,9 @@ PLAN_PATH = "plan/path"
 PLAN_SCHEDULE = "plan/schedule"
 PLAN_SETPOINT = "plan/setpoint"
 PLAN_STATUS = "plan/status"
+#: the plan the simulator flies: the planner's first plan, then after every in-flight adoption the flown slots
+#: with the adopted remainder (MissionSimulator.adopt_plan); the ground station's C8 monitor follows it
+PLAN_IN_FORCE = "platform_sim/plan"
 REPLAN_SERVICE = "~/replan"
 ODOM = "odom"
 BATTERY = "battery"
@@ -104,6 +107,7 @@ def _qos_table() -> dict[str, QoSProfile]:
         PLAN_SCHEDULE: latched(),
         PLAN_SETPOINT: kept(5000),  # one per slot: 456 by default
         PLAN_STATUS: latched(),
+        PLAN_IN_FORCE: kept(20),  # every version (a few per mission) reaches a late subscriber, the last one last
         ODOM: stream(50),
         BATTERY: stream(50),
         DOWNLINK_STATE: stream(100),

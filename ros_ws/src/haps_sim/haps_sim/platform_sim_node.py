@@ -28,7 +28,7 @@ from haps_interfaces.flow import FlowGate
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.parameters import declare_parameters
-from haps_interfaces.plan_codec import msg_to_schedule
+from haps_interfaces.plan_codec import msg_to_schedule, schedule_to_msg
 from haps_interfaces.stamps import seconds_to_time
 from haps_model.params import ParameterError, from_flat
 from nav_msgs.msg import Odometry
@@ -108,6 +108,7 @@ class PlatformSimNode(Node):
         self._pub_link = self.ledger.publisher(JointState, topics.DOWNLINK_STATE, qos[topics.DOWNLINK_STATE])
         self._pub_echo = self.ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
         self._pub_diag = self.ledger.publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
+        self._pub_plan = self.ledger.publisher(JointTrajectory, topics.PLAN_IN_FORCE, qos[topics.PLAN_IN_FORCE])
         self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, qos[topics.PLAN_SCHEDULE])
         self.flow = FlowGate(
             self,
@@ -232,6 +233,7 @@ class PlatformSimNode(Node):
             f"plan accepted: {schedule.num_sweeps} sweeps x {schedule.slots_per_sweep} slots, "
             f"mission ends at t = {self.sim.end_time_s:.0f} s"
         )
+        self._publish_plan_in_force()
         for check in self.sim.transition_checks():
             if not check["ok"]:
                 text = (
@@ -275,6 +277,12 @@ class PlatformSimNode(Node):
                 )
         self.get_logger().info(text) if level == DiagnosticStatus.OK else self.get_logger().warning(text)
         self._diagnose(level, PLAN_STATUS, text, self.sim.time_s)
+        self._publish_plan_in_force()
+
+    def _publish_plan_in_force(self) -> None:
+        """The plan being flown on platform_sim/plan, stamped with the sim time it took effect."""
+        assert self.sim is not None
+        self._pub_plan.publish(schedule_to_msg(self.sim.schedule, seconds_to_time(self.sim.time_s)))
 
     # ------------------------------------------------------------------ stepping
 
