@@ -182,11 +182,11 @@ class ScaResult:
     iterations: int = 0
     status: str = ""
     solve_time_s: float = 0.0
-    steps: list[str] = field(default_factory=list)  # how each iterate was found: optimal, direction, trust
+    steps: list[str] = field(default_factory=list)  # how each iterate was found: optimal, direction, local
 
     @property
     def recovered_steps(self) -> int:
-        """Iterates found by a recovery (reduced-accuracy direction or trust region)."""
+        """Iterates found by a recovery (a reduced-accuracy direction or the SLSQP fallback)."""
         return sum(1 for how in self.steps if how != "optimal")
 
 
