@@ -28,7 +28,7 @@ from haps_interfaces.flow import FlowGate
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.link_codec import link_state_to_msg
 from haps_interfaces.parameters import declare_parameters
-from haps_interfaces.plan_codec import msg_to_schedule
+from haps_interfaces.plan_codec import msg_to_schedule, schedule_to_msg
 from haps_interfaces.stamps import seconds_to_time
 from haps_model.params import ParameterError, from_flat
 from nav_msgs.msg import Odometry
@@ -108,6 +108,7 @@ class PlatformSimNode(Node):
         self._pub_link = self.ledger.publisher(JointState, topics.DOWNLINK_STATE, qos[topics.DOWNLINK_STATE])
         self._pub_echo = self.ledger.publisher(PointCloud2, topics.DOWNLINK_ECHO, qos[topics.DOWNLINK_ECHO])
         self._pub_diag = self.ledger.publisher(DiagnosticArray, topics.DIAGNOSTICS, qos[topics.DIAGNOSTICS])
+        self._pub_plan = self.ledger.publisher(JointTrajectory, topics.PLAN_IN_FORCE, qos[topics.PLAN_IN_FORCE])
         self.create_subscription(JointTrajectory, topics.PLAN_SCHEDULE, self._on_plan, qos[topics.PLAN_SCHEDULE])
         self.flow = FlowGate(
             self,
@@ -232,6 +233,7 @@ class PlatformSimNode(Node):
             f"plan accepted: {schedule.num_sweeps} sweeps x {schedule.slots_per_sweep} slots, "
             f"mission ends at t = {self.sim.end_time_s:.0f} s"
         )
+        self._publish_plan_in_force()
         for check in self.sim.transition_checks():
             if not check["ok"]:
                 text = (
@@ -243,7 +245,7 @@ class PlatformSimNode(Node):
                 self._diagnose(DiagnosticStatus.WARN, TRANSITION_STATUS, text, 0.0)
 
     def _adopt_plan(self, msg: JointTrajectory) -> None:
-        """A plan during the flight: its P_Com from the next slot on (MissionSimulator.adopt_plan)."""
+        """A plan in flight: adopted from the next slot on, whole or its P_Com only (MissionSimulator.adopt_plan)."""
         assert self.sim is not None  # a plan is being flown
         p = self.params
         try:
@@ -254,19 +256,33 @@ class PlatformSimNode(Node):
             self.get_logger().warning(text)
             self._diagnose(DiagnosticStatus.WARN, PLAN_STATUS, text, self.sim.time_s)
             return
-        text = (
-            f"new plan adopted at t = {record['time_s']:.1f} s: P_Com from slot {record['first_slot']} on "
-            f"(largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad kept"
-        )
         level = DiagnosticStatus.OK
-        if record["geometry_difference_max_m"] > 1.0:
-            level = DiagnosticStatus.WARN
-            text += (
-                f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
-                "from the flown one, so its P_Com may not meet C8 here"
+        if record["kind"] == "full":
+            text = (
+                f"new plan (adoption {record['version']}) adopted at t = {record['time_s']:.1f} s from slot "
+                f"{record['first_slot']} on: powers, the remaining rings and their transfers "
+                f"({record['committed_sweeps']} committed rings kept)"
             )
+        else:
+            text = (
+                f"new plan (adoption {record['version']}) at t = {record['time_s']:.1f} s: P_Com from slot "
+                f"{record['first_slot']} on (largest change {record['p_com_change_max_w']:.4g} W); geometry and P_Rad "
+                f"kept, since it moves a committed ring by {record['committed_ring_change_max_m']:.1f} m"
+            )
+            if record["geometry_difference_max_m"] > 1.0:
+                level = DiagnosticStatus.WARN
+                text += (
+                    f"; the new plan's geometry differs by up to {record['geometry_difference_max_m']:.1f} m "
+                    "from the flown one, so its P_Com may not meet C8 here"
+                )
         self.get_logger().info(text) if level == DiagnosticStatus.OK else self.get_logger().warning(text)
         self._diagnose(level, PLAN_STATUS, text, self.sim.time_s)
+        self._publish_plan_in_force()
+
+    def _publish_plan_in_force(self) -> None:
+        """The plan being flown on platform_sim/plan, stamped with the sim time it took effect."""
+        assert self.sim is not None
+        self._pub_plan.publish(schedule_to_msg(self.sim.schedule, seconds_to_time(self.sim.time_s)))
 
     # ------------------------------------------------------------------ stepping
 
