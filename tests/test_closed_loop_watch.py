@@ -61,20 +61,26 @@ def test_a_battery_below_the_plan_triggers_on_the_first_sample():
 
 def test_a_cloud_triggers_through_the_trend_before_the_level_threshold():
     params, schedule = _tight_plan()
-    watch0 = BatteryWatch(params, schedule)
-    sweep2 = float(watch0._slot_start_s[schedule.slots_per_sweep])  # noqa: SLF001 (test reads the grid)
-    report, reason, watch, _ = _watch_flight(
-        params, schedule, harvest_factor=0.7, harvest_factor_start_s=sweep2 + 100.0, harvest_factor_end_s=sweep2 + 3700.0
-    )
-    assert report is not None and "trend" in reason, reason
-    deviation_wh = -watch.deviation_j(report.t_end_s, report.battery_j) / 3600.0
-    assert 0.0 < deviation_wh < 20.0  # caught early: the level trigger alone would wait
-    # the trend carried to the end is the lost harvest rate: 0.3 P_Har / eta_c, from haps_model directly
+    sweep2 = float(BatteryWatch(params, schedule).sweep_start_s(1))
+    cloud = {"harvest_factor": 0.7, "harvest_factor_start_s": sweep2 + 100.0, "harvest_factor_end_s": sweep2 + 3700.0}
+    sim = MissionSimulator(params, schedule, SimConfig(step_s=STEP_S, echo_sweeps="none", **cloud))
+    watch = BatteryWatch(params, schedule, WatchSettings(deviation_wh=20.0, trend_window_s=600.0))
+    trigger = None
+    while (report := sim.step()) is not None:
+        reason = watch.on_battery(report.t_end_s, report.battery_j)
+        if trigger is None and reason is not None:
+            trigger = (report.t_end_s, reason, -watch.deviation_j(report.t_end_s, report.battery_j) / 3600.0)
+        if trigger is not None and report.t_end_s >= trigger[0] + 700.0:
+            break  # a whole window inside the cloud
+    assert trigger is not None and "trend" in trigger[1], trigger
+    assert sweep2 + 100.0 < trigger[0] < sweep2 + 100.0 + 600.0  # within the first window of the cloud
+    assert 0.0 < trigger[2] < 20.0  # caught early: the level trigger alone would wait
+    # over a window inside the cloud the trend is the lost harvest drawn from the battery: 0.3 P_Har / eta_c
     from haps_model import energy as energy_model
 
     z2 = float(schedule.sweep_altitudes_m[1])
     p_har = float(energy_model.harvest_power_w(params.energy, params.atmosphere, z2, params.platform.gravity_mps2))
-    assert -watch.trend_j_per_s() == pytest.approx(0.3 * p_har / params.energy.discharge_efficiency, rel=1e-3)
+    assert -watch.trend_j_per_s() == pytest.approx(0.3 * p_har / params.energy.discharge_efficiency, rel=1e-6)
 
 
 def test_after_a_re_plan_the_watch_holds_off_and_predicts_from_the_new_reference():

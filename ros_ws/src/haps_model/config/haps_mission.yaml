@@ -127,6 +127,10 @@
       sca_margin_rel: 1.0e-6            # relative safety margin on C6/C11/C14/C16 against solver round-off
       exact_tol_radius_rel: 2.0e-4      # exact solver stops at certified relative radius gap <= this (coverage gap <= 4e-4)
       setpoint_check_period_s: 1.0      # sim-time period (s) at which the node checks for a new slot to publish
+      closed_loop: true                 # re-plan the rest of the mission from the flown state (docs/planner.md "Closed loop")
+      replan_deviation_wh: 20.0         # re-plan when /battery is this far below the plan in force's prediction (Wh)
+      replan_trend_window_s: 600.0      # sim s of /battery in the trend fit that predicts a brown-out before the end
+      replan_min_interval_s: 300.0      # sim s after a re-plan before an automatic trigger (one cloud, one re-plan)
     # ---- ground_station node (parameters prefixed 'ground_station.', so a plain -p overrides them)
     ground_station:
       subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]

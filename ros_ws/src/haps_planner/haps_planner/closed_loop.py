@@ -67,6 +67,10 @@ class BatteryWatch:
         self._samples: deque[tuple[float, float]] = deque()
         self._quiet_until_s = state.sim_time_s + self.settings.min_interval_s
 
+    def sweep_start_s(self, sweep: int) -> float:
+        """Sim time at which sweep ``sweep`` (0-based) of the plan in force starts."""
+        return float(self._slot_start_s[sweep * self.schedule.slots_per_sweep])
+
     def predicted_j(self, sim_time_s: float) -> float:
         """The plan in force's battery at ``sim_time_s``, from the reference state (no clipping assumed)."""
         return self.reference.battery_j + self._model_change_j(sim_time_s) - self._reference_change_j

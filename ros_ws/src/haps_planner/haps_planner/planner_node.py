@@ -11,6 +11,14 @@
   plan/setpoint as the slot starts on the node's (sim) clock; a check that comes late (sim time jumped
   while the node was busy) publishes every slot started since, so each slot gets exactly one.
 * ~/replan (std_srvs/Trigger, /planner/replan in the root namespace) starts a re-plan.
+* Closed loop (``planner.closed_loop``, docs/planner.md "Closed loop"): once the simulator flies a plan
+  (platform_sim/plan) and /battery reports, a re-plan is of the rest of the mission from the flown state
+  (``replan.replan_from_state``: the latest /battery sample's time and energy), whatever asked for it: the
+  battery watch (``closed_loop.BatteryWatch``: the battery below the plan in force's prediction by more than
+  ``planner.replan_deviation_wh``, or a trend that predicts a brown-out), a model change such as a moved base
+  station, or the service. Before the flight (or with the closed loop off) a re-plan is the start-up problem.
+  Each published plan has a version (1 = start-up) and its reason on plan/status. A re-plan from a state that
+  cannot be flown publishes ERROR with the energy missing and leaves the plan in force.
 * Ctrl-C or SIGTERM during a solve ends the node at once (the solve is abandoned, nothing is published).
 """
 
@@ -25,22 +33,31 @@ from haps_interfaces import plan_codec, topics
 from haps_interfaces.environment import run_node
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.parameters import declare_parameters, parameter_values
+from haps_interfaces.stamps import time_to_seconds
 from haps_model import schema
+from haps_model.flight_state import FlightState
 from haps_model.params import ParameterError, from_flat
 from haps_model.schedule import evaluate
 from haps_model.transitions import slot_start_times_s
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .algorithm1 import PlanInfeasibleError, plan
+from .closed_loop import BatteryWatch, WatchSettings
+from .replan import replan_from_state
 from .settings import settings_from_values
 
 NODE_NAME = "planner"
 PLANNER_PREFIX = "planner."
 PERIOD_PARAM = PLANNER_PREFIX + "setpoint_check_period_s"
+#: applied to the battery watch at once, no re-plan
+WATCH_PARAMS = {PLANNER_PREFIX + k for k in ("replan_deviation_wh", "replan_trend_window_s", "replan_min_interval_s")}
+LOOP_PARAM = PLANNER_PREFIX + "closed_loop"
+APPLIED_ONLY = {PERIOD_PARAM, LOOP_PARAM, *WATCH_PARAMS}
 
 
 class PlannerNode(Node):
@@ -51,6 +68,12 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._pending: str | None = None
+        self._plan_in_force = None  # the schedule the simulator flies (platform_sim/plan)
+        self._watch: BatteryWatch | None = None
+        self._battery_sample: FlightState | None = None  # the latest /battery (sim time, energy)
+        self._replan_state: FlightState | None = None  # the state the last re-plan started from
+        self.plan_version = 0
+        self.last_replan = None  # ReplanResult of the last re-plan from a state
         self._closing = False
         self._schedule = None
         self._slot_starts = None
@@ -70,6 +93,10 @@ class PlannerNode(Node):
         )
         self._pub_status = self.ledger.publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
         self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
+        self.create_subscription(BatteryState, topics.BATTERY, self._on_battery, topics.QOS[topics.BATTERY])
+        self.create_subscription(
+            JointTrajectory, topics.PLAN_IN_FORCE, self._on_plan_in_force, topics.QOS[topics.PLAN_IN_FORCE]
+        )
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._after_parameters)
         self._timer = self.create_timer(period, self._publish_setpoint)
@@ -101,8 +128,60 @@ class PlannerNode(Node):
         if PERIOD_PARAM in names:
             self._timer.timer_period_ns = round(parameter_values(self, NODE_NAME)[PERIOD_PARAM] * 1e9)
             self._timer.reset()  # the next check one new period from now
-        if any(n != PERIOD_PARAM for n in names):
+        if WATCH_PARAMS & set(names):
+            with self._lock:
+                if self._watch is not None:
+                    self._watch.settings = self._watch_settings()
+        if any(n not in APPLIED_ONLY for n in names):
             self.request_replan("parameters changed: " + ", ".join(names))
+
+    def _watch_settings(self) -> WatchSettings:
+        values = parameter_values(self, NODE_NAME)
+        return WatchSettings(
+            values[PLANNER_PREFIX + "replan_deviation_wh"],
+            values[PLANNER_PREFIX + "replan_trend_window_s"],
+            values[PLANNER_PREFIX + "replan_min_interval_s"],
+        )
+
+    def _closed_loop(self) -> bool:
+        return bool(parameter_values(self, NODE_NAME)[LOOP_PARAM])
+
+    # ---- closed loop ----------------------------------------------------------------------
+    def _on_plan_in_force(self, msg: JointTrajectory) -> None:
+        """The simulator flies this plan: the battery watch predicts from it (from the last re-plan's state)."""
+        params = self.last_params
+        if params is None:
+            return
+        try:
+            schedule = plan_codec.msg_to_schedule(
+                msg, params.mission.num_sweeps, params.mission.slot_duration_s, params.energy.battery_initial_j
+            )
+        except ValueError as exc:
+            self.get_logger().error(f"platform_sim/plan rejected: {exc}")
+            return
+        with self._lock:
+            first = self._plan_in_force is None
+            self._plan_in_force = schedule
+            reference = self._replan_state or self._battery_sample
+            if first or self._watch is None or reference is None:
+                self._watch = BatteryWatch(params, schedule, self._watch_settings())
+            else:
+                self._watch.set_reference(params, schedule, reference)
+
+    def _on_battery(self, msg: BatteryState) -> None:
+        params = self.last_params
+        if params is None:
+            return
+        state = FlightState(time_to_seconds(msg.header.stamp), float(msg.percentage) * params.energy.battery_capacity_j)
+        with self._lock:
+            self._battery_sample = state
+            watch = self._watch
+        if watch is None or not self._closed_loop() or self.is_solving():
+            return
+        reason = watch.on_battery(state.sim_time_s, state.battery_j)
+        if reason is not None:
+            self.get_logger().warning(f"re-plan: {reason}")
+            self.request_replan(reason)
 
     @property
     def setpoint_check_period_s(self) -> float:
@@ -141,7 +220,21 @@ class PlannerNode(Node):
                     return
                 reason, self._pending = self._pending, None
 
+    def _flight_state(self) -> FlightState | None:
+        """The state to re-plan from: the latest /battery sample once a plan is flown and closed loop is on."""
+        with self._lock:
+            flying = self._plan_in_force is not None and self._battery_sample is not None
+            state = self._battery_sample
+        if not flying or not self._closed_loop() or self.last_params is None:
+            return None
+        assert state is not None
+        return state if state.sim_time_s > self.last_params.mission.start_time_s else None
+
     def _solve_once(self, reason: str) -> None:
+        state = self._flight_state()
+        if state is not None:
+            self._replan_once(reason, state)
+            return
         log = self.get_logger()
         model, planner = self._current_values()
         try:
@@ -162,18 +255,8 @@ class PlannerNode(Node):
             log.error(f"planner failed: {exc}\n{traceback.format_exc()}")
             self._publish_status(DiagnosticStatus.ERROR, f"internal error: {exc}", {"binding_constraint": "none"})
             return
-        with self._lock:
-            if self._closing:
-                return
-            self._schedule = result.schedule
-            self.last_result, self.last_params, self.last_settings = result, params, settings
-            self._slot_starts = slot_start_times_s(params, result.schedule)
-            now_s = self.get_clock().now().nanoseconds * 1e-9
-            # the new plan's setpoint for the slot in progress is published again; earlier slots are history
-            self._last_slot = max(-1, int(np.searchsorted(self._slot_starts, now_s, side="right")) - 2)
-            stamp = self.get_clock().now().to_msg()
-            self._pub_schedule.publish(plan_codec.schedule_to_msg(result.schedule, stamp))
-            self._pub_path.publish(plan_codec.schedule_to_path(result.schedule, stamp))
+        if not self._publish_plan(result.schedule, params, settings, result):
+            return
         self.solves_completed += 1
         summary = f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2"
         doubts = {
@@ -190,6 +273,8 @@ class PlannerNode(Node):
             level,
             summary,
             {
+                "plan_version": str(self.plan_version),
+                "reason": reason,
                 "certified": str(not doubts).lower(),
                 "N_star": str(result.n_star),
                 "coverage_km2": f"{result.coverage_km2:.6f}",
@@ -200,6 +285,82 @@ class PlannerNode(Node):
             },
         )
         log.info(f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2")
+
+    def _publish_plan(self, schedule, params, settings, result=None) -> bool:
+        """Publish a plan (latched) and take it as the node's; False if the node is closing."""
+        with self._lock:
+            if self._closing:
+                return False
+            self._schedule = schedule
+            if result is not None:
+                self.last_result = result
+            self.last_params, self.last_settings = params, settings
+            self._slot_starts = slot_start_times_s(params, schedule)
+            now_s = self.get_clock().now().nanoseconds * 1e-9
+            # the new plan's setpoint for the slot in progress is published again; earlier slots are history
+            self._last_slot = max(-1, int(np.searchsorted(self._slot_starts, now_s, side="right")) - 2)
+            stamp = self.get_clock().now().to_msg()
+            self.plan_version += 1
+            self._pub_schedule.publish(plan_codec.schedule_to_msg(schedule, stamp))
+            self._pub_path.publish(plan_codec.schedule_to_path(schedule, stamp))
+        return True
+
+    def _replan_once(self, reason: str, state: FlightState) -> None:
+        """The rest of the mission from ``state`` (replan.replan_from_state); the plan in force stays if infeasible."""
+        log = self.get_logger()
+        model, planner = self._current_values()
+        with self._lock:
+            in_force = self._plan_in_force
+        assert in_force is not None  # _flight_state gave a state: a plan is flown
+        try:
+            params = from_flat(model)
+            settings = settings_from_values(planner)
+            log.info(f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})")
+            result = replan_from_state(params, in_force, state, settings)
+        except (PlanInfeasibleError, ParameterError, ValueError) as exc:
+            log.error(f"no re-plan from t = {state.sim_time_s:.1f} s (the plan in force stays): {exc}")
+            self._publish_status(
+                DiagnosticStatus.ERROR,
+                f"re-plan from t = {state.sim_time_s:.1f} s refused, the plan in force stays: {exc}",
+                {"binding_constraint": str(exc).split(":")[0], "reason": reason, "plan_version": str(self.plan_version)},
+            )
+            return
+        except Exception as exc:  # keep the node up; report the failure
+            log.error(f"re-plan failed: {exc}\n{traceback.format_exc()}")
+            self._publish_status(DiagnosticStatus.ERROR, f"internal error: {exc}", {"binding_constraint": "none"})
+            return
+        with self._lock:
+            self._replan_state = state
+        if not self._publish_plan(result.schedule, params, settings):
+            return
+        self.last_replan = result
+        self.solves_completed += 1
+        certified = result.exact is None or result.exact.certified
+        summary = (
+            f"re-plan {self.plan_version} from t = {state.sim_time_s:.1f} s published: from slot "
+            f"{result.adoption_slot + 1}, coverage {result.coverage_km2:.3f} km2, lowest battery "
+            f"{result.lowest_battery_j / 3600:.1f} Wh ({reason})"
+        )
+        self._publish_status(
+            DiagnosticStatus.OK if certified else DiagnosticStatus.WARN,
+            summary,
+            {
+                "plan_version": str(self.plan_version),
+                "reason": reason,
+                "state_time_s": f"{state.sim_time_s:.3f}",
+                "state_battery_wh": f"{state.battery_j / 3600:.3f}",
+                "adoption_slot": str(result.adoption_slot + 1),
+                "coverage_km2": f"{result.coverage_km2:.6f}",
+                "predicted_lowest_battery_wh": f"{result.lowest_battery_j / 3600:.3f}",
+                "reserve_margin_wh": f"{result.reserve_margin_j / 3600:.3f}",
+                "exact_status": result.exact_status,
+                "sca_status": result.sca_status,
+                "sca_gap_rel": f"{result.sca_gap_rel:.3e}",
+                "certified": str(certified).lower(),
+                "altitudes_m": ", ".join(f"{z:.2f}" for z in result.schedule.sweep_altitudes_m),
+            },
+        )
+        log.info(summary)
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
         status = DiagnosticStatus(
