@@ -5,7 +5,8 @@ Modules: ``schema`` (every ROS parameter once: type, unit, range, description, r
 (eq. 1-16, C1-C7), ``radar`` (eq. 17-23), ``link`` (eq. 24-28), ``energy`` (eq. 29-38) and
 ``schedule`` (full schedules and ``evaluate``, the constraint check of P1), ``transitions`` (the ring
 transfers and the mission timeline) and ``flight_state`` (``FlightState``: a measured state located in the
-plan in force, the battery booked from it, the equivalent E_Ini'); the other types that cross the wire: ``echo_block`` (``EchoBlock``) and ``scene`` (``Scene``, ``scene_from_parameters``).
+plan in force, the battery booked from it, the equivalent E_Ini'); the other types that cross the wire:
+``echo_block`` (``EchoBlock``) and ``scene`` (``Scene``, ``scene_from_parameters``).
 """
 
 from .flight_state import FlightState

@@ -119,26 +119,34 @@ def battery_from_state_j(params: ModelParams, schedule: Schedule, state: FlightS
     pos = locate(p, schedule, state.sim_time_s)
     surplus = schedule.p_har_w - schedule.p_mot_w - schedule.p_rad_w - schedule.p_com_w
     legs = transition_legs(p, schedule)
-    levels, slots, transfers = [state.battery_j], [-1], [-1]
+    levels: list[float] = [state.battery_j]
+    slots: list[int] = [-1]
+    transfers: list[int] = [-1]
     level = state.battery_j
     first = pos.adoption_slot
     if pos.slot is not None:  # the rest of the slot in progress
         step = energy_model.battery_step_j(e, surplus[pos.slot], dt - pos.elapsed_s)
         level = min(e.battery_capacity_j, level + float(step))
-        levels.append(level), slots.append(pos.slot), transfers.append(-1)
+        _push(levels, slots, transfers, level, pos.slot, -1)
         if (pos.slot + 1) % n_per == 0 and pos.slot + 1 < schedule.num_slots:
             level = _book_leg(p, schedule, legs[pos.slot // n_per], 0.0, level)
-            levels.append(level), slots.append(-1), transfers.append(pos.slot // n_per)
+            _push(levels, slots, transfers, level, -1, pos.slot // n_per)
     elif pos.transfer is not None:  # the rest of the transfer in progress
         level = _book_leg(p, schedule, legs[pos.transfer], pos.elapsed_s, level)
-        levels.append(level), slots.append(-1), transfers.append(pos.transfer)
+        _push(levels, slots, transfers, level, -1, pos.transfer)
     for n in range(first, schedule.num_slots):
         level = float(energy_model.battery_update_j(e, level, surplus[n], dt))
-        levels.append(level), slots.append(n), transfers.append(-1)
+        _push(levels, slots, transfers, level, n, -1)
         if (n + 1) % n_per == 0 and n + 1 < schedule.num_slots:
             level = _book_leg(p, schedule, legs[n // n_per], 0.0, level)
-            levels.append(level), slots.append(-1), transfers.append(n // n_per)
+            _push(levels, slots, transfers, level, -1, n // n_per)
     return FlownBattery(np.array(levels), np.array(slots, dtype=int), np.array(transfers, dtype=int))
+
+
+def _push(levels: list[float], slots: list[int], transfers: list[int], level: float, slot: int, transfer: int) -> None:
+    levels.append(level)
+    slots.append(slot)
+    transfers.append(transfer)
 
 
 def _book_leg(params: ModelParams, schedule: Schedule, leg, from_s: float, level: float) -> float:

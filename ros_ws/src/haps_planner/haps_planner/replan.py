@@ -81,12 +81,17 @@ def replan_from_state(
     params: ModelParams,
     schedule_in_force: Schedule,
     state: FlightState,
-    settings: PlannerSettings = PlannerSettings(),
+    settings: PlannerSettings | None = None,
 ) -> ReplanResult:
-    """The rest of the mission re-planned from ``state`` (module docstring).
+    """The rest of the mission re-planned from ``state`` (module docstring); ``settings`` defaults to
+    ``PlannerSettings()``.
 
-    Raises PlanInfeasibleError naming the binding constraint and the energy missing when the remaining mission cannot be flown."""
+    Raises PlanInfeasibleError naming the binding constraint and the energy missing when the remaining
+    mission cannot be flown.
+    """
     t0 = time.perf_counter()
+    if settings is None:
+        settings = PlannerSettings()
     p, plan = params, schedule_in_force
     n, m = plan.slots_per_sweep, plan.num_sweeps
     if m != p.mission.num_sweeps:

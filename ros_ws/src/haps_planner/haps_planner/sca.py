@@ -852,7 +852,9 @@ def local_step(
 
     from .exact import batched_constraint
 
-    ev = SweepEvaluator(params, n, policy, transitions=transitions, start=restriction and restriction.booking)
+    ev = SweepEvaluator(
+        params, n, policy, transitions=transitions, start=None if restriction is None else restriction.booking
+    )
     mission = params.mission
     if restriction is None:
         lo, hi = np.full(z.size, mission.altitude_min_m), np.full(z.size, mission.altitude_max_m)
@@ -911,7 +913,9 @@ def _feasible_step(
     lands on an active constraint at margin_rel minus ~1e-8) is required to stay at z's value
     instead: demanding the full margin there would refuse every step along that constraint and
     stall the SCA short of the optimum (four sweeps, N = 147: 1.7e-4)."""
-    ev = SweepEvaluator(params, n, policy, transitions=transitions, start=restriction and restriction.booking)
+    ev = SweepEvaluator(
+        params, n, policy, transitions=transitions, start=None if restriction is None else restriction.booking
+    )
     cols = [j for j, name in enumerate(ev.names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
     required = np.minimum(margin_rel, ev.margins(z)[0, cols])
     a, b = 0.0, 1.0
