@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import re
 
 import numpy as np
 import pytest
 from haps_model import FlightState, geometry, link, load_params, radar
-from haps_model.flight_state import model_change_to_j
-from haps_model.transitions import mission_battery_j, slot_start_times_s
+from haps_model.flight_state import battery_from_state_j, locate, model_change_to_j
+from haps_model.schedule import build_schedule, evaluate, least_powers
+from haps_model.transitions import mission_battery_j, slot_start_times_s, transition_legs
 from haps_planner.algorithm1 import PlanInfeasibleError, PlannerSettings, plan
 from haps_planner.exact import ExactSettings, solve_exact
 from haps_planner.feasibility import PowerPolicy
@@ -116,17 +118,27 @@ def in_slot_rate_margin(params, schedule, first_slot, samples=33):
     return worst
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: mid-sweep 2 only ring 3 is free and the re-plan is 1.5 Wh short at the moved station "
-    "(C14, C16_max[3]); not yet analysed whether the model or the booking is at fault",
-)
-def test_base_station_move_keeps_c8_from_the_adoption_slot(big):
-    p, startup = big  # the default mission has no energy to spare for the farther station (1.6 Wh short)
+MOVED_STATION = {"link": {"base_station_m": [30000.0, 20000.0, 0.0]}}
+
+
+def moved_station_schedule(params, plan_in_force, adoption_slot, altitudes_m):
+    """Independent of replan: the plan's altitudes with the least P_Com at the moved station from the
+    adoption slot on and the plan in force's powers before it."""
+    n = plan_in_force.slots_per_sweep
+    p_com = least_powers(params, altitudes_m, n)["p_com_w"].copy()
+    p_com[:adoption_slot] = plan_in_force.p_com_w[:adoption_slot]
+    return build_schedule(params, altitudes_m, n, comm_power_w=p_com)
+
+
+# mid-sweep 1 with the plan's battery: rings 2 and 3 free, the re-plan gives up coverage to pay the move;
+# mid-sweep 2 only ring 3 is free and it is at C16_max (speed_max): 5 Wh above the plan pays the ~1.5 Wh
+@pytest.mark.parametrize(("where", "above_plan_wh"), [("mid-sweep 1", 0.0), ("mid-sweep 2", 5.0)])
+def test_base_station_move_keeps_c8_from_the_adoption_slot(big, where, above_plan_wh):
+    p, startup = big  # the BIG mission: C14 binds, the plan in force ends 0.003 Wh above the reserve
     s = startup.schedule
-    moved = p.replace(link={"base_station_m": [30000.0, 20000.0, 0.0]})
-    t = times(p, s)["mid-sweep 2"]
-    res = replan_from_state(moved, s, FlightState(t, planned_level_j(p, s, t)))
+    moved = p.replace(**MOVED_STATION)
+    t = times(p, s)[where]
+    res = replan_from_state(moved, s, FlightState(t, planned_level_j(p, s, t) + above_plan_wh * 3600.0))
     new = res.schedule
     a = res.adoption_slot
     assert in_slot_rate_margin(moved, new, a) >= -1e-9
@@ -135,8 +147,43 @@ def test_base_station_move_keeps_c8_from_the_adoption_slot(big):
     # the flown geometry and powers are unchanged
     for name in ("x_m", "y_m", "z_m", "p_com_w", "p_rad_w"):
         assert np.array_equal(getattr(new, name)[:a], getattr(s, name)[:a]), name
-    assert np.array_equal(new.sweep_altitudes_m[:2], s.sweep_altitudes_m[:2])
+    k = res.committed_sweeps
+    assert np.array_equal(new.sweep_altitudes_m[:k], s.sweep_altitudes_m[:k])
     assert res.reserve_margin_j >= -1e-9 * p.energy.battery_initial_j
+    assert res.exact is not None and res.exact.certified
+    # the plan in force is optimal for a looser problem (the old station): the re-plan cannot cover more
+    assert res.coverage_km2 <= startup.coverage_km2 * (1.0 + 2.0 * ExactSettings().tol_radius_rel)
+
+
+def test_base_station_move_without_energy_to_pay_it_raises_naming_the_missing_energy(big):
+    """Mid-sweep 2 with the plan's battery: the plan in force ends at the reserve (C14 binds), ring 3,
+    the only free one, is at C16_max (the speed limit) and a lower ring 3 costs more energy, so no plan
+    of the rest of the mission pays the farther station's extra P_Com: the re-plan must refuse."""
+    p, startup = big
+    s = startup.schedule
+    moved = p.replace(**MOVED_STATION)
+    t = times(p, s)["mid-sweep 2"]
+    state = FlightState(t, planned_level_j(p, s, t))
+    a = locate(p, s, t).adoption_slot
+    # independent figure: the plan in force's altitudes with the moved station's least P_Com, booked from the state
+    z = s.sweep_altitudes_m
+    assert evaluate(moved, moved_station_schedule(moved, s, a, z)).slack["C16_max"].min() >= 0.0
+    higher = z + np.array([0.0, 0.0, 100.0])  # ring 3 cannot go up: C16_max
+    assert evaluate(moved, moved_station_schedule(moved, s, a, higher)).slack["C16_max"].min() < 0.0
+    short_wh = -battery_from_state_j(moved, moved_station_schedule(moved, s, a, z), state).lowest_j / 3600.0
+    # bracket from the move's extra P_Com alone: at most 1/eta_d per J drawn (slots and the transfer after
+    # sweep 2 at its last slot's power), at least eta_c per J of charge lost, less the plan's own margin
+    e, n = p.energy, s.slots_per_sweep
+    extra_w = least_powers(moved, z, n)["p_com_w"] - least_powers(p, z, n)["p_com_w"]
+    slots_wh = float(np.sum(extra_w[a:])) * p.mission.slot_duration_s / 3600.0
+    leg_wh = float(extra_w[2 * n - 1]) * transition_legs(p, s)[1].duration_s / 3600.0
+    margin_wh = battery_from_state_j(p, moved_station_schedule(p, s, a, z), state).lowest_j / 3600.0
+    assert slots_wh > 1.0 and 0.0 <= margin_wh < 0.01
+    assert slots_wh * e.charge_efficiency - margin_wh <= short_wh <= (slots_wh + leg_wh) / e.discharge_efficiency
+    with pytest.raises(PlanInfeasibleError, match=r"C14: the remaining mission .* Wh below the reserve") as err:
+        replan_from_state(moved, s, state)
+    said = float(re.search(r"([0-9.]+) Wh below the reserve", str(err.value)).group(1))
+    assert abs(said - short_wh) <= 0.05 + 1e-9  # the message rounds to 0.1 Wh
 
 
 def test_bad_states_give_clear_errors(default, big):
