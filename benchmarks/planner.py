@@ -17,6 +17,13 @@ The headline keys (N_star, algorithm1_s, exact_s, gap_rel, dpp_speedup) are the 
 taken from those sections. Run under a memory cap on a shared machine:
 ``( ulimit -v 8000000; python benchmarks/planner.py )``;
 ``--section scenarios`` reruns only the scenario cases and replaces them in the existing planner.json.
+
+* Re-planning from a flight state (issue 15 point 1, ``--section replan``, merged into the existing
+  planner.json likewise): in one process, the default start-up plan as the planner node makes it
+  (``plan`` with the node's default settings over the whole N range, the exact reference included) and
+  ``replan.replan_from_state`` from states of that plan (mid-sweep 1 with the battery below the plan,
+  mid-sweep 2 with the plan's battery), interleaved round by round, each the median of ``REPLAN_REPEATS``;
+  the ratio replan / start-up is the issue's figure (target < 0.25).
 """
 
 from __future__ import annotations
@@ -216,13 +223,101 @@ def scenarios() -> dict[str, Any]:
     return doc
 
 
+REPLAN_REPEATS = 3
+# (name, where, battery as a fraction of the plan's level there). Default mission: the plan ends at the
+# reserve, so mid-sweep 1 admits at most about 3 % below plan (5 % lacks 36.9 Wh: kept, it times the refusal)
+REPLAN_CASES = (
+    ("mid_sweep_1_battery_2pct_below_plan", "mid-sweep 1", 0.98),
+    ("mid_sweep_1_battery_5pct_below_plan", "mid-sweep 1", 0.95),
+    ("mid_sweep_2_plan_battery", "mid-sweep 2", 1.0),
+)
+
+
+def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
+    """Start-up plan against re-plans from a state of it, timed side by side in this process."""
+    from haps_model import FlightState, load_params
+    from haps_model.flight_state import model_change_to_j
+    from haps_model.transitions import slot_start_times_s
+    from haps_planner.algorithm1 import PlanInfeasibleError, plan
+    from haps_planner.replan import replan_from_state
+    from haps_planner.settings import planner_settings_from_mapping
+
+    warnings.simplefilter("ignore", UserWarning)
+    params = load_params()
+    settings = planner_settings_from_mapping({})  # the planner node's defaults
+    startup_s: list[float] = []
+    replan_s: dict[str, list[float]] = {name: [] for name, _, _ in REPLAN_CASES}
+    outcome: dict[str, dict[str, Any]] = {}
+    startup = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        startup = plan(params, settings, with_exact=True)
+        startup_s.append(time.perf_counter() - t)
+        s = startup.schedule
+        n = s.slots_per_sweep
+        starts = slot_start_times_s(params, s)
+        where_t = {"mid-sweep 1": float(starts[n // 2] + 7.0), "mid-sweep 2": float(starts[n + n // 2] + 3.0)}
+        for name, where, fraction in REPLAN_CASES:
+            sim_t = where_t[where]
+            planned = s.energy_initial_j + model_change_to_j(params, s, sim_t)[0]
+            state = FlightState(sim_t, fraction * planned)
+            t = time.perf_counter()
+            try:
+                res = replan_from_state(params, s, state, settings)
+                row: dict[str, Any] = {
+                    "feasible": True,
+                    "status": res.status,
+                    "committed_sweeps": res.committed_sweeps,
+                    "adoption_slot": res.adoption_slot,
+                    "altitudes_m": [float(z) for z in res.schedule.sweep_altitudes_m],
+                    "coverage_km2": res.coverage_km2,
+                    "exact_certified": bool(res.exact is not None and res.exact.certified),
+                    "sca_gap_rel": res.sca_gap_rel,
+                    "reserve_margin_wh": res.reserve_margin_j / 3600.0,
+                    "parts_s": res.timings_s,
+                }
+            except PlanInfeasibleError as exc:
+                row = {"feasible": False, "message": str(exc)}
+            replan_s[name].append(time.perf_counter() - t)
+            outcome[name] = {"where": where, "battery_fraction_of_plan": fraction, "sim_time_s": sim_t} | row
+    assert startup is not None
+    t_startup = statistics.median(startup_s)
+    cases = {}
+    for name, times in replan_s.items():
+        t_replan = statistics.median(times)
+        cases[name] = outcome[name] | {
+            "replan_s": t_replan,
+            "replan_runs_s": times,
+            "ratio_replan_to_startup": t_replan / t_startup,
+        }
+    return {
+        "what": "default mission; start-up = plan() with the node's default settings (all N, exact included); "
+        "re-plan = replan_from_state at the plan's N (SCA warm-started + exact at one N); medians, interleaved",
+        "repeats": repeats,
+        "startup": {
+            "N_star": startup.n_star,
+            "coverage_km2": startup.coverage_km2,
+            "startup_s": t_startup,
+            "startup_runs_s": startup_s,
+        },
+        "cases": cases,
+        "target_ratio": 0.25,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    }
+
+
 def headline(doc: dict[str, Any]) -> dict[str, Any]:
     """The default scenario's figures at the top of planner.json (the keys the issues' targets name), taken
     from the measured sections: Algorithm 1's and the exact reference's search times, the relative gap of
-    Algorithm 1's coverage below the exact optimum, and the DPP speed-up against a plain rebuild."""
+    Algorithm 1's coverage below the exact optimum, the DPP speed-up against a plain rebuild and, once the
+    replan section is measured, the worst ratio re-plan / start-up over its feasible re-plans."""
     default = doc["scenarios"]["default"]
     sca, exact = default["algorithm1"], default["exact"]
-    return {
+    extra: dict[str, Any] = {}
+    if "replan" in doc:
+        ratios = [c["ratio_replan_to_startup"] for c in doc["replan"]["cases"].values() if c["feasible"]]
+        extra["replan_to_startup_ratio_max"] = max(ratios, default=None)
+    return extra | {
         "N_star": sca["N_star"],
         "algorithm1_s": sca["search_s"],
         "exact_s": exact["search_s"],
@@ -241,6 +336,14 @@ def with_headline(doc: dict[str, Any]) -> dict[str, Any]:
 
 def main(repeats: int = 15, section: str = "all") -> dict[str, Any]:
     t0 = time.perf_counter()
+    if section == "replan":
+        from haps_model.jsonio import read_json, write_json
+
+        doc = read_json(OUT)
+        doc["replan"] = replan_section()
+        doc["replan_wall_s"] = time.perf_counter() - t0
+        write_json(OUT, with_headline(doc))
+        return doc
     if section == "scenarios":
         from haps_model.jsonio import read_json, write_json
 
@@ -261,6 +364,7 @@ def main(repeats: int = 15, section: str = "all") -> dict[str, Any]:
                 print(f"M={m} slot={slot_s} {method}: {row[method]}", file=sys.stderr, flush=True)
             scaling.append(row)
     doc["scaling"] = scaling
+    doc["replan"] = replan_section()
     doc["peak_memory_method"] = "ru_maxrss of a fresh subprocess per case (includes Python, numpy, cvxpy)"
     doc["benchmark_wall_s"] = time.perf_counter() - t0
     OUT.parent.mkdir(parents=True, exist_ok=True)
@@ -275,7 +379,10 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--case", help="internal: run one case (JSON) and print its result")
     parser.add_argument(
-        "--section", choices=("all", "scenarios"), default="all", help="scenarios: rerun only the scenario cases"
+        "--section",
+        choices=("all", "scenarios", "replan"),
+        default="all",
+        help="scenarios / replan: rerun only that section and merge it into planner.json",
     )
     args = parser.parse_args()
     if args.case:
