@@ -23,13 +23,15 @@ taken from those sections. Run under a memory cap on a shared machine:
   (``plan`` with the node's default settings over the whole N range, the exact reference included) and
   ``replan.replan_from_state`` from states of that plan (mid-sweep 1 with the battery below the plan,
   mid-sweep 2 with the plan's battery), interleaved round by round, each the median of ``REPLAN_REPEATS``;
-  the ratio replan / start-up is the issue's figure (target < 0.25).
+  the ratio replan / start-up is the issue's figure (target < 0.25), in wall time and in the process's CPU
+  time (the machine is shared: another job's burst inflates the wall time of whatever runs then).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -246,13 +248,17 @@ def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
     params = load_params()
     settings = planner_settings_from_mapping({})  # the planner node's defaults
     startup_s: list[float] = []
+    startup_cpu: list[float] = []
     replan_s: dict[str, list[float]] = {name: [] for name, _, _ in REPLAN_CASES}
+    replan_cpu: dict[str, list[float]] = {name: [] for name, _, _ in REPLAN_CASES}
+    load_before = os.getloadavg()
     outcome: dict[str, dict[str, Any]] = {}
     startup = None
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         startup = plan(params, settings, with_exact=True)
         startup_s.append(time.perf_counter() - t)
+        startup_cpu.append(time.process_time() - c)
         s = startup.schedule
         n = s.slots_per_sweep
         starts = slot_start_times_s(params, s)
@@ -261,7 +267,7 @@ def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
             sim_t = where_t[where]
             planned = s.energy_initial_j + model_change_to_j(params, s, sim_t)[0]
             state = FlightState(sim_t, fraction * planned)
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             try:
                 res = replan_from_state(params, s, state, settings)
                 row: dict[str, Any] = {
@@ -274,31 +280,39 @@ def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
                     "exact_certified": bool(res.exact is not None and res.exact.certified),
                     "sca_gap_rel": res.sca_gap_rel,
                     "reserve_margin_wh": res.reserve_margin_j / 3600.0,
-                    "parts_s": res.timings_s,
+                    "parts_last_run_s": res.timings_s,
                 }
             except PlanInfeasibleError as exc:
                 row = {"feasible": False, "message": str(exc)}
             replan_s[name].append(time.perf_counter() - t)
+            replan_cpu[name].append(time.process_time() - c)
             outcome[name] = {"where": where, "battery_fraction_of_plan": fraction, "sim_time_s": sim_t} | row
     assert startup is not None
-    t_startup = statistics.median(startup_s)
+    t_startup, c_startup = statistics.median(startup_s), statistics.median(startup_cpu)
     cases = {}
     for name, times in replan_s.items():
-        t_replan = statistics.median(times)
+        t_replan, c_replan = statistics.median(times), statistics.median(replan_cpu[name])
         cases[name] = outcome[name] | {
             "replan_s": t_replan,
             "replan_runs_s": times,
             "ratio_replan_to_startup": t_replan / t_startup,
+            "replan_cpu_s": c_replan,
+            "replan_cpu_runs_s": replan_cpu[name],
+            "ratio_replan_to_startup_cpu": c_replan / c_startup,
         }
     return {
         "what": "default mission; start-up = plan() with the node's default settings (all N, exact included); "
-        "re-plan = replan_from_state at the plan's N (SCA warm-started + exact at one N); medians, interleaved",
+        "re-plan = replan_from_state at the plan's N (SCA warm-started + exact at one N); medians, interleaved; "
+        "wall (perf_counter) and this process's CPU time (process_time, less sensitive to other jobs)",
+        "load_average_before_after": [list(load_before), list(os.getloadavg())],
         "repeats": repeats,
         "startup": {
             "N_star": startup.n_star,
             "coverage_km2": startup.coverage_km2,
             "startup_s": t_startup,
             "startup_runs_s": startup_s,
+            "startup_cpu_s": c_startup,
+            "startup_cpu_runs_s": startup_cpu,
         },
         "cases": cases,
         "target_ratio": 0.25,
