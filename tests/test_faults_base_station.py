@@ -1,5 +1,5 @@
-"""Fault: the base station moves mid-mission; the planner re-plans and the simulator adopts the new P_Com
-from the next slot on (tests/data/faults_base_station.yaml)."""
+"""Fault: the base station moves mid-mission; the planner re-plans the rest of the mission from the flown state and
+the simulator flies the re-plan from the next slot on (tests/data/faults_base_station.yaml)."""
 
 from __future__ import annotations
 
@@ -61,11 +61,12 @@ def test_planner_replans_and_sim_adopts_from_the_next_slot(run):
         assert state["p_com_w"] == pytest.approx(expected, rel=1e-12), slot
 
 
-def test_the_plan_in_force_is_recorded_per_version_and_followed_by_the_monitor(run):
-    """platform_sim/plan: the start-up plan, then after the adoption the flown plan (old geometry, the new P_Com
-    from the adoption slot): every version is in the recording, the second stamped at the adoption. The
-    re-plan moves the ring in progress, so it is not flown whole: the altitudes stay the flown ones (which the
-    station's C8 monitor takes from this topic, not from /plan/schedule)."""
+def test_the_re_plan_from_the_flown_state_is_flown_whole_and_meets_c8(run):
+    """The re-plan from the state at the move keeps ring 1 (committed) and the flown slots, and the simulator flies
+    it whole from the next slot (platform_sim/plan: the start-up plan, then the flown slots with the re-plan's
+    remainder, stamped at the adoption). From the adoption slot on the link meets C8 at the new station on every
+    sample (the simulator's check at every step and the ground station's monitor, which follows
+    platform_sim/plan)."""
     from haps_model.schedule import Schedule
     from trajectory_msgs.msg import JointTrajectory
 
@@ -75,13 +76,21 @@ def test_the_plan_in_force_is_recorded_per_version_and_followed_by_the_monitor(r
     first_version, adopted = (np.array([p.positions for p in msg.points]) for _, msg in versions)
     assert np.array_equal(first_version, old)
     adoption = run.summary["faults"]["base_station_move"]["adoption"]
+    assert adoption["kind"] == "full" and adoption["committed_sweeps"] == 1
     stamp = versions[1][1].header.stamp
     assert stamp.sec + stamp.nanosec * 1e-9 == pytest.approx(adoption["time_s"], abs=1e-6)
     first = adoption["first_slot"] - 1
-    z, p_com = Schedule.COLUMNS.index("z_m"), Schedule.COLUMNS.index("p_com_w")
-    assert np.array_equal(adopted[:, z], old[:, z]) and np.max(np.abs(new[:, z] - old[:, z])) > 1.0
-    assert np.array_equal(adopted[first:, p_com], new[first:, p_com])
-    assert np.array_equal(adopted[:first, p_com], old[:first, p_com])
+    assert np.array_equal(adopted[:first], old[:first]) and np.array_equal(adopted[first:], new[first:])
+    z = Schedule.COLUMNS.index("z_m")
+    n = old.shape[0] // 3
+    assert np.array_equal(new[:n, z], old[:n, z])  # ring 1 flown as planned
+    # C8 at the new station holds on every slot from the adoption on; only the slot in progress at the move, flown
+    # to its end with the P_Com sized for the old station (a plan changes at slot boundaries), may miss it
+    link = run.summary["link"]
+    in_progress = adoption["first_slot"] - 1  # 1-based, as the simulator counts its C8 slots
+    assert set(link["downlink"]["c8_slots_in_violation"]) <= {in_progress}, link["downlink"]["c8_slots_in_violation"]
+    assert link["c8"]["slots_in_violation"] <= 1
+    assert run.summary["completed"] is True and run.summary["battery_min_ratio"] >= 0.0
 
 
 def test_distances_use_the_new_position_after_the_move(run):

@@ -24,7 +24,7 @@ def test_the_yaml_of_defaults_has_exactly_the_schema_keys_and_types():
     # and efficiency faults (harvest_factor, _start_s, _end_s, propulsion_factor, _start_s)
     assert len(schema.node_fields("planner")) == 67 and len(schema.node_fields("platform_sim")) == 85
     assert schema.field("model.energy.battery_capacity_wh").default == 1800.0
-    assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder")
+    assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder", "planner")
 
 
 def test_a_drifted_yaml_is_reported_key_by_key():

@@ -303,7 +303,10 @@ class BaseStationMoveFault(Fault):
 
 
 class SimBatteryFault(Fault):
-    """The simulator's battery (initial = capacity) differs from the planner's E_Ini."""
+    """The simulator's initial battery differs from the planner's E_Ini (same capacity: a battery charged less
+    than planned). The report compares the coverage flown closed loop with an oracle plan that knew the
+    battery from the start (the same solver and settings) and with the open-loop flight of the start-up plan
+    (``haps_bringup.closed_loop_report``)."""
 
     name = report_key = "sim_battery_wh"
 
@@ -313,19 +316,28 @@ class SimBatteryFault(Fault):
     def overrides(self) -> list:
         from rclpy.parameter import Parameter
 
-        return [
-            Parameter("model.energy.battery_initial_wh", value=self.battery_wh),
-            Parameter("model.energy.battery_capacity_wh", value=self.battery_wh),
-        ]
+        return [Parameter("model.energy.battery_initial_wh", value=self.battery_wh)]
 
     def report(self, mission, station_result) -> dict[str, Any]:
+        from .closed_loop_report import compare_with_oracle
+
         sim_summary = mission.sim.summary()
+        planner = mission.nodes["planner"]
         return {
             "sim_battery_wh": self.battery_wh,
-            "planner_battery_wh": mission.nodes["planner"].last_params.energy.battery_initial_wh,
+            "planner_battery_wh": planner.last_params.energy.battery_initial_wh,
             "brownout": sim_summary.get("brownout"),
             "battery_min_j": sim_summary.get("battery", {}).get("min_j"),
             "completed": sim_summary.get("completed"),
+            "coverage": compare_with_oracle(
+                planner.last_params,
+                planner.last_settings,
+                mission.sim.flown_schedule,
+                planner.last_params.replace(energy={"battery_initial_wh": self.battery_wh}),
+                planner.plan_history[0],
+                completed=bool(sim_summary.get("completed")),
+                step_s=mission.sim.sim_config.step_s,
+            ),
         }
 
 

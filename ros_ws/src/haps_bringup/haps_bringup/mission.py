@@ -158,8 +158,9 @@ class Mission:
             **kwargs, parameter_overrides=[Parameter("ground_station.output_dir", value=str(self.out_dir))]
         )
         sim_overrides = self.faults.overrides("platform_sim")  # e.g. a smaller battery than the plan assumes
-        # the same flow control as across processes: the sim never outruns the station or the recorder
-        consumers = ["ground_station", "recorder"] if self.options.record else ["ground_station"]
+        # the same flow control as across processes: the sim never outruns the station, the recorder or a
+        # re-plan from the flown state (the planner holds its acknowledgement while one is due)
+        consumers = ["ground_station", "recorder", "planner"] if self.options.record else ["ground_station", "planner"]
         sim_overrides.append(Parameter("platform_sim.flow_consumers", value=consumers))
         self.nodes["platform_sim"] = PlatformSimNode(**kwargs, parameter_overrides=sim_overrides)
         self.nodes["planner"] = PlannerNode(**kwargs)

@@ -112,7 +112,7 @@
       battery_nominal_voltage_v: 0.0    # fixed pack voltage (V) for current and Ah in /battery; 0 = not modelled (NaN)
       max_echo_per_step: 1              # echo messages published per step at most; the rest wait (sim time holds) for later turns
       max_echo_rate_hz: 0.0             # echo messages per wall second at most (a bound for viewers); 0 = no bound
-      flow_consumers: [ground_station, recorder]  # node names the sim never outruns (flow/ack, docs/integration.md); [] = none
+      flow_consumers: [ground_station, recorder, planner]  # node names the sim never outruns (flow/ack, docs/integration.md); [] = none
       flow_window_steps: 10             # steps the sim may run ahead of the slowest consumer's acknowledgement (<= 50)
       flow_settle_s: 1.0                # wall s with every consumer present before the first step (discovery settles)
     # ---- planner node (parameters prefixed 'planner.', so a plain -p overrides them)
@@ -131,6 +131,7 @@
       replan_deviation_wh: 20.0         # re-plan when /battery is this far below the plan in force's prediction (Wh)
       replan_trend_window_s: 600.0      # sim s of /battery in the trend fit that predicts a brown-out before the end
       replan_min_interval_s: 300.0      # sim s after a re-plan before an automatic trigger (one cloud, one re-plan)
+      replan_trend_shortfall_wh: 5.0    # re-plan when the battery trend takes the lowest level ahead this far below the reserve (Wh)
     # ---- ground_station node (parameters prefixed 'ground_station.', so a plain -p overrides them)
     ground_station:
       subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]

@@ -547,6 +547,13 @@ _FIELDS: tuple[Field, ...] = (
                 "sim seconds of /battery in the trend fit that predicts a brown-out before the end",
             ),
             ("replan_min_interval_s", D, "s", POSITIVE, "sim seconds after a re-plan before an automatic trigger"),
+            (
+                "replan_trend_shortfall_wh",
+                D,
+                "Wh",
+                POSITIVE,
+                "re-plan when the battery trend takes the lowest level ahead this far below the reserve",
+            ),
         ],
         dynamic=PLANNER,
     ),
@@ -668,7 +675,7 @@ _FIELDS: tuple[Field, ...] = (
                 D,
                 "Wh",
                 NON_NEGATIVE,
-                "simulator battery (initial = capacity) unlike the planner's E_Ini; 0 = same",
+                "simulator's initial battery unlike the planner's E_Ini (capacity as planned); 0 = same",
             ),
             (
                 "ground_station_restart.stop_time_s",

@@ -36,9 +36,10 @@ class WatchSettings:
     deviation_wh: float = 20.0  # level trigger: battery this far below the plan's prediction
     trend_window_s: float = 600.0  # sim seconds of samples in the trend fit
     min_interval_s: float = 300.0  # sim seconds after a re-plan before an automatic trigger
+    trend_shortfall_wh: float = 5.0  # trend trigger: the predicted lowest level this far below the reserve
 
     def __post_init__(self) -> None:
-        for name in ("deviation_wh", "trend_window_s", "min_interval_s"):
+        for name in ("deviation_wh", "trend_window_s", "min_interval_s", "trend_shortfall_wh"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"planner.replan_{name}={value!r}: must be a finite value > 0")
@@ -66,6 +67,10 @@ class BatteryWatch:
         self._reference_change_j = self._model_change_j(state.sim_time_s)
         self._samples: deque[tuple[float, float]] = deque()
         self._quiet_until_s = state.sim_time_s + self.settings.min_interval_s
+
+    def hold_off(self, sim_time_s: float) -> None:
+        """No automatic trigger for ``min_interval_s`` from ``sim_time_s`` (after a refused re-plan)."""
+        self._quiet_until_s = sim_time_s + self.settings.min_interval_s
 
     def sweep_start_s(self, sweep: int) -> float:
         """Sim time at which sweep ``sweep`` (0-based) of the plan in force starts."""
@@ -101,7 +106,7 @@ class BatteryWatch:
             return None
         lowest = self.lowest_ahead_j(t, battery_j) + slope * (self._end_s - t)
         reserve = self.params.energy.battery_reserve_j
-        if lowest < reserve:
+        if lowest < reserve - self.settings.trend_shortfall_wh * J_PER_WH:
             return (
                 f"battery trend {slope * 3600.0 / J_PER_WH:.2f} Wh/h against the plan at t = {t:.0f} s predicts "
                 f"{lowest / J_PER_WH:.1f} Wh at the lowest point, below the reserve {reserve / J_PER_WH:g} Wh"
@@ -133,7 +138,9 @@ class BatteryWatch:
         j = int(np.searchsorted(starts, sim_time_s, side="right") - 1)
         if sim_time_s < starts[j] + dt:  # inside slot j: linear between its start and end
             fraction = (sim_time_s - starts[j]) / dt
-            return float(self._change_at_start_j[j] + fraction * (self._change_at_end_j[j] - self._change_at_start_j[j]))
+            return float(
+                self._change_at_start_j[j] + fraction * (self._change_at_end_j[j] - self._change_at_start_j[j])
+            )
         return self._booked_change_j(sim_time_s)  # in a transfer
 
     def _booked_change_j(self, sim_time_s: float | None) -> float:

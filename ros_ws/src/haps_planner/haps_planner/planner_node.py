@@ -31,6 +31,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
 from haps_interfaces.environment import run_node
+from haps_interfaces.flow import FlowAcknowledger
 from haps_interfaces.ledger import PublicationLedger, log_info
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.stamps import time_to_seconds
@@ -42,6 +43,7 @@ from haps_model.transitions import slot_start_times_s
 from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import BatteryState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -55,7 +57,8 @@ NODE_NAME = "planner"
 PLANNER_PREFIX = "planner."
 PERIOD_PARAM = PLANNER_PREFIX + "setpoint_check_period_s"
 #: applied to the battery watch at once, no re-plan
-WATCH_PARAMS = {PLANNER_PREFIX + k for k in ("replan_deviation_wh", "replan_trend_window_s", "replan_min_interval_s")}
+WATCH_KEYS = ("replan_deviation_wh", "replan_trend_window_s", "replan_min_interval_s", "replan_trend_shortfall_wh")
+WATCH_PARAMS = {PLANNER_PREFIX + k for k in WATCH_KEYS}
 LOOP_PARAM = PLANNER_PREFIX + "closed_loop"
 APPLIED_ONLY = {PERIOD_PARAM, LOOP_PARAM, *WATCH_PARAMS}
 
@@ -74,6 +77,7 @@ class PlannerNode(Node):
         self._replan_state: FlightState | None = None  # the state the last re-plan started from
         self.plan_version = 0
         self.last_replan = None  # ReplanResult of the last re-plan from a state
+        self.plan_history: list = []  # every published schedule, version order
         self._closing = False
         self._schedule = None
         self._slot_starts = None
@@ -94,6 +98,12 @@ class PlannerNode(Node):
         self._pub_status = self.ledger.publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
         self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
         self.create_subscription(BatteryState, topics.BATTERY, self._on_battery, topics.QOS[topics.BATTERY])
+        # a flow consumer of the simulator (haps_interfaces.flow): sim time is acknowledged while no re-plan
+        # from a state is due, so the platform cannot fly more than the flow window past the state it started from
+        self._holding = False
+        self._clock_s = 0.0
+        self.flow = FlowAcknowledger(self)
+        self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
         self.create_subscription(
             JointTrajectory, topics.PLAN_IN_FORCE, self._on_plan_in_force, topics.QOS[topics.PLAN_IN_FORCE]
         )
@@ -137,11 +147,7 @@ class PlannerNode(Node):
 
     def _watch_settings(self) -> WatchSettings:
         values = parameter_values(self, NODE_NAME)
-        return WatchSettings(
-            values[PLANNER_PREFIX + "replan_deviation_wh"],
-            values[PLANNER_PREFIX + "replan_trend_window_s"],
-            values[PLANNER_PREFIX + "replan_min_interval_s"],
-        )
+        return WatchSettings(*(values[PLANNER_PREFIX + k] for k in WATCH_KEYS))
 
     def _closed_loop(self) -> bool:
         return bool(parameter_values(self, NODE_NAME)[LOOP_PARAM])
@@ -160,13 +166,18 @@ class PlannerNode(Node):
             self.get_logger().error(f"platform_sim/plan rejected: {exc}")
             return
         with self._lock:
-            first = self._plan_in_force is None
             self._plan_in_force = schedule
-            reference = self._replan_state or self._battery_sample
-            if first or self._watch is None or reference is None:
+            if self._replan_state is None or self._watch is None:  # a plan from the start: predicted from E_Ini
                 self._watch = BatteryWatch(params, schedule, self._watch_settings())
-            else:
-                self._watch.set_reference(params, schedule, reference)
+            else:  # a re-plan from a state: predicted from that state
+                self._watch.set_reference(params, schedule, self._replan_state)
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        with self._lock:
+            self._clock_s = max(self._clock_s, time_to_seconds(msg.clock))
+            holding, clock_s = self._holding, self._clock_s
+        if not holding:
+            self.flow.ack(clock_s)
 
     def _on_battery(self, msg: BatteryState) -> None:
         params = self.last_params
@@ -181,6 +192,8 @@ class PlannerNode(Node):
         reason = watch.on_battery(state.sim_time_s, state.battery_j)
         if reason is not None:
             self.get_logger().warning(f"re-plan: {reason}")
+            with self._lock:
+                self._holding = True  # until the re-plan is out (_solve_loop)
             self.request_replan(reason)
 
     @property
@@ -212,23 +225,35 @@ class PlannerNode(Node):
             return self._worker is not None and self._worker.is_alive()
 
     def _solve_loop(self, reason: str) -> None:
+        with self._lock:
+            self._holding = self._flight_state_locked() is not None  # a re-plan in flight holds sim time
         while True:
             self._solve_once(reason)
             with self._lock:
                 if self._pending is None or self._closing:
                     self._pending = None
-                    return
+                    self._holding = False
+                    clock_s = self._clock_s
+                    break
                 reason, self._pending = self._pending, None
+        # the simulator holds while no acknowledgement comes: release it up to the sim time seen (no /clock
+        # arrives while it holds, so this one must be sent now)
+        self.flow.ack(clock_s)
 
     def _flight_state(self) -> FlightState | None:
         """The state to re-plan from: the latest /battery sample once a plan is flown and closed loop is on."""
         with self._lock:
-            flying = self._plan_in_force is not None and self._battery_sample is not None
-            state = self._battery_sample
-        if not flying or not self._closed_loop() or self.last_params is None:
+            return self._flight_state_locked()
+
+    def _flight_state_locked(self) -> FlightState | None:
+        flying = self._plan_in_force is not None and self._battery_sample is not None
+        if not flying or self.last_params is None or not self._closed_loop():
             return None
+        state = self._battery_sample
         assert state is not None
-        return state if state.sim_time_s > self.last_params.mission.start_time_s else None
+        # in flight the platform is on ring 1 from the mission start on: a state at the start commits it too
+        start = self.last_params.mission.start_time_s
+        return FlightState(max(state.sim_time_s, start + 1e-6), state.battery_j)
 
     def _solve_once(self, reason: str) -> None:
         state = self._flight_state()
@@ -255,6 +280,8 @@ class PlannerNode(Node):
             log.error(f"planner failed: {exc}\n{traceback.format_exc()}")
             self._publish_status(DiagnosticStatus.ERROR, f"internal error: {exc}", {"binding_constraint": "none"})
             return
+        with self._lock:
+            self._replan_state = None  # this plan starts from E_Ini
         if not self._publish_plan(result.schedule, params, settings, result):
             return
         self.solves_completed += 1
@@ -301,6 +328,7 @@ class PlannerNode(Node):
             self._last_slot = max(-1, int(np.searchsorted(self._slot_starts, now_s, side="right")) - 2)
             stamp = self.get_clock().now().to_msg()
             self.plan_version += 1
+            self.plan_history.append(schedule)
             self._pub_schedule.publish(plan_codec.schedule_to_msg(schedule, stamp))
             self._pub_path.publish(plan_codec.schedule_to_path(schedule, stamp))
         return True
@@ -315,14 +343,23 @@ class PlannerNode(Node):
         try:
             params = from_flat(model)
             settings = settings_from_values(planner)
-            log.info(f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})")
+            log.info(
+                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})"
+            )
             result = replan_from_state(params, in_force, state, settings)
         except (PlanInfeasibleError, ParameterError, ValueError) as exc:
+            with self._lock:
+                if self._watch is not None:
+                    self._watch.hold_off(state.sim_time_s)  # no new trigger before the interval: it would fail alike
             log.error(f"no re-plan from t = {state.sim_time_s:.1f} s (the plan in force stays): {exc}")
             self._publish_status(
                 DiagnosticStatus.ERROR,
                 f"re-plan from t = {state.sim_time_s:.1f} s refused, the plan in force stays: {exc}",
-                {"binding_constraint": str(exc).split(":")[0], "reason": reason, "plan_version": str(self.plan_version)},
+                {
+                    "binding_constraint": str(exc).split(":")[0],
+                    "reason": reason,
+                    "plan_version": str(self.plan_version),
+                },
             )
             return
         except Exception as exc:  # keep the node up; report the failure

@@ -355,6 +355,11 @@ class PlatformSimNode(Node):
             except Exception:  # noqa: BLE001 - a shutdown in between: nothing left to wait for
                 return
 
+    @property
+    def flown_schedule(self):
+        """The plan being flown (the adopted remainder after any in-flight adoption); None before a plan."""
+        return self.sim.schedule if self.sim is not None else None
+
     def summary(self) -> dict[str, Any]:
         """The simulator's summary (energies, battery, link, brown-out) and message counts."""
         out: dict[str, Any] = self.sim.summary() if self.sim else {"finished": False, "plan": None}
