@@ -3,8 +3,9 @@
 # DDS discovery stays on that namespace's loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST),
 # nothing leaves it. Outputs land in ../outputs/compose/. No executor lockstep between containers: the
 # simulator's flow control (haps_interfaces.flow, platform_sim.flow_consumers in the params file) holds sim
-# time until the ground station and the recorder are up and never runs more than its flow window ahead of
-# their acknowledgements on flow/ack, so no pacing flags are needed.
+# time until the ground station, the recorder and the planner are up and never runs more than its flow window
+# ahead of their acknowledgements on flow/ack (the planner holds it while it re-plans from the flown state), so no
+# pacing flags are needed.
 # Overrides name their node (-p node:name:=value) after --params-file: rcl applies parameter entries in the
 # order they were created, so a plain -p, merged into the file's earlier `/**` entry, loses against the
 # file's `/**/ground_station` entry; a node-named -p after the file is a later entry and wins.

@@ -228,10 +228,11 @@ def test_compose_overrides_take_effect(service):
 def test_compose_runs_every_flow_consumer_of_the_simulator():
     """The sim holds sim time until each of its flow consumers says hello: every one must be a compose
     service running that node (a consumer that never comes would hold the mission for ever), and the ground
-    station and the recorder must be among them (they must see every message)."""
+    station and the recorder must be among them (they must see every message), and the planner (it holds the
+    platform while it re-plans from the flown state)."""
     _package, executable, ros_args = entry_of(list(compose_services()["platform_sim"]["command"]))
     consumers = set(effective_parameters(executable, ros_args)["platform_sim.flow_consumers"])
-    assert consumers == {"ground_station", "recorder"}
+    assert consumers == {"ground_station", "recorder", "planner"}
     running = {entry_of(list(s["command"]))[1] for s in compose_services().values() if entry_of(list(s["command"]))}
     assert consumers <= running
 

@@ -127,9 +127,11 @@ class SweepEvaluator:
             raise ValueError(f"BookingStart.first_sweep={start.first_sweep!r} must be in 0..{self.m - 1}")
         self.start = start
         fs = 0 if start is None else start.first_sweep
-        self._unchecked = np.arange(self.m) < fs  # sweeps before the booking start: rows left out
+        # public for the SCA's restriction: sweeps before the booking start (their rows are left out) and the
+        # first transfer booked
+        self.unchecked_sweeps = np.arange(self.m) < fs
         leg_first = fs - 1 if (start is not None and start.from_transfer and self.transitions) else fs
-        self._leg_first = leg_first
+        self.first_leg = leg_first
         self.num_checkpoints = (2 * (self.m - fs) - 1 + (fs - leg_first)) if self.transitions else self.m - fs
         bs = np.asarray(params.link.base_station_m, dtype=float)
         # each slot's farthest point from the base station on its arc: C8 over the whole slot
@@ -236,7 +238,7 @@ class SweepEvaluator:
         else:  # a re-plan from a flight state: from the known level, checkpoints after it only
             level = np.full(z.shape[0], self.start.level_j)
             first = self.start.first_sweep
-            if legs is not None and self._leg_first < first:
+            if legs is not None and self.first_leg < first:
                 level = np.minimum(e.battery_capacity_j, level + legs[:, first - 1])
                 checkpoints.append(level)
         for m in range(first, self.m):
@@ -317,9 +319,9 @@ class SweepEvaluator:
 
     def _mask_unchecked(self, cols: list[NDArray]) -> list[NDArray]:
         """Per-sweep columns of the sweeps before a booking start set to 1.0 (left out, see module docstring)."""
-        if not np.any(self._unchecked):
+        if not np.any(self.unchecked_sweeps):
             return cols
-        return [np.where(self._unchecked, 1.0, col) for col in cols]
+        return [np.where(self.unchecked_sweeps, 1.0, col) for col in cols]
 
     # ---- rigorous bounds over boxes ------------------------------------------------------------
     def margin_upper_bounds(self, lo_m: ArrayLike, hi_m: ArrayLike) -> NDArray:
@@ -425,7 +427,7 @@ class SweepEvaluator:
         else:  # from the booking start's level; only later checkpoints count
             level = np.full(lo.shape[0], self.start.level_j)
             lowest, first = np.full(lo.shape[0], np.inf), self.start.first_sweep
-            if legs_hi is not None and self._leg_first < first:
+            if legs_hi is not None and self.first_leg < first:
                 level = np.minimum(e.battery_capacity_j, level + legs_hi[:, first - 1])
                 lowest = np.minimum(lowest, level)
         for m in range(first, self.m):

@@ -472,7 +472,7 @@ class P5Problem:
         fs, start = b.first_sweep, cp.Constant(b.level_j / MJ)
         cons: list = []
         prev: list = []
-        leg_first = self.evaluator._leg_first
+        leg_first = self.evaluator.first_leg
         if self.transitions and mc > 1:
             e_leg = cp.Variable(mc - 1, name="E_after_transfer_MJ")
             radius2 = cp.Variable(nonneg=True, name="step_radius2")
@@ -867,7 +867,7 @@ def local_step(
     names = ev.names[:-1]
     cols = [j for j, name in enumerate(names) if policy.mode == FIXED_RADAR or not name.startswith("C12")]
     if restriction is not None:  # the fixed sweeps' rows are the constant 1.0 (left out)
-        cols = [j for j in cols if not ev._unchecked[j % z.size]]
+        cols = [j for j in cols if not ev.unchecked_sweeps[j % z.size]]
     cols += list(range(len(names), len(names) + ev.num_checkpoints))
 
     def to_z(u: NDArray) -> NDArray:

@@ -34,7 +34,7 @@ class NodeConfig:
     battery_nominal_voltage_v: float = 0.0
     max_echo_per_step: int = 1
     max_echo_rate_hz: float = 0.0
-    flow_consumers: tuple[str, ...] = ("ground_station", "recorder")
+    flow_consumers: tuple[str, ...] = ("ground_station", "recorder", "planner")
     flow_window_steps: int = 10
     flow_settle_s: float = 1.0
 
