@@ -279,7 +279,7 @@ def test_every_interface_topic_is_recorded_with_its_type_and_qos(reduced_run):
 
     channels = read_channels(reduced_run.mcap)
     table = interface_table()
-    assert len(table) == 14
+    assert len(table) == 15  # with /platform_sim/plan, the plan the simulator flies
     # flow control is the one topic of the table that is never recorded (recorder_node)
     assert "/flow/ack" not in channels
     del table["/flow/ack"]
