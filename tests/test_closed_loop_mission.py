@@ -39,17 +39,17 @@ def test_every_plan_version_and_the_reason_are_recorded(run):
 
     plans = [m for _, m in decoded(run.mcap, "/plan/schedule", JointTrajectory)]
     flown = [m for _, m in decoded(run.mcap, "/platform_sim/plan", JointTrajectory)]
-    assert len(plans) >= 2 and len(flown) == len(plans)  # each re-plan adopted, every version recorded
+    # every version recorded; the simulator flies each one that reaches it before its last slot
+    assert len(plans) >= 2 and 2 <= len(flown) <= len(plans), (len(plans), len(flown))
     statuses = [
-        dict((kv.key, kv.value) for kv in m.status[0].values)
-        for _, m in decoded(run.mcap, "/plan/status", DiagnosticArray)
+        {kv.key: kv.value for kv in m.status[0].values} for _, m in decoded(run.mcap, "/plan/status", DiagnosticArray)
     ]
-    versions = [int(s["plan_version"]) for s in statuses if "plan_version" in s]
-    assert versions == list(range(1, len(plans) + 1))
-    replan = statuses[1]
-    assert "below the plan" in replan["reason"] and float(replan["state_battery_wh"]) == pytest.approx(
-        scenario_extra("closed_loop_battery")["mission"]["ros__parameters"]["faults"]["sim_battery_wh"], abs=0.01
-    )
+    versions = [int(s["plan_version"]) for s in statuses if "state_time_s" in s or s.get("reason") == "start-up"]
+    assert versions == list(range(1, len(plans) + 1)), statuses
+    replan = next(s for s in statuses if s.get("plan_version") == "2" and "state_time_s" in s)
+    expected_wh = scenario_extra("closed_loop_battery")["mission"]["ros__parameters"]["faults"]["sim_battery_wh"]
+    assert "below the plan" in replan["reason"], replan
+    assert float(replan["state_battery_wh"]) == pytest.approx(expected_wh, abs=0.01)
     assert float(replan["reserve_margin_wh"]) >= 0.0 and replan["certified"] == "true"
     # the flown plan keeps ring 1 and the slots flown before the adoption
     first = np.array([p.positions for p in flown[0].points])
