@@ -67,6 +67,12 @@ def run_node(
         (spin or rclpy.spin)(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # Ctrl-C / SIGTERM shuts the context down from the signal handler; if that lands between the
+        # executor's ok() check and its next wait set, rclpy raises RCLError ("the given context is not
+        # valid") instead of ExternalShutdownException. Only that case is a clean end: a live context re-raises.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             if at_exit is not None:
