@@ -1,7 +1,7 @@
 """Scenario suite, flight (issue 13 point 4): no constraint violated in flight.
 
 * Every feasible scenario's plan (the one test_scenarios_plan.py checks) flown by the simulator core
-  (haps_sim.MissionSimulator, 1 s steps) with the ground station's C8 monitor fed every step: zero C8
+  (haps_sim.MissionSimulator, 2 s steps) with the ground station's C8 monitor fed every step: zero C8
   violations in the simulator's check and in the monitor, D_c recomputed at every step end from the true
   position, battery never below the reserve.
 * The headline: the off-default scenario (tests/data/offdefault_mission.yaml: base station at (15 km, -8 km),
@@ -28,16 +28,19 @@ from test_sim_helpers import independent_raw_rate_bps
 OFF_DEFAULT = DATA / "offdefault_mission.yaml"
 STRONG_SUN = DATA / "scenario_strong_sun.yaml"
 TELEMETRY_PERIOD_S = 10.0  # every simulator step of the reduced mission: C8 at the simulator's own rate
+FLIGHT_STEP_S = 2.0  # the core flights of every scenario at full resolution
 
 
 @pytest.mark.parametrize("name", FEASIBLE)
 def test_scenario_flies_without_violating_c8_or_the_reserve(name):
     planned = plan_scenario(name)
     params, schedule = planned.params, planned.schedule
-    flight = fly(params, schedule, step_s=1.0)
+    # 2 s steps: 10 C8 checks per slot (test_c8_in_slot.py checks 1000 instants per slot of every plan) and the
+    # transfers' midpoint rule within O(step^2) of the planner's quadrature (0.6 mWh), inside the plans' C14 margin
+    flight = fly(params, schedule, step_s=FLIGHT_STEP_S)
     assert flight.sim["completed"] and flight.sim["brownout"] is None
     link = flight.sim["link"]
-    steps_per_slot = round(params.mission.slot_duration_s / 1.0)
+    steps_per_slot = round(params.mission.slot_duration_s / FLIGHT_STEP_S)
     assert link["c8_samples"] == flight.samples == schedule.num_slots * steps_per_slot
     assert link["c8_violations"] == 0 and link["c8_slots_in_violation"] == []
     assert flight.monitor["violations"] == 0 and flight.monitor["slots_in_violation"] == []

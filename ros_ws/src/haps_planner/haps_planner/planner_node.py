@@ -284,7 +284,6 @@ class PlannerNode(Node):
             self._replan_state = None  # this plan starts from E_Ini
         if not self._publish_plan(result.schedule, params, settings, result):
             return
-        self.solves_completed += 1
         summary = f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2"
         doubts = {
             **{f"exact N={n}": w for n, w in result.uncertified_exact.items()},
@@ -312,6 +311,7 @@ class PlannerNode(Node):
             },
         )
         log.info(f"plan published: N*={result.n_star}, coverage {result.coverage_km2:.3f} km2")
+        self.solves_completed += 1  # last: a caller that waits on it finds the status in place
 
     def _publish_plan(self, schedule, params, settings, result=None) -> bool:
         """Publish a plan (latched) and take it as the node's; False if the node is closing."""
@@ -371,7 +371,6 @@ class PlannerNode(Node):
         if not self._publish_plan(result.schedule, params, settings):
             return
         self.last_replan = result
-        self.solves_completed += 1
         certified = result.exact is None or result.exact.certified
         summary = (
             f"re-plan {self.plan_version} from t = {state.sim_time_s:.1f} s published: from slot "
@@ -398,6 +397,7 @@ class PlannerNode(Node):
             },
         )
         log.info(summary)
+        self.solves_completed += 1  # last: a caller that waits on it finds the status in place
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
         status = DiagnosticStatus(
