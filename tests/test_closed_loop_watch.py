@@ -80,7 +80,18 @@ def test_a_cloud_triggers_through_the_trend_before_the_level_threshold():
 
     z2 = float(schedule.sweep_altitudes_m[1])
     p_har = float(energy_model.harvest_power_w(params.energy, params.atmosphere, z2, params.platform.gravity_mps2))
-    assert -watch.trend_j_per_s() == pytest.approx(0.3 * p_har / params.energy.discharge_efficiency, rel=1e-6)
+    lost_w = 0.3 * p_har / params.energy.discharge_efficiency
+    assert -watch.trend_j_per_s() == pytest.approx(lost_w, rel=1e-6)
+    # the re-plan's holdback: that loss carried over the persistence horizon, cut at the mission's end
+    t = trigger[0] + 700.0
+    horizon = watch.settings.trend_horizon_s
+    assert watch.holdback_j(t) == pytest.approx(lost_w * horizon, rel=1e-6)
+    from haps_model.flight_state import mission_end_time_s
+
+    late = (
+        mission_end_time_s(params, schedule) - 0.25 * horizon
+    )  # the same trend asked a quarter horizon before the end
+    assert watch.holdback_j(late) == pytest.approx(lost_w * 0.25 * horizon, rel=1e-6)
 
 
 def test_after_a_re_plan_the_watch_holds_off_and_predicts_from_the_new_reference():
@@ -98,3 +109,5 @@ def test_after_a_re_plan_the_watch_holds_off_and_predicts_from_the_new_reference
 def test_bad_watch_settings_are_refused_naming_the_value():
     with pytest.raises(ValueError, match=r"planner.replan_deviation_wh=-1"):
         WatchSettings(deviation_wh=-1.0)
+    with pytest.raises(ValueError, match=r"planner.replan_trend_horizon_s=0"):
+        WatchSettings(trend_horizon_s=0.0)

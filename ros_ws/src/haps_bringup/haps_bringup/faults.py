@@ -615,7 +615,44 @@ class FaultDriver:
         out: dict[str, Any] = {"active": self.plan.active, "plan": flat_parameters(self.plan)}
         for fault in self.faults.values():
             out[fault.report_key] = fault.report(mission, station_result)
+        power = power_disturbance_report(mission)
+        if power is not None:
+            out["active"] = [*out["active"], "power_disturbances"]
+            out["power_disturbances"] = power
         return out
+
+
+def power_disturbance_report(mission) -> dict[str, Any] | None:
+    """The weather and efficiency faults (``platform_sim.harvest_factor``, ``propulsion_factor``: set on the
+    simulator, not in ``faults``): the flight, and the coverage closed loop against an oracle plan that had the
+    faults in its forecast (``model.forecast``) and the start-up plan flown open loop through them. None when
+    the simulator flies without them."""
+    from .closed_loop_report import compare_with_oracle, oracle_params_for
+
+    sim = mission.sim
+    disturbances = sim.sim_config.disturbances()
+    if not disturbances.active:
+        return None
+    planner = mission.nodes["planner"]
+    summary = sim.summary()
+    settings = {f.name: getattr(disturbances, f.name) for f in fields(disturbances)}
+    return {
+        "disturbances": settings,
+        "completed": summary.get("completed"),
+        "brownout": summary.get("brownout"),
+        "battery_min_j": summary.get("battery", {}).get("min_j"),
+        "plan_versions": planner.plan_version,
+        "coverage": compare_with_oracle(
+            planner.last_params,
+            planner.last_settings,
+            sim.flown_schedule,
+            oracle_params_for(planner.last_params, disturbances),
+            planner.plan_history[0],
+            completed=bool(summary.get("completed")),
+            step_s=sim.sim_config.step_s,
+            sim_overrides=settings,
+        ),
+    }
 
 
 def _image_gaps(imaging: Mapping[str, Any]) -> dict[str, Any]:

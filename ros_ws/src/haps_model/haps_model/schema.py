@@ -554,6 +554,13 @@ _FIELDS: tuple[Field, ...] = (
                 POSITIVE,
                 "re-plan when the battery trend takes the lowest level ahead this far below the reserve",
             ),
+            (
+                "replan_trend_horizon_s",
+                D,
+                "s",
+                POSITIVE,
+                "sim seconds a measured deficit trend is assumed to last: the trend trigger's reach and a re-plan's holdback",
+            ),
         ],
         dynamic=PLANNER,
     ),

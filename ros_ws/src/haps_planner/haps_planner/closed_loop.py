@@ -6,10 +6,15 @@ prediction runs the plan in force's model (C9 and the transfers, ``haps_model.fl
 from the reference state (the mission start at E_Ini, then the state each re-plan started from):
 
 * level: d(t) < -``deviation_wh`` (the battery is that much below what the plan expected);
-* trend: the least-squares slope of d over the last ``trend_window_s`` of samples, carried to the mission's end,
-  takes the lowest level still to come (the plan's slot-end levels shifted to the measured one) below the
-  reserve: a harvest or consumption trend that predicts a
-  brown-out before the end, caught while the deviation is still small.
+* trend: the least-squares slope of d over the last ``trend_window_s`` of samples, carried over the persistence
+  horizon (``trend_horizon_s`` or to the mission's end, whichever comes first), takes the lowest level still to
+  come (the plan's slot-end levels shifted to the measured one) below the reserve: a harvest or consumption
+  trend that predicts a brown-out, caught while the deviation is still small.
+
+The same persistence forecast sizes the re-plan's holdback (``holdback_j``): a deficit trend measured now is
+assumed to go on for the horizon, and the energy it would take is set aside at the state
+(``replan.replan_from_state(..., holdback_j=)``), so a cloud that outlasts the free rings does not find the
+plan spent. A cloud that clears early leaves the holdback unused (coverage given up, not the platform).
 
 After a re-plan (``set_reference``) no automatic trigger fires for ``min_interval_s`` of sim time, so one
 cloud does not start a re-plan per sample; the trend restarts from the new reference.
@@ -37,9 +42,10 @@ class WatchSettings:
     trend_window_s: float = 600.0  # sim seconds of samples in the trend fit
     min_interval_s: float = 300.0  # sim seconds after a re-plan before an automatic trigger
     trend_shortfall_wh: float = 5.0  # trend trigger: the predicted lowest level this far below the reserve
+    trend_horizon_s: float = 3600.0  # sim seconds a measured deficit trend is assumed to persist
 
     def __post_init__(self) -> None:
-        for name in ("deviation_wh", "trend_window_s", "min_interval_s", "trend_shortfall_wh"):
+        for name in ("deviation_wh", "trend_window_s", "min_interval_s", "trend_shortfall_wh", "trend_horizon_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"planner.replan_{name}={value!r}: must be a finite value > 0")
@@ -104,7 +110,7 @@ class BatteryWatch:
         slope = self.trend_j_per_s()
         if slope is None or slope >= 0.0:
             return None
-        lowest = self.lowest_ahead_j(t, battery_j) + slope * (self._end_s - t)
+        lowest = self.lowest_ahead_j(t, battery_j) + slope * self._horizon_s(t)
         reserve = self.params.energy.battery_reserve_j
         if lowest < reserve - self.settings.trend_shortfall_wh * J_PER_WH:
             return (
@@ -121,6 +127,17 @@ class BatteryWatch:
         if times[-1] - times[0] < 0.5 * self.settings.trend_window_s:
             return None
         return float(np.polyfit(times - times[-1], values, 1)[0])
+
+    def holdback_j(self, sim_time_s: float) -> float:
+        """Energy (J) the measured deficit trend would take over the persistence horizon from ``sim_time_s``
+        (0 without a falling trend): what a re-plan from this state sets aside."""
+        slope = self.trend_j_per_s()
+        if slope is None or slope >= 0.0:
+            return 0.0
+        return -slope * self._horizon_s(float(sim_time_s))
+
+    def _horizon_s(self, sim_time_s: float) -> float:
+        return max(0.0, min(self.settings.trend_horizon_s, self._end_s - sim_time_s))
 
     def lowest_ahead_j(self, sim_time_s: float, battery_j: float) -> float:
         """The lowest level the plan in force books from the measured state on (slot ends, no clipping)."""

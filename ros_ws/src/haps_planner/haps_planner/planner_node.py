@@ -57,7 +57,13 @@ NODE_NAME = "planner"
 PLANNER_PREFIX = "planner."
 PERIOD_PARAM = PLANNER_PREFIX + "setpoint_check_period_s"
 #: applied to the battery watch at once, no re-plan
-WATCH_KEYS = ("replan_deviation_wh", "replan_trend_window_s", "replan_min_interval_s", "replan_trend_shortfall_wh")
+WATCH_KEYS = (
+    "replan_deviation_wh",
+    "replan_trend_window_s",
+    "replan_min_interval_s",
+    "replan_trend_shortfall_wh",
+    "replan_trend_horizon_s",
+)
 WATCH_PARAMS = {PLANNER_PREFIX + k for k in WATCH_KEYS}
 LOOP_PARAM = PLANNER_PREFIX + "closed_loop"
 APPLIED_ONLY = {PERIOD_PARAM, LOOP_PARAM, *WATCH_PARAMS}
@@ -339,14 +345,19 @@ class PlannerNode(Node):
         model, planner = self._current_values()
         with self._lock:
             in_force = self._plan_in_force
+            watch = self._watch
         assert in_force is not None  # _flight_state gave a state: a plan is flown
+        # the deficit trend the watch measures, carried over its horizon, is set aside (closed loop only)
+        holdback_j = watch.holdback_j(state.sim_time_s) if watch is not None and self._closed_loop() else 0.0
+        holdback_j = min(holdback_j, state.battery_j)
         try:
             params = from_flat(model)
             settings = settings_from_values(planner)
             log.info(
-                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})"
+                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh, holdback "
+                f"{holdback_j / 3600:.1f} Wh ({reason})"
             )
-            result = replan_from_state(params, in_force, state, settings)
+            result = self._replan_with_holdback(params, in_force, state, settings, holdback_j)
         except (PlanInfeasibleError, ParameterError, ValueError) as exc:
             with self._lock:
                 if self._watch is not None:
@@ -385,6 +396,7 @@ class PlannerNode(Node):
                 "reason": reason,
                 "state_time_s": f"{state.sim_time_s:.3f}",
                 "state_battery_wh": f"{state.battery_j / 3600:.3f}",
+                "holdback_wh": f"{result.holdback_j / 3600:.3f}",
                 "adoption_slot": str(result.adoption_slot + 1),
                 "coverage_km2": f"{result.coverage_km2:.6f}",
                 "predicted_lowest_battery_wh": f"{result.lowest_battery_j / 3600:.3f}",
@@ -398,6 +410,17 @@ class PlannerNode(Node):
         )
         log.info(summary)
         self.solves_completed += 1  # last: a caller that waits on it finds the status in place
+
+    def _replan_with_holdback(self, params, in_force, state: FlightState, settings, holdback_j: float):
+        """``replan_from_state`` with the holdback; if no plan admits it, without (what has been lost is still
+        booked: the measured battery)."""
+        try:
+            return replan_from_state(params, in_force, state, settings, holdback_j=holdback_j)
+        except PlanInfeasibleError as exc:
+            if holdback_j <= 0.0:
+                raise
+            self.get_logger().warning(f"{exc}; re-planning without the holdback")
+            return replan_from_state(params, in_force, state, settings)
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
         status = DiagnosticStatus(
