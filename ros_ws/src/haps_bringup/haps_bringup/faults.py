@@ -627,12 +627,12 @@ def power_disturbance_report(mission) -> dict[str, Any] | None:
     simulator, not in ``faults``): the flight, and the coverage closed loop against an oracle plan that had the
     faults in its forecast (``model.forecast``) and the start-up plan flown open loop through them. None when
     the simulator flies without them."""
-    from .closed_loop_report import compare_with_oracle, oracle_params_for
-
     sim = mission.sim
     disturbances = sim.sim_config.disturbances()
     if not disturbances.active:
         return None
+    from .closed_loop_report import compare_with_oracle, oracle_params_for
+
     planner = mission.nodes["planner"]
     summary = sim.summary()
     settings = {f.name: getattr(disturbances, f.name) for f in fields(disturbances)}
