@@ -631,7 +631,7 @@ def power_disturbance_report(mission) -> dict[str, Any] | None:
     disturbances = sim.sim_config.disturbances()
     if not disturbances.active:
         return None
-    from .closed_loop_report import compare_with_oracle, oracle_params_for
+    from .closed_loop_report import compare_with_oracle, oracle_params
 
     planner = mission.nodes["planner"]
     summary = sim.summary()
@@ -646,7 +646,7 @@ def power_disturbance_report(mission) -> dict[str, Any] | None:
             planner.last_params,
             planner.last_settings,
             sim.flown_schedule,
-            oracle_params_for(planner.last_params, disturbances),
+            oracle_params(planner.last_params, disturbances),
             planner.plan_history[0],
             completed=bool(summary.get("completed")),
             step_s=sim.sim_config.step_s,
