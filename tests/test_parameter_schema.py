@@ -22,8 +22,8 @@ def test_the_yaml_of_defaults_has_exactly_the_schema_keys_and_types():
     assert schema.yaml_mismatches(_defaults_document()) == []
     # planner: no coverage_form, transition_time_quantum_s, transition_iterations, + the closed loop's five;
     # sim: + scene.clutter_*, + the weather and efficiency faults (harvest_factor, _start_s, _end_s,
-    # propulsion_factor, _start_s)
-    assert len(schema.node_fields("planner")) == 72 and len(schema.node_fields("platform_sim")) == 85
+    # propulsion_factor, _start_s); both: + the planner's forecast of those faults (model.forecast.*, five)
+    assert len(schema.node_fields("planner")) == 77 and len(schema.node_fields("platform_sim")) == 90
     assert schema.field("model.energy.battery_capacity_wh").default == 1800.0
     assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder", "planner")
 

@@ -71,6 +71,12 @@
         battery_reserve_wh: 0.0         # C14 lower bound on E; the paper uses 0
         charge_efficiency: 0.95         # eta_b [N]
         discharge_efficiency: 0.95      # eta_c [N]
+      forecast:                         # the planner's knowledge of the weather and efficiency faults (docs/planner.md); 1 = no effect
+        harvest_factor: 1.0             # P_Har (eq. 34) x this over [start, end) below
+        harvest_factor_start_s: 0.0     # sim time (s) the forecast harvest factor starts
+        harvest_factor_end_s: 0.0       # sim time (s) it ends; 0 = never
+        propulsion_factor: 1.0          # P_Mot (eq. 29) x this from the start below on
+        propulsion_factor_start_s: 0.0  # sim time (s) the forecast propulsion factor starts
     scene:
       # The 9-target lattice [S]: nominal spacing 70 m, i.e. >= 20 resolution cells in both axes of a 10 deg
       # sub-aperture at 20-24 km (range cell 3.35 m with the inscribed PFA rectangle, cross-range 0.92 m;

@@ -14,6 +14,11 @@ in progress, then every slot (C9, ``energy.battery_update_j``, capacity clipping
 ``equivalent_initial_j`` is E_Ini' = battery - (model change over the flown part): the C9 recursion
 is affine in E_Ini while no level reaches the capacity, so from E_Ini' the model passes through the
 measured level at the state's time; ``clip_free`` says whether that condition holds on the flown part.
+
+With a forecast (``params.forecast``) the whole slots keep the schedule's powers (already scaled over each
+slot, ``schedule.build_schedule``); a part of a slot or of a leg is booked with the model's powers times the
+forecast's mean factor over that part's own time interval, so a factor that starts inside the slot in
+progress is booked where it falls.
 """
 
 from __future__ import annotations
@@ -127,21 +132,24 @@ def battery_from_state_j(params: ModelParams, schedule: Schedule, state: FlightS
     transfers: list[int] = [-1]
     level = state.battery_j
     first = pos.adoption_slot
+    starts = slot_start_times_s(p, schedule)
     if pos.slot is not None:  # the rest of the slot in progress
-        step = energy_model.battery_step_j(e, surplus[pos.slot], dt - pos.elapsed_s)
+        t_here = float(starts[pos.slot]) + pos.elapsed_s
+        rest = _part_surplus_w(p, schedule, pos.slot, t_here, float(starts[pos.slot]) + dt, surplus[pos.slot])
+        step = energy_model.battery_step_j(e, rest, dt - pos.elapsed_s)
         level = min(e.battery_capacity_j, level + float(step))
         _push(levels, slots, transfers, level, pos.slot, -1)
         if (pos.slot + 1) % n_per == 0 and pos.slot + 1 < schedule.num_slots:
-            level = _book_leg(p, schedule, legs[pos.slot // n_per], 0.0, level)
+            level = _book_leg(p, schedule, legs[pos.slot // n_per], 0.0, level, starts)
             _push(levels, slots, transfers, level, -1, pos.slot // n_per)
     elif pos.transfer is not None:  # the rest of the transfer in progress
-        level = _book_leg(p, schedule, legs[pos.transfer], pos.elapsed_s, level)
+        level = _book_leg(p, schedule, legs[pos.transfer], pos.elapsed_s, level, starts)
         _push(levels, slots, transfers, level, -1, pos.transfer)
     for n in range(first, schedule.num_slots):
         level = float(energy_model.battery_update_j(e, level, surplus[n], dt))
         _push(levels, slots, transfers, level, n, -1)
         if (n + 1) % n_per == 0 and n + 1 < schedule.num_slots:
-            level = _book_leg(p, schedule, legs[n // n_per], 0.0, level)
+            level = _book_leg(p, schedule, legs[n // n_per], 0.0, level, starts)
             _push(levels, slots, transfers, level, -1, n // n_per)
     return FlownBattery(np.array(levels), np.array(slots, dtype=int), np.array(transfers, dtype=int))
 
@@ -152,15 +160,53 @@ def _push(levels: list[float], slots: list[int], transfers: list[int], level: fl
     transfers.append(transfer)
 
 
-def _book_leg(params: ModelParams, schedule: Schedule, leg, from_s: float, level: float) -> float:
+def _part_surplus_w(
+    params: ModelParams, schedule: Schedule, slot: int, t0_s: float, t1_s: float, whole_slot_w: float
+) -> float:
+    """P_Re over the part [t0, t1) of a slot: the schedule's (whole-slot) surplus without a forecast, else
+    eq. (34) and (29) at the slot's altitude and speed times the forecast over the part."""
+    p = params
+    f = p.forecast
+    if not f.active:
+        return float(whole_slot_w)
+    z, v, bank = float(schedule.z_m[slot]), float(schedule.speed_mps[slot]), float(schedule.bank_rad[slot])
+    p_har = float(energy_model.harvest_power_w(p.energy, p.atmosphere, z, p.platform.gravity_mps2))
+    p_mot = float(energy_model.propulsion_power_w(p.platform, p.atmosphere, z, v, bank))
+    p_har *= f.harvest_scale(t0_s, t1_s)
+    p_mot *= f.propulsion_scale(t0_s, t1_s)
+    return p_har - p_mot - float(schedule.p_rad_w[slot]) - float(schedule.p_com_w[slot])
+
+
+def _leg_part_change_j(
+    params: ModelParams, schedule: Schedule, leg, from_s: float, to_s: float, starts: NDArray
+) -> float:
+    """Battery change over [from_s, to_s) after a transfer's start (unclipped), the forecast over that part."""
+    z_from, z_to = float(leg.position_m(from_s)[2]), float(leg.position_m(to_s)[2])
+    last = (leg.index + 1) * schedule.slots_per_sweep - 1
+    p_com = float(schedule.p_com_w[last])
+    scales = {}
+    f = params.forecast
+    if f.active:
+        t_leg = float(starts[last]) + params.mission.slot_duration_s
+        scales = {
+            "harvest_scale": f.harvest_scale(t_leg + from_s, t_leg + to_s),
+            "propulsion_scale": f.propulsion_scale(t_leg + from_s, t_leg + to_s),
+        }
+    return float(leg_battery_change_j(params, z_from, z_to, leg.speed_mps, to_s - from_s, p_com, **scales))
+
+
+def _book_leg(params: ModelParams, schedule: Schedule, leg, from_s: float, level: float, starts: NDArray) -> float:
     """Level after flying a transfer from ``from_s`` after its start to its end (capacity at the end)."""
     remaining = leg.duration_s - from_s
     if remaining <= 0.0:
         return level
-    z_here = float(leg.position_m(from_s)[2])
-    p_com = float(schedule.p_com_w[(leg.index + 1) * schedule.slots_per_sweep - 1])
-    change = leg_battery_change_j(params, z_here, float(leg.end_m[2]), leg.speed_mps, remaining, p_com)
-    return min(params.energy.battery_capacity_j, level + float(change))
+    if not params.forecast.active:  # the form of record without a forecast (bit for bit as before)
+        z_here = float(leg.position_m(from_s)[2])
+        p_com = float(schedule.p_com_w[(leg.index + 1) * schedule.slots_per_sweep - 1])
+        change = float(leg_battery_change_j(params, z_here, float(leg.end_m[2]), leg.speed_mps, remaining, p_com))
+    else:
+        change = _leg_part_change_j(params, schedule, leg, from_s, leg.duration_s, starts)
+    return min(params.energy.battery_capacity_j, level + change)
 
 
 def model_change_to_j(params: ModelParams, schedule: Schedule, sim_time_s: float) -> tuple[float, NDArray]:
@@ -172,6 +218,7 @@ def model_change_to_j(params: ModelParams, schedule: Schedule, sim_time_s: float
     surplus = schedule.p_har_w - schedule.p_mot_w - schedule.p_rad_w - schedule.p_com_w
     steps = energy_model.battery_step_j(e, surplus, dt)
     legs = transition_legs(p, schedule)
+    starts = slot_start_times_s(p, schedule)
     total, marks = 0.0, [0.0]
     whole = pos.adoption_slot if pos.slot is None else pos.slot  # slots fully flown
     for n in range(whole):
@@ -181,13 +228,17 @@ def model_change_to_j(params: ModelParams, schedule: Schedule, sim_time_s: float
             leg = legs[n // n_per]
             in_this_leg = pos.transfer == n // n_per
             duration = pos.elapsed_s if in_this_leg else leg.duration_s
-            if duration > 0.0:
+            if duration > 0.0 and p.forecast.active:
+                total += _leg_part_change_j(p, schedule, leg, 0.0, duration, starts)
+            elif duration > 0.0:
                 p_com = float(schedule.p_com_w[n])
                 z_to = float(leg.position_m(duration)[2])
                 total += float(leg_battery_change_j(p, float(leg.start_m[2]), z_to, leg.speed_mps, duration, p_com))
             marks.append(total)
     if pos.slot is not None and pos.elapsed_s > 0.0:
-        total += float(energy_model.battery_step_j(e, surplus[pos.slot], pos.elapsed_s))
+        t0 = float(starts[pos.slot])
+        part = _part_surplus_w(p, schedule, pos.slot, t0, t0 + pos.elapsed_s, surplus[pos.slot])
+        total += float(energy_model.battery_step_j(e, part, pos.elapsed_s))
         marks.append(total)
     return total, np.array(marks)
 

@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from . import schema
+from .power_factors import PowerFactors
 from .schema import ParameterError  # defined beside the schema that raises it; imported from here too
 
 
@@ -180,6 +181,7 @@ class ModelParams:
     radar: RadarParams
     link: LinkParams
     energy: EnergyParams
+    forecast: PowerFactors = PowerFactors()  # the planner's knowledge of weather and efficiency (power_factors)
     source: str = field(default="", compare=False)
 
     def replace(self, **changes: Mapping[str, Any]) -> ModelParams:
@@ -194,6 +196,10 @@ class ModelParams:
             tree[section].update(values)
         return from_tree(tree, source=self.source)
 
+    def without_forecast(self) -> ModelParams:
+        """A copy whose forecast has no effect (every factor 1): the model as the simulator's physics has it."""
+        return dataclasses.replace(self, forecast=PowerFactors())
+
 
 SPEED_OF_LIGHT_MPS = 299_792_458.0
 BOLTZMANN_J_PER_K = 1.380649e-23
@@ -206,6 +212,7 @@ _SECTIONS: dict[str, type] = {
     "radar": RadarParams,
     "link": LinkParams,
     "energy": EnergyParams,
+    "forecast": PowerFactors,
 }
 
 MODEL_ALTITUDE_RANGE_M = (20_000.0, 32_000.0)
@@ -374,7 +381,12 @@ def _build_section(name: str, cls: type, values: Mapping[str, Any]) -> Any:
     missing = [f.name for f in dataclasses.fields(cls) if f"model.{name}.{f.name}" not in checked]
     if missing:
         raise ParameterError(f"model.{name}.{missing[0]}: missing parameter")
-    return cls(**{f.name: checked[f"model.{name}.{f.name}"] for f in dataclasses.fields(cls)})
+    try:
+        return cls(**{f.name: checked[f"model.{name}.{f.name}"] for f in dataclasses.fields(cls)})
+    except ParameterError:
+        raise
+    except ValueError as exc:  # a section's own rule between its values (PowerFactors)
+        raise ParameterError(str(exc)) from None
 
 
 def _check_relations(params: ModelParams) -> None:

@@ -2,7 +2,8 @@
 
 ``evaluate`` is the one truth that planner, simulator and tests check against: it returns, for
 each constraint of (P1) (C1-C16, plus the definitions of P_Mot and P_Har and the battery
-capacity), its slack per slot. Inequality slacks are >= 0 when satisfied; equality slacks are
+capacity), its slack per slot; with a forecast (``params.forecast``) P_Mot and P_Har are the model's times the
+forecast over each slot. Inequality slacks are >= 0 when satisfied; equality slacks are
 the signed residual. ``ConstraintReport.satisfied`` applies a relative tolerance.
 """
 
@@ -15,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import energy as energy_model
-from . import geometry, link, radar
+from . import geometry, link, radar, transitions
 from .params import ModelParams
 
 
@@ -140,6 +141,11 @@ def build_schedule(
 
     ``radar_power_w`` is per sweep (M,) and ``comm_power_w`` per slot (MN,); None takes the least
     powers of ``least_powers``. Positions, speeds, banks, P_Mot, P_Har and E follow from the model.
+
+    With a forecast (``params.forecast``, ``haps_model.power_factors``) each slot's P_Har and P_Mot are
+    eq. (34) and (29) times the forecast's mean factor over the slot's time interval on the mission timeline
+    (``transitions.slot_factors``: slot starts from the altitudes through the transfer durations), and E
+    follows from the scaled powers.
     """
     z = np.asarray(sweep_altitudes_m, dtype=float)
     if z.ndim != 1 or z.size != params.mission.num_sweeps:
@@ -150,7 +156,11 @@ def build_schedule(
     p_rad = least["p_rad_w"] if radar_power_w is None else np.asarray(radar_power_w, dtype=float)[m]
     p_com = least["p_com_w"] if comm_power_w is None else np.asarray(comm_power_w, dtype=float)
     positions = slot_positions_batch(params, z, slots_per_sweep)
-    surplus = kin["p_har_w"][m] - kin["p_mot_w"][m] - p_rad - p_com
+    p_har, p_mot = kin["p_har_w"][m], kin["p_mot_w"][m]
+    factors = transitions.slot_factors(params, z, slots_per_sweep)
+    if factors is not None:
+        p_har, p_mot = p_har * factors[0], p_mot * factors[1]
+    surplus = p_har - p_mot - p_rad - p_com
     energy_j = energy_model.battery_trajectory_j(params.energy, surplus, params.mission.slot_duration_s)
     return Schedule(
         slots_per_sweep=slots_per_sweep,
@@ -161,10 +171,10 @@ def build_schedule(
         z_m=positions[:, 2],
         speed_mps=kin["speed_mps"][m],
         bank_rad=kin["bank_rad"][m],
-        p_mot_w=kin["p_mot_w"][m],
+        p_mot_w=p_mot,
         p_rad_w=p_rad,
         p_com_w=p_com,
-        p_har_w=kin["p_har_w"][m],
+        p_har_w=p_har,
         energy_j=energy_j,
         energy_initial_j=params.energy.battery_initial_j,
     )
@@ -288,7 +298,13 @@ def evaluate(params: ModelParams, schedule: Schedule) -> ConstraintReport:
     rep.add("C16_max", p.platform.speed_max_mps - s.speed_mps, v_scale)
 
     p_mot_model = energy_model.propulsion_power_w(p.platform, p.atmosphere, s.z_m, s.speed_mps, s.bank_rad)
-    rep.add("P_Mot_eq29", s.p_mot_w - p_mot_model, float(np.max(p_mot_model)), equality=True)
     p_har_model = energy_model.harvest_power_w(p.energy, p.atmosphere, s.z_m, g)
-    rep.add("P_Har_eq34", s.p_har_w - p_har_model, float(np.max(p_har_model)), equality=True)
+    mot_scale, har_scale = float(np.max(p_mot_model)), float(np.max(p_har_model))
+    if p.forecast.active:  # the model's powers times the forecast over each slot of the schedule's timeline
+        starts = transitions.slot_start_times_s(p, s)
+        ends = starts + s.slot_duration_s
+        p_mot_model = p_mot_model * p.forecast.propulsion_scale(starts, ends)
+        p_har_model = p_har_model * p.forecast.harvest_scale(starts, ends)
+    rep.add("P_Mot_eq29", s.p_mot_w - p_mot_model, mot_scale, equality=True)
+    rep.add("P_Har_eq34", s.p_har_w - p_har_model, har_scale, equality=True)
     return rep

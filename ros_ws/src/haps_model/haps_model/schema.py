@@ -359,6 +359,28 @@ _FIELDS: tuple[Field, ...] = (
             ("discharge_efficiency", D, "", EFFICIENCY, "eta_c, battery discharge efficiency [N]"),
         ],
     ),
+    *_model(
+        "forecast",
+        [
+            (
+                "harvest_factor",
+                D,
+                "",
+                Range(0.0, 10.0),
+                "the planner's weather forecast: P_Har (eq. 34) x this over the interval below; 1 = eq. 34",
+            ),
+            ("harvest_factor_start_s", D, "s", NON_NEGATIVE, "sim time the forecast harvest factor starts"),
+            ("harvest_factor_end_s", D, "s", NON_NEGATIVE, "sim time it ends (after the start); 0 = never"),
+            (
+                "propulsion_factor",
+                D,
+                "",
+                Range(0.0, 10.0),
+                "the planner's efficiency forecast: P_Mot (eq. 29) x this from the start below on; 1 = eq. 29",
+            ),
+            ("propulsion_factor_start_s", D, "s", NON_NEGATIVE, "sim time the forecast propulsion factor starts"),
+        ],
+    ),
     *_prefixed(
         "scene.",
         [

@@ -18,11 +18,18 @@ agrees with it to O(step^2). The battery is clipped at the capacity once, at the
 Planner (the energy of the legs as a function of the altitudes inside the optimisation),
 simulator (flight and energy books) and ground station (timeline) use these functions, so the
 planned and flown transitions are the same.
+
+Forecast (``ModelParams.forecast``, ``power_factors``): the planner's model scales a leg's P_Har and P_Mot by
+the forecast's mean factor over the leg's time interval on the mission timeline (``leg_factors``) and each
+slot's by the mean over the slot (``slot_factors``); the timeline depends only on the altitudes (the leg
+durations), so the factors are functions of the altitudes too. ``transition_powers_w`` stays the unscaled
+physics (the simulator flies it and applies its own disturbances).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,7 +37,10 @@ from numpy.typing import ArrayLike, NDArray
 from . import energy as energy_model
 from . import geometry
 from .params import ModelParams
-from .schedule import Schedule
+from .power_factors import overlap_s
+
+if TYPE_CHECKING:  # schedule imports this module (the forecast factors of build_schedule)
+    from .schedule import Schedule
 
 LEG_QUADRATURE_NODES = 6
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(LEG_QUADRATURE_NODES)
@@ -87,15 +97,24 @@ def leg_battery_change_j(
     speed_mps: ArrayLike,
     duration_s: ArrayLike,
     p_com_w: ArrayLike,
+    harvest_scale: ArrayLike = 1.0,
+    propulsion_scale: ArrayLike = 1.0,
 ) -> NDArray:
     """Battery change over a leg (J, negative when it drains): duration x the quadrature mean of
-    the C9 rate for P_Re = P_Har(z) - P_Mot(z, V, 0) - P_Com along the straight leg (elementwise)."""
+    the C9 rate for P_Re = P_Har(z) - P_Mot(z, V, 0) - P_Com along the straight leg (elementwise).
+
+    ``harvest_scale`` / ``propulsion_scale``: the forecast's mean factors over the leg's time interval
+    (``leg_factors``), applied to P_Har and P_Mot at every node (elementwise like the altitudes)."""
     p = params
     z0, z1 = np.asarray(altitude_from_m, dtype=float), np.asarray(altitude_to_m, dtype=float)
     z = z0[..., None] + LEG_NODE_FRACTIONS * (z1 - z0)[..., None]
     v = np.asarray(speed_mps, dtype=float)[..., None]
     p_mot = energy_model.propulsion_power_w(p.platform, p.atmosphere, z, v, 0.0)
     p_har = energy_model.harvest_power_w(p.energy, p.atmosphere, z, p.platform.gravity_mps2)
+    if not (np.ndim(harvest_scale) == 0 and harvest_scale == 1.0):
+        p_har = p_har * np.asarray(harvest_scale, dtype=float)[..., None]
+    if not (np.ndim(propulsion_scale) == 0 and propulsion_scale == 1.0):
+        p_mot = p_mot * np.asarray(propulsion_scale, dtype=float)[..., None]
     surplus = p_har - p_mot - np.asarray(p_com_w, dtype=float)[..., None]
     rate = energy_model.battery_step_j(p.energy, surplus, 1.0)
     return np.asarray(duration_s, dtype=float) * (rate @ LEG_NODE_WEIGHTS)
@@ -118,16 +137,95 @@ def slot_start_times_s(params: ModelParams, schedule: Schedule) -> NDArray:
     Slot 1 starts at ``mission.start_time_s``; sweep m + 1 starts when the transfer after sweep m
     ends, so the plan's slot grid is shifted by the transitions flown so far.
     """
-    n_slots = schedule.slots_per_sweep
-    n = np.arange(schedule.num_slots)
-    shifts = np.concatenate([[0.0], np.cumsum([leg.duration_s for leg in transition_legs(params, schedule)])])
-    return params.mission.start_time_s + n * params.mission.slot_duration_s + shifts[n // n_slots]
+    legs = leg_geometry(params, schedule.sweep_altitudes_m, schedule.slots_per_sweep)
+    return _slot_starts(params, legs["duration_s"], schedule.slots_per_sweep)
+
+
+def slot_start_times_for_s(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> NDArray:
+    """``slot_start_times_s`` from the altitudes alone (no schedule), shape (..., MN) for altitudes (..., M)."""
+    legs = leg_geometry(params, np.asarray(sweep_altitudes_m, dtype=float), slots_per_sweep)
+    return _slot_starts(params, legs["duration_s"], slots_per_sweep)
+
+
+def _slot_starts(params: ModelParams, durations_s: NDArray, slots_per_sweep: int) -> NDArray:
+    num_sweeps = durations_s.shape[-1] + 1
+    n = np.arange(slots_per_sweep * num_sweeps)
+    zeros = np.zeros(durations_s.shape[:-1] + (1,))
+    shifts = np.concatenate([zeros, np.cumsum(durations_s, axis=-1)], axis=-1)
+    return params.mission.start_time_s + n * params.mission.slot_duration_s + shifts[..., n // slots_per_sweep]
+
+
+def leg_start_times_s(params: ModelParams, slot_starts_s: NDArray, slots_per_sweep: int) -> NDArray:
+    """Start of every transfer (the end of its sweep's last slot), (..., M - 1), from the slot start times."""
+    last = np.arange(slots_per_sweep - 1, slot_starts_s.shape[-1] - 1, slots_per_sweep)
+    return slot_starts_s[..., last] + params.mission.slot_duration_s
+
+
+def slot_factors(
+    params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int
+) -> tuple[NDArray, NDArray] | None:
+    """The forecast's mean harvest and propulsion factors over every slot, (..., MN) each; None without a
+    forecast (every factor 1)."""
+    f = params.forecast
+    if not f.active:
+        return None
+    starts = slot_start_times_for_s(params, sweep_altitudes_m, slots_per_sweep)
+    ends = starts + params.mission.slot_duration_s
+    return np.asarray(f.harvest_scale(starts, ends)), np.asarray(f.propulsion_scale(starts, ends))
+
+
+def leg_factors(
+    params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int
+) -> tuple[NDArray, NDArray] | None:
+    """The forecast's mean harvest and propulsion factors over every transfer's time interval, (..., M - 1)
+    each; None without a forecast."""
+    f = params.forecast
+    if not f.active:
+        return None
+    z = np.asarray(sweep_altitudes_m, dtype=float)
+    legs = leg_geometry(params, z, slots_per_sweep)
+    t0 = leg_start_times_s(params, _slot_starts(params, legs["duration_s"], slots_per_sweep), slots_per_sweep)
+    t1 = t0 + legs["duration_s"]
+    return np.asarray(f.harvest_scale(t0, t1)), np.asarray(f.propulsion_scale(t0, t1))
+
+
+def sweep_factor_sums(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:
+    """Per sweep, (..., M): the sum over its slots of the forecast's harvest and propulsion factors (the sum of
+    the slots' overlaps is the sweep's overlap, so no per-slot array is built), and the least and largest slot
+    factor (bounds: the sweep's factor where the fault covers all or none of it, else [min(1, f), max(1, f)]);
+    the transfers' factors (``leg_factors``). Without a forecast: N, 1, 1 and 1."""
+    f, mission = params.forecast, params.mission
+    z = np.asarray(sweep_altitudes_m, dtype=float)
+    n, dt = int(slots_per_sweep), mission.slot_duration_s
+    legs = leg_geometry(params, z, n)
+    durations = legs["duration_s"]
+    zeros = np.zeros(durations.shape[:-1] + (1,))
+    shifts = np.concatenate([zeros, np.cumsum(durations, axis=-1)], axis=-1)
+    sweep_len = n * dt
+    start = mission.start_time_s + np.arange(z.shape[-1]) * sweep_len + shifts
+    end = start + sweep_len
+    out: dict[str, NDArray] = {"sweep_start_s": start, "leg_duration_s": durations}
+    for key, factor, window in (
+        ("harvest", f.harvest_factor, f.harvest_window_s),
+        ("propulsion", f.propulsion_factor, f.propulsion_window_s),
+    ):
+        overlap = overlap_s(*window, start, end)
+        out[f"{key}_sum"] = n + (factor - 1.0) * overlap / dt
+        partial = np.where(overlap >= sweep_len, factor, 1.0)
+        edge = (overlap > 0.0) & (overlap < sweep_len)
+        out[f"{key}_min"] = np.where(edge, min(1.0, factor), partial)
+        out[f"{key}_max"] = np.where(edge, max(1.0, factor), partial)
+    legs_f = leg_factors(params, z, n)
+    ones = np.ones(durations.shape)
+    out["leg_harvest"], out["leg_propulsion"] = legs_f if legs_f is not None else (ones, ones.copy())
+    return out
 
 
 def transition_powers_w(
     params: ModelParams, schedule: Schedule, leg: TransitionLeg, t_from_start_s: NDArray
 ) -> dict[str, NDArray]:
-    """P_Mot (eq. 29, level flight, bank 0), P_Com (last slot of the sweep) and P_Har along a leg."""
+    """P_Mot (eq. 29, level flight, bank 0), P_Com (last slot of the sweep) and P_Har along a leg: the physics,
+    without the forecast (the simulator flies this and applies its own disturbances)."""
     z = leg.position_m(t_from_start_s)[..., 2]
     p = params
     p_mot = energy_model.propulsion_power_w(p.platform, p.atmosphere, z, leg.speed_mps, 0.0)
@@ -139,11 +237,14 @@ def transition_powers_w(
 
 def transition_battery_change_j(params: ModelParams, schedule: Schedule) -> NDArray:
     """Battery change of each transfer (J, negative when it drains), ``leg_battery_change_j`` at
-    the schedule's altitudes with the downlink at each sweep's last-slot P_Com."""
+    the schedule's altitudes with the downlink at each sweep's last-slot P_Com, P_Har and P_Mot scaled by the
+    forecast over each leg's time interval (``leg_factors``)."""
     legs = leg_geometry(params, schedule.sweep_altitudes_m, schedule.slots_per_sweep)
     last_slots = (np.arange(1, schedule.num_sweeps) * schedule.slots_per_sweep) - 1
     p_com = np.asarray(schedule.p_com_w, dtype=float)[last_slots]
-    return leg_battery_change_j(params, legs["z0"], legs["z1"], legs["speed_mps"], legs["duration_s"], p_com)
+    factors = leg_factors(params, schedule.sweep_altitudes_m, schedule.slots_per_sweep)
+    scales = {} if factors is None else {"harvest_scale": factors[0], "propulsion_scale": factors[1]}
+    return leg_battery_change_j(params, legs["z0"], legs["z1"], legs["speed_mps"], legs["duration_s"], p_com, **scales)
 
 
 def mission_battery_j(params: ModelParams, schedule: Schedule) -> NDArray:
