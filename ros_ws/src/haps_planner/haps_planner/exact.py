@@ -464,8 +464,10 @@ def p6_exact(params: ModelParams, samples: int = 2001) -> BoundResult:
     """(P6) per sweep: min over z in [z_min, z_max], V in [V_min(z), V_max] of P_Mot(z, V, zeta=0) - P_Har(z).
 
     V free (the paper's P6) relaxes V_m = omega x_m; zeta = 0 (no bank) gives the least P_Mot, so
-    the result is a valid lower bound on the net power of any sweep, hence a valid N bound. For each
-    z, P_Mot is a V^3 + b / V (convex in V > 0), minimised at V* = (b / 3a)^(1/4) clipped to the
+    the result is a valid lower bound on the net power of any sweep, hence a valid N bound. With a forecast
+    (``params.forecast``) P_Mot is taken at its least factor min(1, f_Mot) and P_Har at its largest max(1, f_Har),
+    so the bound stays valid whatever the timing (a fault that lowers harvest or raises propulsion leaves it as is).
+    For each z, P_Mot is a V^3 + b / V (convex in V > 0), minimised at V* = (b / 3a)^(1/4) clipped to the
     speed range; the 1-D minimum over z is taken on a dense grid and refined by golden section.
     """
     from haps_model import energy as em
@@ -473,6 +475,7 @@ def p6_exact(params: ModelParams, samples: int = 2001) -> BoundResult:
     pl, at = params.platform, params.atmosphere
     g = pl.gravity_mps2
     v_max = pl.speed_max_mps
+    forecast = params.forecast
 
     def net(z: NDArray) -> tuple[NDArray, NDArray]:
         z = np.asarray(z, dtype=float)
@@ -484,7 +487,11 @@ def p6_exact(params: ModelParams, samples: int = 2001) -> BoundResult:
         b = p1 - a
         v_star = np.clip((b / (3.0 * a)) ** 0.25, v_stall, v_max)
         p_mot = em.propulsion_power_w(pl, at, z, v_star, 0.0)
-        return p_mot - em.harvest_power_w(params.energy, at, z, g), v_star
+        p_har = em.harvest_power_w(params.energy, at, z, g)
+        if forecast.active:  # the least P_Mot factor and the largest P_Har factor of any slot: still a lower bound
+            p_mot = p_mot * min(1.0, forecast.propulsion_factor)
+            p_har = p_har * max(1.0, forecast.harvest_factor)
+        return p_mot - p_har, v_star
 
     zs = np.linspace(params.mission.altitude_min_m, params.mission.altitude_max_m, samples)
     values, speeds = net(zs)

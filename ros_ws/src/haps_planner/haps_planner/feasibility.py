@@ -27,6 +27,13 @@ the battery is booked from the level at a known point (the end of the sweep in p
 of the committed next sweep) instead of E_Ini, C14 counts only the checkpoints after it, and the
 per-sweep rows of the sweeps before it (flown, with the parameters of their time) are left out (set to
 1.0): the caller checks the committed remainder exactly.
+
+Forecast (``ModelParams.forecast``, docs/planner.md "Forecast"): each point's own timeline (sweep starts from
+the transfer durations at its altitudes) gives each sweep's sum of slot factors on P_Har and P_Mot and each
+transfer's factors (``haps_model.transitions.sweep_factor_sums``), so the margins are exact for the scaled
+model; a sweep is booked at once only when every slot has one sign under the least and largest slot factors,
+else slot by slot with each slot's factors. The box bounds use interval bounds on the timeline (the transfer
+durations' bounds) and the factors' range over it (``PowerFactors.harvest_scale_range``).
 """
 
 from __future__ import annotations
@@ -39,8 +46,15 @@ import numpy as np
 from haps_model import atmosphere, geometry, link
 from haps_model import energy as energy_model
 from haps_model.params import ModelParams
+from haps_model.power_factors import overlap_s
 from haps_model.schedule import sweep_kinematics
-from haps_model.transitions import LEG_NODE_FRACTIONS, LEG_NODE_WEIGHTS, leg_battery_change_j, leg_geometry
+from haps_model.transitions import (
+    LEG_NODE_FRACTIONS,
+    LEG_NODE_WEIGHTS,
+    leg_battery_change_j,
+    leg_geometry,
+    sweep_factor_sums,
+)
 from numpy.typing import ArrayLike, NDArray
 
 ADAPTIVE = "adaptive"
@@ -126,6 +140,7 @@ class SweepEvaluator:
         if start is not None and not 0 <= start.first_sweep < self.m:
             raise ValueError(f"BookingStart.first_sweep={start.first_sweep!r} must be in 0..{self.m - 1}")
         self.start = start
+        self.forecast = params.forecast.active  # the forecast's factors enter the battery (module docstring)
         fs = 0 if start is None else start.first_sweep
         # public for the SCA's restriction: sweeps before the booking start (their rows are left out) and the
         # first transfer booked
@@ -193,6 +208,8 @@ class SweepEvaluator:
             kin["p_com_sum_w"] = kin["p_com_least_sum_w"]
             kin["p_com_max_w"] = kin["p_com_least_max_w"]
             kin["p_com_min_w"] = kin["p_com_least_min_w"]
+        if self.forecast:  # the forecast over each sweep and transfer of this point's timeline
+            kin["factors"] = sweep_factor_sums(p, z, self.n)
         return kin
 
     def leg_changes_j(self, z: NDArray, kin: dict[str, NDArray] | None = None) -> NDArray:
@@ -200,6 +217,12 @@ class SweepEvaluator:
         z = np.atleast_2d(np.asarray(z, dtype=float))
         kin = kin if kin is not None else self.sweep_terms(z)
         legs = leg_geometry(self.params, z, self.n)
+        factors = kin.get("factors")
+        scales = (
+            {}
+            if factors is None
+            else {"harvest_scale": factors["leg_harvest"], "propulsion_scale": factors["leg_propulsion"]}
+        )
         return leg_battery_change_j(
             self.params,
             legs["z0"],
@@ -207,6 +230,7 @@ class SweepEvaluator:
             legs["speed_mps"],
             legs["duration_s"],
             self._held_transfer_comm(kin["p_com_last_w"]),
+            **scales,
         )
 
     def _held_transfer_comm(self, p_com_last: NDArray) -> NDArray:
@@ -226,10 +250,18 @@ class SweepEvaluator:
         drains), and each transfer's end; their minimum is the mission's lowest level."""
         p, e = self.params, self.params.energy
         dt = p.mission.slot_duration_s
-        base = kin["p_har_w"] - kin["p_mot_w"] - kin["p_rad_w"]  # (B, M): every slot of the sweep but P_Com
-        sweep_sum = self.n * base - kin["p_com_sum_w"]
-        drains = base - kin["p_com_min_w"] <= 0.0  # every slot of the sweep drains
-        charges = base - kin["p_com_max_w"] >= 0.0  # every slot charges
+        fac = kin.get("factors")
+        if fac is None:
+            base = kin["p_har_w"] - kin["p_mot_w"] - kin["p_rad_w"]  # (B, M): every slot of the sweep but P_Com
+            sweep_sum = self.n * base - kin["p_com_sum_w"]
+            drains = base - kin["p_com_min_w"] <= 0.0  # every slot of the sweep drains
+            charges = base - kin["p_com_max_w"] >= 0.0  # every slot charges
+        else:  # the slots' factors: their sums for the sweep, their least and largest for the signs
+            p_har, p_mot, p_rad = kin["p_har_w"], kin["p_mot_w"], kin["p_rad_w"]
+            base = np.zeros_like(p_har)  # unused: a mixed sweep recomputes its slots with their factors
+            sweep_sum = fac["harvest_sum"] * p_har - fac["propulsion_sum"] * p_mot - self.n * p_rad - kin["p_com_sum_w"]
+            drains = fac["harvest_max"] * p_har - fac["propulsion_min"] * p_mot - p_rad - kin["p_com_min_w"] <= 0.0
+            charges = fac["harvest_min"] * p_har - fac["propulsion_max"] * p_mot - p_rad - kin["p_com_max_w"] >= 0.0
         legs = self.leg_changes_j(z, kin) if self.transitions else None
         checkpoints = []
         if self.start is None:
@@ -280,7 +312,18 @@ class SweepEvaluator:
         for lo in range(0, len(z), CHUNK_ROWS):
             rows = slice(lo, lo + CHUNK_ROWS)
             zc = z[rows]
-            surplus = base[rows, None] - self.slot_comm_powers_w(zc, self.sweep_terms(zc), m)
+            kc = self.sweep_terms(zc)
+            if self.forecast:  # every slot with its own factors on this point's timeline
+                f, dt = self.params.forecast, self.params.mission.slot_duration_s
+                t0 = kc["factors"]["sweep_start_s"][:, m, None] + dt * np.arange(self.n)
+                own = (
+                    f.harvest_scale(t0, t0 + dt) * kc["p_har_w"][:, m, None]
+                    - f.propulsion_scale(t0, t0 + dt) * kc["p_mot_w"][:, m, None]
+                    - kc["p_rad_w"][:, m, None]
+                )
+                surplus = own - self.slot_comm_powers_w(zc, kc, m)
+            else:
+                surplus = base[rows, None] - self.slot_comm_powers_w(zc, kc, m)
             steps = np.cumsum(energy_model.battery_step_j(e, surplus, self.params.mission.slot_duration_s), axis=1)
             levels = np.minimum(
                 start[rows, None] + steps, e.battery_capacity_j + steps - np.maximum.accumulate(steps, axis=1)
@@ -383,9 +426,13 @@ class SweepEvaluator:
             + energy_model.induced_power_w(p.platform, rho_max, v_hi)
         ) / (np.cos(bank_lo) ** 2 * p.platform.propulsive_efficiency)
         p_har_hi = energy_model.harvest_power_w(p.energy, p.atmosphere, hi, g)
+        timing = self._timing_bounds(lo, hi, kin_lo, kin_hi) if self.forecast else None
+        if timing is not None:  # the sweep's mean slot factors bounded over the box's timeline
+            p_har_hi = p_har_hi * timing["sweep_harvest_hi"]
+            p_mot_lo = p_mot_lo * timing["sweep_propulsion_lo"]
         mean_surplus_hi = p_har_hi - p_mot_lo - p_rad_lo - com_sum_lo / self.n  # per slot, sweep mean
         com_last_lo = self._com_last_lower(lo, hi, x_lo, x_hi, rate_lo, dz2_min)
-        e_hi = self._energy_upper(lo, hi, kin_lo, kin_hi, mean_surplus_hi, com_last_lo)
+        e_hi = self._energy_upper(lo, hi, kin_lo, kin_hi, mean_surplus_hi, com_last_lo, timing)
         e_col = (e_hi - p.energy.battery_reserve_j) / p.energy.battery_initial_j
         return np.concatenate(self._mask_unchecked(cols) + [e_col[:, None]], axis=-1)
 
@@ -410,6 +457,7 @@ class SweepEvaluator:
         kin_hi: dict[str, NDArray],
         mean_surplus_hi: NDArray,
         com_last_lo: NDArray,
+        timing: dict[str, NDArray] | None = None,
     ) -> NDArray:
         """Upper bound of the least battery level over each box, through the exact (monotone) recursion.
 
@@ -420,7 +468,7 @@ class SweepEvaluator:
         e = self.params.energy
         dt = self.params.mission.slot_duration_s
         sweep_hi = self.n * energy_model.battery_step_j(e, mean_surplus_hi, dt)
-        legs_hi = self._leg_upper(lo, hi, kin_lo, kin_hi, com_last_lo) if self.transitions else None
+        legs_hi = self._leg_upper(lo, hi, kin_lo, kin_hi, com_last_lo, timing) if self.transitions else None
         if self.start is None:
             level = np.full(lo.shape[0], e.battery_initial_j)
             lowest, first = level.copy(), 0
@@ -439,7 +487,13 @@ class SweepEvaluator:
         return lowest
 
     def _leg_upper(
-        self, lo: NDArray, hi: NDArray, kin_lo: dict[str, NDArray], kin_hi: dict[str, NDArray], com_lo: NDArray
+        self,
+        lo: NDArray,
+        hi: NDArray,
+        kin_lo: dict[str, NDArray],
+        kin_hi: dict[str, NDArray],
+        com_lo: NDArray,
+        timing: dict[str, NDArray] | None = None,
     ) -> NDArray:
         """Upper bound of each transfer's battery change over the boxes, (B, M - 1).
 
@@ -458,16 +512,61 @@ class SweepEvaluator:
             + energy_model.induced_power_w(p.platform, atmosphere.density_kg_per_m3(p.atmosphere, node_lo, g), v_hi)
         ) / p.platform.propulsive_efficiency
         p_har_hi = energy_model.harvest_power_w(p.energy, p.atmosphere, node_hi, g)
+        if timing is not None:  # the transfer's factors bounded over the box's timeline
+            p_har_hi = p_har_hi * timing["leg_harvest_hi"][..., None]
+            p_mot_lo = p_mot_lo * timing["leg_propulsion_lo"][..., None]
         rate_hi = energy_model.battery_step_j(p.energy, p_har_hi - p_mot_lo - com_lo[:, :-1, None], 1.0)
         mean_rate_hi = rate_hi @ LEG_NODE_WEIGHTS
+        duration_lo, duration_hi = self._leg_duration_bounds(lo, hi, kin_lo, kin_hi)
+        return np.where(mean_rate_hi > 0.0, duration_hi, duration_lo) * mean_rate_hi
+
+    def _leg_duration_bounds(
+        self, lo: NDArray, hi: NDArray, kin_lo: dict[str, NDArray], kin_hi: dict[str, NDArray]
+    ) -> tuple[NDArray, NDArray]:
+        """Least and largest duration of every transfer over the boxes, (B, M - 1): length over speed, the
+        length's bounds from the end points' (radius, altitude) intervals, the speed max(V_m, V_{m+1})."""
+        v_lo = np.maximum(kin_lo["speed_mps"][:, :-1], kin_lo["speed_mps"][:, 1:])
+        v_hi = np.maximum(kin_hi["speed_mps"][:, :-1], kin_hi["speed_mps"][:, 1:])
         dx = self._radius_map[1:] - self._radius_map[:-1]  # (M - 1, M): x_{m+1} - x_m = dx @ z
         dx_lo = lo @ np.maximum(dx, 0.0).T + hi @ np.minimum(dx, 0.0).T
         dx_hi = hi @ np.maximum(dx, 0.0).T + lo @ np.minimum(dx, 0.0).T
         dz_lo, dz_hi = lo[:, 1:] - hi[:, :-1], hi[:, 1:] - lo[:, :-1]
         length_lo = np.hypot(_abs_min(dx_lo, dx_hi), _abs_min(dz_lo, dz_hi))
         length_hi = np.hypot(np.maximum(np.abs(dx_lo), np.abs(dx_hi)), np.maximum(np.abs(dz_lo), np.abs(dz_hi)))
-        duration_lo, duration_hi = length_lo / v_hi[..., 0], length_hi / v_lo[..., 0]
-        return np.where(mean_rate_hi > 0.0, duration_hi, duration_lo) * mean_rate_hi
+        return length_lo / v_hi, length_hi / v_lo
+
+    def _timing_bounds(
+        self, lo: NDArray, hi: NDArray, kin_lo: dict[str, NDArray], kin_hi: dict[str, NDArray]
+    ) -> dict[str, NDArray]:
+        """Bounds of the forecast's factors over the boxes' timelines: every sweep's start lies between the
+        cumulative least and largest transfer durations before it, so its mean slot factor lies in the
+        factor's range over those starts (``PowerFactors.*_scale_range``); a transfer's factor is bounded by
+        the window [least start, largest start + largest duration): 1 where the fault misses it, the fault's
+        factor where the fault covers it, else between 1 and the factor."""
+        p, f = self.params, self.params.forecast
+        mission, n = p.mission, self.n
+        sweep_len = n * mission.slot_duration_s
+        base = mission.start_time_s + np.arange(self.m) * sweep_len
+        if self.m > 1:
+            d_lo, d_hi = self._leg_duration_bounds(lo, hi, kin_lo, kin_hi)
+        else:
+            d_lo = d_hi = np.zeros((lo.shape[0], 0))
+        zeros = np.zeros((lo.shape[0], 1))
+        t_lo = base + np.concatenate([zeros, np.cumsum(d_lo, axis=1)], axis=1)
+        t_hi = base + np.concatenate([zeros, np.cumsum(d_hi, axis=1)], axis=1)
+        out = {
+            "sweep_harvest_hi": f.harvest_scale_range(t_lo, t_hi, sweep_len)[1],
+            "sweep_propulsion_lo": f.propulsion_scale_range(t_lo, t_hi, sweep_len)[0],
+        }
+        a, b = t_lo[:, :-1] + sweep_len, t_hi[:, :-1] + sweep_len + d_hi  # every transfer's window
+        for key, factor, window, pick in (
+            ("leg_harvest_hi", f.harvest_factor, f.harvest_window_s, max),
+            ("leg_propulsion_lo", f.propulsion_factor, f.propulsion_window_s, min),
+        ):
+            ov = overlap_s(*window, a, b)
+            edge = np.where(ov >= b - a, factor, pick(1.0, factor))
+            out[key] = np.where(ov > 0.0, edge, 1.0)
+        return out
 
     def energy_used_j(self, sweep_altitudes_m: ArrayLike) -> NDArray:
         """E_Ini minus the least battery level, (B,): the energy a plan needs (with a booking start the

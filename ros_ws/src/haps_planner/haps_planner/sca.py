@@ -46,7 +46,7 @@ from haps_model import energy as em
 from haps_model import geometry, link, radar
 from haps_model.params import ModelParams
 from haps_model.schedule import build_schedule, evaluate
-from haps_model.transitions import mission_battery_j
+from haps_model.transitions import mission_battery_j, sweep_factor_sums
 from numpy.typing import NDArray
 
 from .feasibility import (
@@ -451,7 +451,7 @@ class P5Problem:
             e_prev: cp.Expression = cp.hstack([e_start, e_leg])
         else:
             e_prev = cp.hstack([e_start, e[:-1]]) if mc > 1 else e_start
-        surplus = n * (p_har - p_mot - p_rad) - com_sum  # sum over the sweep's slots (W)
+        surplus = self._sweep_surplus(p_har, p_mot, p_rad, com_sum, param)  # sum over the sweep's slots (W)
         cons += [
             e - e_prev <= en.charge_efficiency * dt / MJ * surplus,
             e - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
@@ -462,10 +462,20 @@ class P5Problem:
         if constants is None:
             self.par = par
 
+    def _sweep_surplus(self, p_har, p_mot, p_rad, com_sum, param) -> cp.Expression:
+        """Each sweep's surplus summed over its slots (W): N (P_Har - P_Mot - P_Rad) - sum P_Com, or with a
+        forecast H_m P_Har - K_m P_Mot - N P_Rad - sum P_Com, H_m and K_m the sums of the slots' forecast
+        factors on the linearisation point's timeline (Parameters, ``set_point``; docs/planner.md "Forecast")."""
+        n = self.n
+        if not self.params.forecast.active:
+            return n * (p_har - p_mot - p_rad) - com_sum
+        har_sum, mot_sum = param("forecast_harvest_sum", True), param("forecast_propulsion_sum", True)
+        return cp.multiply(har_sum, p_har) - cp.multiply(mot_sum, p_mot) - n * p_rad - com_sum
+
     def _booked_battery(self, e, zk, p_har, p_mot, p_rad, com_sum, param, reserve: float) -> list:
         """C9, the transfers and C14 from a booking start (a re-plan): sweeps first_sweep.. from its level,
         the transfer into first_sweep booked first when ``from_transfer``; no rows before it."""
-        p, n, mc = self.params, self.n, self.params.mission.num_sweeps
+        p, mc = self.params, self.params.mission.num_sweeps
         en, dt = p.energy, p.mission.slot_duration_s
         b = self.booking
         assert b is not None
@@ -494,7 +504,7 @@ class P5Problem:
             prev = [start] + [e[k - 1] for k in range(fs + 1, mc)]
         e_prev = cp.hstack(prev)
         booked = slice(fs, mc)
-        surplus = n * (p_har[booked] - p_mot[booked] - p_rad[booked]) - com_sum[booked]
+        surplus = self._sweep_surplus(p_har, p_mot, p_rad, com_sum, param)[booked]
         cons += [
             e[booked] - e_prev <= en.charge_efficiency * dt / MJ * surplus,
             e[booked] - e_prev <= dt / (en.discharge_efficiency * MJ) * surplus,
@@ -561,6 +571,10 @@ class P5Problem:
             self._tangent(f"o_{key}", sq**2 / s**2, 2 * sq * dsq / s**2, at[arg])
         if self.transitions:
             self._set_legs(z_m)
+        if p.forecast.active:  # the slots' factors on the timeline of z^k (refreshed every iteration)
+            sums = sweep_factor_sums(p, z_m, self.n)
+            par["forecast_harvest_sum"].value = sums["harvest_sum"]
+            par["forecast_propulsion_sum"].value = sums["propulsion_sum"]
 
     def _set_legs(self, z_m: NDArray, step_m: float = 1.0) -> None:
         """Tangent of every transfer's battery change at z^k (central differences) and its curvature bound."""
