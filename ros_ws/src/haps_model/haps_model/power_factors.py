@@ -53,7 +53,7 @@ class PowerFactors:
     def __post_init__(self) -> None:
         for name in ("harvest_factor", "propulsion_factor"):
             value = getattr(self, name)
-            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value >= 0.0):
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and float(value) >= 0.0):
                 raise ParameterError(f"{self.PREFIX}.{name}={value!r}: must be a finite factor >= 0")
         for name in ("harvest_factor_start_s", "harvest_factor_end_s", "propulsion_factor_start_s"):
             value = getattr(self, name)
@@ -81,13 +81,21 @@ class PowerFactors:
     def propulsion_window_s(self) -> tuple[float, float]:
         return self.propulsion_factor_start_s, math.inf
 
-    def harvest_scale(self, t0_s: ArrayLike, t1_s: ArrayLike) -> float | NDArray:
-        """Mean factor on P_Har over [t0, t1) (a float for float arguments)."""
+    def harvest_scale(self, t0_s: float, t1_s: float) -> float:
+        """Mean factor on P_Har over [t0, t1)."""
         return mean_factor(self.harvest_factor, *self.harvest_window_s, t0_s, t1_s)
 
-    def propulsion_scale(self, t0_s: ArrayLike, t1_s: ArrayLike) -> float | NDArray:
-        """Mean factor on P_Mot over [t0, t1) (a float for float arguments)."""
+    def propulsion_scale(self, t0_s: float, t1_s: float) -> float:
+        """Mean factor on P_Mot over [t0, t1)."""
         return mean_factor(self.propulsion_factor, *self.propulsion_window_s, t0_s, t1_s)
+
+    def harvest_scales(self, t0_s: ArrayLike, t1_s: ArrayLike) -> NDArray:
+        """``harvest_scale`` elementwise over arrays of interval ends."""
+        return mean_factors(self.harvest_factor, *self.harvest_window_s, t0_s, t1_s)
+
+    def propulsion_scales(self, t0_s: ArrayLike, t1_s: ArrayLike) -> NDArray:
+        """``propulsion_scale`` elementwise over arrays of interval ends."""
+        return mean_factors(self.propulsion_factor, *self.propulsion_window_s, t0_s, t1_s)
 
     def harvest_scale_range(self, start_lo_s: NDArray, start_hi_s: NDArray, length_s: ArrayLike) -> tuple:
         """Least and largest mean harvest factor over [T, T + length) for T in [start_lo, start_hi]."""
@@ -106,15 +114,17 @@ def overlap_s(start_s: float, end_s: float, t0_s: ArrayLike, t1_s: ArrayLike) ->
     return np.maximum(0.0, np.minimum(t1_s, end_s) - np.maximum(t0_s, start_s))
 
 
-def mean_factor(factor: float, start_s: float, end_s: float, t0_s: ArrayLike, t1_s: ArrayLike) -> float | NDArray:
+def mean_factor(factor: float, start_s: float, end_s: float, t0_s: float, t1_s: float) -> float:
     """1 outside [start, end), ``factor`` inside, averaged over [t0, t1) by the overlap (1 for an empty
-    interval). Elementwise; a float for float arguments, exactly 1.0 everywhere when ``factor`` is 1."""
-    if np.ndim(t0_s) == 0 and np.ndim(t1_s) == 0:
-        t0, t1 = float(t0_s), float(t1_s)  # type: ignore[arg-type]
-        if factor == 1.0 or t1 <= t0:
-            return 1.0
-        overlap = max(0.0, min(t1, end_s) - max(t0, start_s))
-        return 1.0 + (factor - 1.0) * overlap / (t1 - t0)
+    interval; exactly 1.0 when ``factor`` is 1)."""
+    if factor == 1.0 or t1_s <= t0_s:
+        return 1.0
+    overlap = max(0.0, min(t1_s, end_s) - max(t0_s, start_s))
+    return 1.0 + (factor - 1.0) * overlap / (t1_s - t0_s)
+
+
+def mean_factors(factor: float, start_s: float, end_s: float, t0_s: ArrayLike, t1_s: ArrayLike) -> NDArray:
+    """``mean_factor`` elementwise over arrays of interval ends (the same arithmetic)."""
     t0a, t1a = np.broadcast_arrays(np.asarray(t0_s, dtype=float), np.asarray(t1_s, dtype=float))
     if factor == 1.0:
         return np.ones(t0a.shape)

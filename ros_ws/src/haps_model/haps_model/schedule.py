@@ -303,8 +303,8 @@ def evaluate(params: ModelParams, schedule: Schedule) -> ConstraintReport:
     if p.forecast.active:  # the model's powers times the forecast over each slot of the schedule's timeline
         starts = transitions.slot_start_times_s(p, s)
         ends = starts + s.slot_duration_s
-        p_mot_model = p_mot_model * p.forecast.propulsion_scale(starts, ends)
-        p_har_model = p_har_model * p.forecast.harvest_scale(starts, ends)
+        p_mot_model = p_mot_model * p.forecast.propulsion_scales(starts, ends)
+        p_har_model = p_har_model * p.forecast.harvest_scales(starts, ends)
     rep.add("P_Mot_eq29", s.p_mot_w - p_mot_model, mot_scale, equality=True)
     rep.add("P_Har_eq34", s.p_har_w - p_har_model, har_scale, equality=True)
     return rep

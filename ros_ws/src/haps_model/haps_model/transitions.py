@@ -171,7 +171,7 @@ def slot_factors(
         return None
     starts = slot_start_times_for_s(params, sweep_altitudes_m, slots_per_sweep)
     ends = starts + params.mission.slot_duration_s
-    return np.asarray(f.harvest_scale(starts, ends)), np.asarray(f.propulsion_scale(starts, ends))
+    return f.harvest_scales(starts, ends), f.propulsion_scales(starts, ends)
 
 
 def leg_factors(
@@ -186,7 +186,7 @@ def leg_factors(
     legs = leg_geometry(params, z, slots_per_sweep)
     t0 = leg_start_times_s(params, _slot_starts(params, legs["duration_s"], slots_per_sweep), slots_per_sweep)
     t1 = t0 + legs["duration_s"]
-    return np.asarray(f.harvest_scale(t0, t1)), np.asarray(f.propulsion_scale(t0, t1))
+    return f.harvest_scales(t0, t1), f.propulsion_scales(t0, t1)
 
 
 def sweep_factor_sums(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:

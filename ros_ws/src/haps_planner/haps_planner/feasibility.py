@@ -117,6 +117,14 @@ class Restriction:
 PER_SWEEP = ("C16_min", "C16_max", "C6_bank_max", "C11_rad_max", "C11_com_max", "C12")
 SCALAR = ("C14",)
 CHUNK_ROWS = 4096  # rows of per-slot work at a time (bounded memory)
+FORECAST = "forecast_"  # prefix of the forecast's terms in ``sweep_terms`` (``transitions.sweep_factor_sums``)
+
+
+def _forecast_terms(kin: dict[str, NDArray]) -> dict[str, NDArray] | None:
+    """The forecast's terms of ``sweep_terms`` without their prefix; None without a forecast."""
+    if FORECAST + "harvest_sum" not in kin:
+        return None
+    return {key.removeprefix(FORECAST): value for key, value in kin.items() if key.startswith(FORECAST)}
 
 
 class SweepEvaluator:
@@ -209,7 +217,7 @@ class SweepEvaluator:
             kin["p_com_max_w"] = kin["p_com_least_max_w"]
             kin["p_com_min_w"] = kin["p_com_least_min_w"]
         if self.forecast:  # the forecast over each sweep and transfer of this point's timeline
-            kin["factors"] = sweep_factor_sums(p, z, self.n)
+            kin.update({FORECAST + key: value for key, value in sweep_factor_sums(p, z, self.n).items()})
         return kin
 
     def leg_changes_j(self, z: NDArray, kin: dict[str, NDArray] | None = None) -> NDArray:
@@ -217,7 +225,7 @@ class SweepEvaluator:
         z = np.atleast_2d(np.asarray(z, dtype=float))
         kin = kin if kin is not None else self.sweep_terms(z)
         legs = leg_geometry(self.params, z, self.n)
-        factors = kin.get("factors")
+        factors = _forecast_terms(kin)
         scales = (
             {}
             if factors is None
@@ -250,7 +258,7 @@ class SweepEvaluator:
         drains), and each transfer's end; their minimum is the mission's lowest level."""
         p, e = self.params, self.params.energy
         dt = p.mission.slot_duration_s
-        fac = kin.get("factors")
+        fac = _forecast_terms(kin)
         if fac is None:
             base = kin["p_har_w"] - kin["p_mot_w"] - kin["p_rad_w"]  # (B, M): every slot of the sweep but P_Com
             sweep_sum = self.n * base - kin["p_com_sum_w"]
@@ -315,10 +323,10 @@ class SweepEvaluator:
             kc = self.sweep_terms(zc)
             if self.forecast:  # every slot with its own factors on this point's timeline
                 f, dt = self.params.forecast, self.params.mission.slot_duration_s
-                t0 = kc["factors"]["sweep_start_s"][:, m, None] + dt * np.arange(self.n)
+                t0 = kc[FORECAST + "sweep_start_s"][:, m, None] + dt * np.arange(self.n)
                 own = (
-                    f.harvest_scale(t0, t0 + dt) * kc["p_har_w"][:, m, None]
-                    - f.propulsion_scale(t0, t0 + dt) * kc["p_mot_w"][:, m, None]
+                    f.harvest_scales(t0, t0 + dt) * kc["p_har_w"][:, m, None]
+                    - f.propulsion_scales(t0, t0 + dt) * kc["p_mot_w"][:, m, None]
                     - kc["p_rad_w"][:, m, None]
                 )
                 surplus = own - self.slot_comm_powers_w(zc, kc, m)
