@@ -250,3 +250,47 @@ def test_oracle_params_come_from_the_simulator_settings(params):
     # the oracle's forecast must be what the open-loop flight gets from the simulator's settings
     with pytest.raises(ValueError, match=r"not the open-loop flight's disturbances"):
         compare_with_oracle(params, PlannerSettings(), None, oracle_params(params, faults), None, completed=False)
+
+
+def test_booking_from_a_state_inside_the_cloud_edge_adds_up_to_the_plan(params, startup):
+    """``flight_state`` under a forecast: a state in the slot where the cloud starts, at the model's level there
+    (``model_change_to_j``), books the rest of the mission (the part of the slot after the state with the factor
+    over that part) to the plan's own levels: both parts of the slot drain, so C9 is linear across them."""
+    from haps_model.flight_state import FlightState, battery_from_state_j, equivalent_initial_j, model_change_to_j
+
+    s = startup.schedule
+    n = s.slots_per_sweep
+    starts = slot_start_times_s(params, s)
+    edge = float(starts[n + 5]) + 37.0  # 37 s into slot 6 of sweep 2
+    cloudy_params = params.replace(
+        forecast={"harvest_factor": 0.7, "harvest_factor_start_s": edge, "harvest_factor_end_s": edge + 1000.0}
+    )
+    cloudy = build_schedule(cloudy_params, s.sweep_altitudes_m, n)
+    t = edge - 12.0  # before the edge, in the same slot
+    change, _ = model_change_to_j(cloudy_params, cloudy, t)
+    state = FlightState(t, cloudy.energy_initial_j + change)
+    # the model's level at t, written out: the planned level after slot 5 of sweep 2 (entry n + 5 of the flown
+    # order: n slots, the transfer, 5 slots), then 25 s of slot 6 before the cloud, eq. (29), (34) unscaled
+    j = n + 5
+    p_har = float(
+        energy_model.harvest_power_w(params.energy, params.atmosphere, s.z_m[j], params.platform.gravity_mps2)
+    )
+    p_mot = float(
+        energy_model.propulsion_power_w(params.platform, params.atmosphere, s.z_m[j], s.speed_mps[j], s.bank_rad[j])
+    )
+    clear_w = p_har - p_mot - float(s.p_rad_w[j] + s.p_com_w[j])
+    assert clear_w < 0.0
+    expected = (
+        mission_battery_j(cloudy_params, cloudy)[n + 5]
+        + clear_w * (t - float(starts[j])) / params.energy.discharge_efficiency
+    )
+    assert state.battery_j == pytest.approx(expected, rel=1e-12)
+    flown = battery_from_state_j(cloudy_params, cloudy, state)
+    planned = mission_battery_j(cloudy_params, cloudy)
+    assert flown.levels_j[-1] == pytest.approx(planned[-1], rel=1e-12)
+    assert flown.lowest_j == pytest.approx(float(np.min(planned)), rel=1e-12)
+    e_ini, clip_free = equivalent_initial_j(cloudy_params, cloudy, state)
+    assert clip_free and e_ini == pytest.approx(cloudy.energy_initial_j, rel=1e-12)
+    # without the forecast the same state books a different (higher) end: the cloud's loss is in the booking
+    clear_end = battery_from_state_j(params, cloudy, state).levels_j[-1]
+    assert clear_end > flown.levels_j[-1]

@@ -115,6 +115,7 @@ def least_powers(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sw
     P_Rad of sweep m is the C12 minimum (constant within the sweep, C10); P_Com(n) is the C8
     minimum at the rate (1 + rate_margin) D_min and the slot's largest distance to the base station
     (``link.slot_worst_distance_m``), so C8 holds over the whole slot. Batch-capable over leading axes.
+    P_Mot and P_Har are eq. (29) and (34) per slot without the forecast (``build_schedule`` applies it).
     """
     z = np.asarray(sweep_altitudes_m, dtype=float)
     kin = sweep_kinematics(params, z, slots_per_sweep)
