@@ -223,12 +223,15 @@ def _check_oracle(params, startup, nominal, faults):
     assert ex.certified
     assert oracle.coverage_km2 <= ex.coverage_upper_km2 * (1.0 + 1e-9)
     assert abs(1.0 - oracle.coverage_km2 / ex.coverage_km2) <= 1e-4
+    return known, oracle, flown
 
 
 def test_the_oracle_of_a_cloud_in_sweep_2_flies_through_it_to_the_reserve(params, startup, nominal):
     t2 = _sweep_start_s(params, startup.schedule, 1)
     faults = {"harvest_factor": 0.7, "harvest_factor_start_s": t2 + 60.0, "harvest_factor_end_s": t2 + 3660.0}
-    _check_oracle(params, startup, nominal, faults)
+    known, oracle, flown = _check_oracle(params, startup, nominal, faults)
+    # the simulator never reads the forecast: given the oracle's parameters it flies the same, bit for bit
+    assert _fly(known, oracle.schedule, faults)["battery"] == flown["battery"]
 
 
 def test_the_oracle_of_a_headwind_from_mid_sweep_2_flies_through_it_to_the_reserve(params, startup, nominal):
