@@ -91,9 +91,27 @@ def test_a_cloud_in_sweep_2_is_absorbed_closed_loop_within_5_percent_of_the_orac
     assert closed <= oracle * (1.0 + 4e-4)  # not above the oracle's certified optimum (exact search tolerance)
 
 
-def test_the_cloud_is_measured_and_booked_ahead_in_the_recorded_re_plans(weather):
+def _ring_powers_w(plan, ring: int) -> tuple[float, float]:
+    """(P_Mot, P_Har) of eq. (29)/(34) at a recorded plan's ring (0-based), from haps_model alone."""
+    from haps_model import energy as energy_model
+    from haps_model import load_params
+    from haps_model.schedule import Schedule
+
+    p = load_params()  # the scenarios change no platform, atmosphere or energy-model constant these depend on
+    row = plan[ring * (plan.shape[0] // 4)]
+    col = {name: row[i] for i, name in enumerate(Schedule.COLUMNS)}
+    p_mot = energy_model.propulsion_power_w(p.platform, p.atmosphere, col["z_m"], col["speed_mps"], col["bank_rad"])
+    p_har = energy_model.harvest_power_w(p.energy, p.atmosphere, col["z_m"], p.platform.gravity_mps2)
+    return float(p_mot), float(p_har)
+
+
+def _flown_plans(mcap):
     from trajectory_msgs.msg import JointTrajectory
 
+    return [np.array([p.positions for p in m.points]) for _, m in decoded(mcap, "/platform_sim/plan", JointTrajectory)]
+
+
+def test_the_cloud_is_inferred_from_the_battery_and_the_flown_rings_kept(weather):
     replans = [s for s in _statuses(weather.mcap) if "state_time_s" in s]
     assert replans, "no re-plan from a state recorded"
     cloud = scenario_extra("closed_loop_weather")["platform_sim"]["ros__parameters"]["platform_sim"]
@@ -101,14 +119,16 @@ def test_the_cloud_is_measured_and_booked_ahead_in_the_recorded_re_plans(weather
     # every re-plan comes after the cloud began (nothing to see before it) and is certified
     assert all(float(s["state_time_s"]) > start for s in replans), replans
     assert all(s["certified"] == "true" and float(s["reserve_margin_wh"]) >= -1e-6 for s in replans), replans
-    # while the cloud lasts, some re-plan sets energy aside for the part of it still to come
-    held = [float(s["holdback_wh"]) for s in replans if float(s["state_time_s"]) < end]
-    assert max(held) > 0.0, held
+    # the plan flown after the last re-plan in the cloud: the forecast it inferred explains the cloud's loss,
+    # 0.3 P_Har at ring 2 (on top of what an earlier re-plan inferred), to the trend fit's round-off
+    flown = _flown_plans(weather.mcap)
+    p_mot, p_har = _ring_powers_w(flown[0], 1)
+    inferred = [s for s in replans if start < float(s["state_time_s"]) < end and s["forecast_cause"] == "harvest"]
+    assert inferred, replans
+    last = inferred[-1]
+    f_har, f_mot = float(last["forecast_harvest_factor"]), float(last["forecast_propulsion_factor"])
+    assert (1.0 - f_har) * p_har + (f_mot - 1.0) * p_mot == pytest.approx(0.3 * p_har, rel=1e-3)
     # the simulator flew re-plans that keep the flown rings: ring 1 and the ring in progress (2) stay
-    flown = [
-        np.array([p.positions for p in m.points])
-        for _, m in decoded(weather.mcap, "/platform_sim/plan", JointTrajectory)
-    ]
     assert len(flown) >= 2
     n = flown[0].shape[0] // 4
     for later in flown[1:]:
@@ -118,3 +138,46 @@ def test_the_cloud_is_measured_and_booked_ahead_in_the_recorded_re_plans(weather
 
 def test_weather_run_loses_no_recorded_message(weather):
     assert_nothing_lost(weather.summary)
+
+
+# --------------------------------------------------------------------------- efficiency: a headwind from sweep 2
+
+
+@pytest.fixture(scope="module")
+def headwind(tmp_path_factory):
+    return run_scenario("closed_loop_efficiency", tmp_path_factory.mktemp("closed_loop_efficiency"))
+
+
+def test_a_headwind_from_sweep_2_is_absorbed_closed_loop_within_5_percent_of_the_oracle(headwind):
+    """Propulsion 3 % above the model from mid-sweep 2 to the end (faults_closed_loop_efficiency.yaml): open loop
+    browns out; closed loop infers the propulsion factor from the battery, re-plans rings 3-4 under it and
+    completes above the reserve, within 5 % of an oracle that knew the headwind."""
+    report = headwind.summary["faults"]["power_disturbances"]
+    fault = scenario_extra("closed_loop_efficiency")["platform_sim"]["ros__parameters"]["platform_sim"]
+    assert report["disturbances"]["propulsion_factor"] == fault["propulsion_factor"]
+    assert headwind.summary["completed"] is True and headwind.summary["brownout"] is None
+    assert report["battery_min_j"] >= 0.0
+    coverage = report["coverage"]
+    assert coverage["open_loop"]["completed"] is False and "brown-out" in coverage["open_loop"]["brownout"]
+    closed, oracle = coverage["closed_loop"]["coverage_km2"], coverage["oracle"]["coverage_km2"]
+    assert 0.95 * oracle <= closed <= oracle * (1.0 + 4e-4)
+
+
+def test_the_headwind_is_inferred_as_the_fault_s_factor(headwind):
+    fault = scenario_extra("closed_loop_efficiency")["platform_sim"]["ros__parameters"]["platform_sim"]
+    replans = [s for s in _statuses(headwind.mcap) if "state_time_s" in s]
+    assert replans and all(float(s["state_time_s"]) > fault["propulsion_factor_start_s"] for s in replans)
+    assert all(s["certified"] == "true" for s in replans), replans
+    chosen = [s for s in replans if s["forecast_cause"] == "propulsion"]
+    assert chosen, replans
+    # the first trigger's window straddles the onset: it reads a part of the headwind; the next one, inside it,
+    # reads the rest on top, and lands on the fault's own factor up to the earlier increment (between the state
+    # and the adoption slot the prediction still has the old plan's rows, without it)
+    factors = [float(s["forecast_propulsion_factor"]) for s in chosen]
+    assert factors == sorted(factors) and factors[0] > 1.0
+    earlier = factors[-2] - 1.0 if len(factors) > 1 else 0.0
+    assert abs(factors[-1] - fault["propulsion_factor"]) <= max(earlier, 1e-6), factors
+
+
+def test_headwind_run_loses_no_recorded_message(headwind):
+    assert_nothing_lost(headwind.summary)

@@ -82,16 +82,25 @@ def test_a_cloud_triggers_through_the_trend_before_the_level_threshold():
     p_har = float(energy_model.harvest_power_w(params.energy, params.atmosphere, z2, params.platform.gravity_mps2))
     lost_w = 0.3 * p_har / params.energy.discharge_efficiency
     assert -watch.trend_j_per_s() == pytest.approx(lost_w, rel=1e-6)
-    # the re-plan's holdback: that loss carried over the persistence horizon, cut at the mission's end
+    # what the trend says of the rest of the mission: the same loss laid on either cause, from now on
     t = trigger[0] + 700.0
-    horizon = watch.settings.trend_horizon_s
-    assert watch.holdback_j(t) == pytest.approx(lost_w * horizon, rel=1e-6)
-    from haps_model.flight_state import mission_end_time_s
-
-    late = (
-        mission_end_time_s(params, schedule) - 0.25 * horizon
-    )  # the same trend asked a quarter horizon before the end
-    assert watch.holdback_j(late) == pytest.approx(lost_w * 0.25 * horizon, rel=1e-6)
+    hypotheses = dict(watch.forecast_hypotheses(t))
+    cloud, headwind = hypotheses["harvest"], hypotheses["propulsion"]
+    assert cloud["harvest_factor"] == pytest.approx(0.7, rel=1e-6)  # the cloud's own factor, from the battery alone
+    assert (cloud["harvest_factor_start_s"], cloud["harvest_factor_end_s"]) == (t, t + watch.settings.trend_horizon_s)
+    assert cloud["propulsion_factor"] == 1.0
+    s2 = 1  # sweep 2, where the platform is
+    p_mot = float(
+        energy_model.propulsion_power_w(
+            params.platform,
+            params.atmosphere,
+            z2,
+            schedule.speed_mps[s2 * schedule.slots_per_sweep],
+            schedule.bank_rad[s2 * schedule.slots_per_sweep],
+        )
+    )
+    assert headwind["propulsion_factor"] == pytest.approx(1.0 + 0.3 * p_har / p_mot, rel=1e-6)
+    assert headwind["propulsion_factor_start_s"] == t and headwind["harvest_factor"] == 1.0
 
 
 def test_after_a_re_plan_the_watch_holds_off_and_predicts_from_the_new_reference():

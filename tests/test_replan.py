@@ -223,24 +223,3 @@ def test_exact_with_a_fixed_axis_agrees_with_brute_force_over_the_free_axes():
     two = solve_exact(p, n, settings=ExactSettings(max_levels=2), lower_m=lo, upper_m=hi)
     assert 0 < one.boxes_evaluated <= 64
     assert one.boxes_evaluated < two.boxes_evaluated <= 64 + 4 * 64
-
-
-def test_a_holdback_is_booked_as_energy_set_aside_at_the_state(big):
-    """replan_from_state(..., holdback_j=H) is the re-plan from the measured battery less H (the closed loop's
-    persistence forecast), reported with the holdback; an impossible holdback names itself."""
-    p, startup = big
-    s = startup.schedule
-    t = times(p, s)["mid-sweep 1"]
-    measured = planned_level_j(p, s, t)
-    holdback = 120.0 * 3600.0
-    held = replan_from_state(p, s, FlightState(t, measured), holdback_j=holdback)
-    lower = replan_from_state(p, s, FlightState(t, measured - holdback))
-    assert held.holdback_j == holdback and lower.holdback_j == 0.0
-    assert np.array_equal(held.schedule.sweep_altitudes_m, lower.schedule.sweep_altitudes_m)
-    assert held.lowest_battery_j == pytest.approx(lower.lowest_battery_j, rel=1e-12)
-    free = replan_from_state(p, s, FlightState(t, measured))
-    assert held.coverage_km2 < free.coverage_km2  # the set-aside energy is given up as coverage
-    with pytest.raises(ValueError, match=r"holdback_j=-1\.0"):
-        replan_from_state(p, s, FlightState(t, measured), holdback_j=-1.0)
-    with pytest.raises(PlanInfeasibleError, match=r"holdback for the deficit trend"):
-        replan_from_state(p, s, FlightState(t, measured), holdback_j=0.9 * measured)

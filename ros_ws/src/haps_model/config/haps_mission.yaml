@@ -138,7 +138,7 @@
       replan_trend_window_s: 600.0      # sim s of /battery in the trend fit that predicts a brown-out before the end
       replan_min_interval_s: 300.0      # sim s after a re-plan before an automatic trigger (one cloud, one re-plan)
       replan_trend_shortfall_wh: 5.0    # re-plan when the battery trend takes the lowest level ahead this far below the reserve (Wh)
-      replan_trend_horizon_s: 3600.0    # sim s a measured deficit trend is assumed to last (trend trigger reach, re-plan holdback)
+      replan_trend_horizon_s: 3600.0    # sim s a measured battery deficit trend is assumed to last (trend trigger, inferred cloud)
     # ---- ground_station node (parameters prefixed 'ground_station.', so a plain -p overrides them)
     ground_station:
       subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]

@@ -581,7 +581,7 @@ _FIELDS: tuple[Field, ...] = (
                 D,
                 "s",
                 POSITIVE,
-                "sim seconds a measured deficit trend is assumed to last: the trend trigger's reach and a re-plan's holdback",
+                "sim seconds a measured battery deficit trend is assumed to last (trend trigger, inferred cloud)",
             ),
         ],
         dynamic=PLANNER,

@@ -11,10 +11,12 @@ from the reference state (the mission start at E_Ini, then the state each re-pla
   come (the plan's slot-end levels shifted to the measured one) below the reserve: a harvest or consumption
   trend that predicts a brown-out, caught while the deviation is still small.
 
-The same persistence forecast sizes the re-plan's holdback (``holdback_j``): a deficit trend measured now is
-assumed to go on for the horizon, and the energy it would take is set aside at the state
-(``replan.replan_from_state(..., holdback_j=)``), so a cloud that outlasts the free rings does not find the
-plan spent. A cloud that clears early leaves the holdback unused (coverage given up, not the platform).
+What the trend means for the rest of the mission (``forecast_hypotheses``): the battery alone cannot tell a
+cloud from a headwind, so the extra draw the slope implies is laid on each cause in turn, a harvest factor over
+the persistence horizon or a propulsion factor to the end, on top of the forecast in force (``model.forecast``,
+which the prediction already includes). The node re-plans under both and flies the more cautious plan; the
+solvers then book the fault where it falls (the outer rings' faster, costlier propulsion, the cloud's hours),
+not a flat rate.
 
 After a re-plan (``set_reference``) no automatic trigger fires for ``min_interval_s`` of sim time, so one
 cloud does not start a re-plan per sample; the trend restarts from the new reference.
@@ -27,6 +29,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from haps_model import energy as energy_model
 from haps_model.energy import battery_step_j
 from haps_model.flight_state import FlightState, mission_end_time_s, model_change_to_j
 from haps_model.params import ModelParams
@@ -128,13 +131,46 @@ class BatteryWatch:
             return None
         return float(np.polyfit(times - times[-1], values, 1)[0])
 
-    def holdback_j(self, sim_time_s: float) -> float:
-        """Energy (J) the measured deficit trend would take over the persistence horizon from ``sim_time_s``
-        (0 without a falling trend): what a re-plan from this state sets aside."""
+    def forecast_hypotheses(self, sim_time_s: float) -> list[tuple[str, dict[str, float]]]:
+        """What the measured deficit trend says about the rest of the mission, one forecast (``model.forecast``
+        values) per cause the battery alone cannot tell apart; [] without a falling trend.
+
+        The extra draw the slope implies (through the discharge or charge efficiency, by the sign of the plan's
+        surplus at ``sim_time_s``) is laid, on top of the forecast in force, either on the harvest (P_Har of the
+        plan's slot at that time scaled down over the persistence horizon: a cloud) or on the propulsion (P_Mot
+        scaled up from now to the end: a headwind or a worn propeller). The caller re-plans under each and flies
+        the more cautious plan.
+        """
         slope = self.trend_j_per_s()
+        t = float(sim_time_s)
         if slope is None or slope >= 0.0:
-            return 0.0
-        return -slope * self._horizon_s(float(sim_time_s))
+            return []
+        p_mot_w, p_har_w, surplus_w = self._model_powers_at(t)
+        e = self.params.energy
+        extra_w = -slope * (e.discharge_efficiency if surplus_w <= 0.0 else 1.0 / e.charge_efficiency)
+        now = self.params.forecast
+        base = now.as_dict()
+        harvest = max(0.0, now.harvest_scale(t, t + 1e-6) - extra_w / p_har_w) if p_har_w > 0.0 else 0.0
+        cloud = dict(
+            base, harvest_factor=harvest, harvest_factor_start_s=t, harvest_factor_end_s=t + self._horizon_s(t)
+        )
+        headwind = dict(
+            base, propulsion_factor=now.propulsion_scale(t, t + 1e-6) + extra_w / p_mot_w, propulsion_factor_start_s=t
+        )
+        return [("harvest", cloud), ("propulsion", headwind)]
+
+    def _model_powers_at(self, sim_time_s: float) -> tuple[float, float, float]:
+        """(P_Mot, P_Har) of eq. (29)/(34) without any forecast, and the plan's surplus, in the slot at or next
+        after ``sim_time_s`` (W)."""
+        s, p = self.schedule, self.params
+        j = int(np.searchsorted(self._slot_start_s + p.mission.slot_duration_s, sim_time_s, side="right"))
+        j = min(j, s.num_slots - 1)
+        p_mot = float(
+            energy_model.propulsion_power_w(p.platform, p.atmosphere, s.z_m[j], s.speed_mps[j], s.bank_rad[j])
+        )
+        p_har = float(energy_model.harvest_power_w(p.energy, p.atmosphere, s.z_m[j], p.platform.gravity_mps2))
+        surplus = float(s.p_har_w[j] - s.p_mot_w[j] - s.p_rad_w[j] - s.p_com_w[j])
+        return p_mot, p_har, surplus
 
     def _horizon_s(self, sim_time_s: float) -> float:
         return max(0.0, min(self.settings.trend_horizon_s, self._end_s - sim_time_s))

@@ -81,6 +81,7 @@ class PlannerNode(Node):
         self._watch: BatteryWatch | None = None
         self._battery_sample: FlightState | None = None  # the latest /battery (sim time, energy)
         self._replan_state: FlightState | None = None  # the state the last re-plan started from
+        self._belief: dict[str, float] | None = None  # model.forecast the closed loop inferred (None: the parameters')
         self.plan_version = 0
         self.last_replan = None  # ReplanResult of the last re-plan from a state
         self.plan_history: list = []  # every published schedule, version order
@@ -173,6 +174,8 @@ class PlannerNode(Node):
             return
         with self._lock:
             self._plan_in_force = schedule
+            if self._belief is not None:  # the prediction includes what the closed loop inferred
+                params = params.replace(forecast=self._belief)
             if self._replan_state is None or self._watch is None:  # a plan from the start: predicted from E_Ini
                 self._watch = BatteryWatch(params, schedule, self._watch_settings())
             else:  # a re-plan from a state: predicted from that state
@@ -347,17 +350,14 @@ class PlannerNode(Node):
             in_force = self._plan_in_force
             watch = self._watch
         assert in_force is not None  # _flight_state gave a state: a plan is flown
-        # the deficit trend the watch measures, carried over its horizon, is set aside (closed loop only)
-        holdback_j = watch.holdback_j(state.sim_time_s) if watch is not None and self._closed_loop() else 0.0
-        holdback_j = min(holdback_j, state.battery_j)
+        hypotheses = watch.forecast_hypotheses(state.sim_time_s) if watch is not None and self._closed_loop() else []
         try:
             params = from_flat(model)
             settings = settings_from_values(planner)
             log.info(
-                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh, holdback "
-                f"{holdback_j / 3600:.1f} Wh ({reason})"
+                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})"
             )
-            result = self._replan_with_holdback(params, in_force, state, settings, holdback_j)
+            result, cause, belief = self._replan_under(params, in_force, state, settings, hypotheses)
         except (PlanInfeasibleError, ParameterError, ValueError) as exc:
             with self._lock:
                 if self._watch is not None:
@@ -379,6 +379,7 @@ class PlannerNode(Node):
             return
         with self._lock:
             self._replan_state = state
+            self._belief = belief
         if not self._publish_plan(result.schedule, params, settings):
             return
         self.last_replan = result
@@ -396,7 +397,8 @@ class PlannerNode(Node):
                 "reason": reason,
                 "state_time_s": f"{state.sim_time_s:.3f}",
                 "state_battery_wh": f"{state.battery_j / 3600:.3f}",
-                "holdback_wh": f"{result.holdback_j / 3600:.3f}",
+                "forecast_cause": cause,
+                **{f"forecast_{k}": f"{v:.6g}" for k, v in (belief or {}).items()},
                 "adoption_slot": str(result.adoption_slot + 1),
                 "coverage_km2": f"{result.coverage_km2:.6f}",
                 "predicted_lowest_battery_wh": f"{result.lowest_battery_j / 3600:.3f}",
@@ -411,16 +413,26 @@ class PlannerNode(Node):
         log.info(summary)
         self.solves_completed += 1  # last: a caller that waits on it finds the status in place
 
-    def _replan_with_holdback(self, params, in_force, state: FlightState, settings, holdback_j: float):
-        """``replan_from_state`` with the holdback; if no plan admits it, without (what has been lost is still
-        booked: the measured battery)."""
-        try:
-            return replan_from_state(params, in_force, state, settings, holdback_j=holdback_j)
-        except PlanInfeasibleError as exc:
-            if holdback_j <= 0.0:
-                raise
-            self.get_logger().warning(f"{exc}; re-planning without the holdback")
-            return replan_from_state(params, in_force, state, settings)
+    def _replan_under(self, params, in_force, state: FlightState, settings, hypotheses):
+        """The re-plan from ``state`` under each cause the battery trend may have
+        (``BatteryWatch.forecast_hypotheses``), the more cautious (least coverage) of those that can be flown;
+        with none, or none feasible, under the forecast in force. Returns (result, cause, the model.forecast
+        values in force after it, or None for the parameters' own)."""
+        results = []
+        for cause, forecast in hypotheses:
+            try:
+                results.append(
+                    (replan_from_state(params.replace(forecast=forecast), in_force, state, settings), cause, forecast)
+                )
+            except PlanInfeasibleError as exc:
+                self.get_logger().warning(f"under a {cause} fault the rest of the mission cannot be flown: {exc}")
+        if results:
+            return min(results, key=lambda r: r[0].coverage_km2)
+        with self._lock:
+            belief = self._belief
+        known = params if belief is None else params.replace(forecast=belief)
+        cause = "none" if not hypotheses else "none (no cause admits a plan)"
+        return replan_from_state(known, in_force, state, settings), cause, belief
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
         status = DiagnosticStatus(

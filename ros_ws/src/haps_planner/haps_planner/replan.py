@@ -17,11 +17,6 @@ capacity on the flown part, the model from E_Ini' = battery - (model change over
 passes through the measured level, and booking from the state is the same problem; when a flown
 level would clip, booking from the state is still exact. E_Ini' and that condition are reported.
 
-Holdback (closed loop, ``closed_loop.BatteryWatch.holdback_j``): energy set aside at the state for a deficit
-trend expected to persist; the solvers and the check of record book the battery from the measured level minus
-the holdback, and the result's lowest level and reserve margin are those of that booking (the margin is then
-what is left after the holdback is spent).
-
 Certification is the start-up plan's: the exact search (``exact.solve_exact`` with the bounds and the
 booking start) certifies the optimum of the restricted problem, the SCA (warm-started from the plan
 in force) gives the plan and its gap to that optimum, and the check of record books the chosen
@@ -71,7 +66,6 @@ class ReplanResult:
     lowest_battery_j: float  # predicted lowest level as flown from the state
     reserve_margin_j: float  # lowest_battery_j - reserve
     status: str = ""
-    holdback_j: float = 0.0  # energy set aside at the state (module docstring)
     timings_s: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -88,45 +82,24 @@ def replan_from_state(
     schedule_in_force: Schedule,
     state: FlightState,
     settings: PlannerSettings | None = None,
-    *,
-    holdback_j: float = 0.0,
 ) -> ReplanResult:
     """The rest of the mission re-planned from ``state`` (module docstring); ``settings`` defaults to
-    ``PlannerSettings()``; ``holdback_j`` (J, >= 0) is set aside at the state.
+    ``PlannerSettings()``.
 
     Raises PlanInfeasibleError naming the binding constraint and the energy missing when the remaining
     mission cannot be flown.
     """
+    t0 = time.perf_counter()
     if settings is None:
         settings = PlannerSettings()
-    m = schedule_in_force.num_sweeps
-    if m != params.mission.num_sweeps:
-        raise ValueError(f"schedule_in_force has {m} sweeps, the parameters say {params.mission.num_sweeps}")
-    if state.battery_j > params.energy.battery_capacity_j * (1.0 + 1e-12):
-        raise ValueError(
-            f"FlightState.battery_j={state.battery_j!r} exceeds the capacity {params.energy.battery_capacity_j:g} J"
-        )
-    if not (math.isfinite(holdback_j) and 0.0 <= holdback_j <= state.battery_j):
-        raise ValueError(f"holdback_j={holdback_j!r}: must be finite, >= 0 and at most the state's battery")
-    if holdback_j <= 0.0:
-        return _replan(params, schedule_in_force, state, settings, 0.0)
-    booked = dataclasses.replace(state, battery_j=state.battery_j - holdback_j)
-    try:
-        return _replan(params, schedule_in_force, booked, settings, holdback_j)
-    except PlanInfeasibleError as exc:
-        raise PlanInfeasibleError(
-            f"{exc} (battery booked {holdback_j / 3600.0:.1f} Wh below the measured "
-            f"{state.battery_j / 3600.0:.1f} Wh: the holdback for the deficit trend)"
-        ) from None
-
-
-def _replan(
-    params: ModelParams, schedule_in_force: Schedule, state: FlightState, settings: PlannerSettings, holdback_j: float
-) -> ReplanResult:
-    """``replan_from_state`` with ``state`` already booked (the holdback taken off)."""
-    t0 = time.perf_counter()
     p, plan = params, schedule_in_force
     n, m = plan.slots_per_sweep, plan.num_sweeps
+    if m != p.mission.num_sweeps:
+        raise ValueError(f"schedule_in_force has {m} sweeps, the parameters say {p.mission.num_sweeps}")
+    if state.battery_j > p.energy.battery_capacity_j * (1.0 + 1e-12):
+        raise ValueError(
+            f"FlightState.battery_j={state.battery_j!r} exceeds the capacity {p.energy.battery_capacity_j:g} J"
+        )
     pos = locate(p, plan, state.sim_time_s)
     a, k = pos.adoption_slot, pos.committed_sweeps
     if a >= plan.num_slots:
@@ -226,7 +199,6 @@ def _replan(
         reserve_margin_j=lowest - e.battery_reserve_j,
         status=status,
         timings_s=timings,
-        holdback_j=holdback_j,
     )
 
 
