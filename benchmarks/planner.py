@@ -22,7 +22,9 @@ taken from those sections. Run under a memory cap on a shared machine:
   planner.json likewise): in one process, the default start-up plan as the planner node makes it
   (``plan`` with the node's default settings over the whole N range, the exact reference included) and
   ``replan.replan_from_state`` from states of that plan (mid-sweep 1 with the battery below the plan,
-  mid-sweep 2 with the plan's battery), interleaved round by round, each the median of ``REPLAN_REPEATS``;
+  mid-sweep 2 with the plan's battery; and the closed loop's re-plan after a trend at mid-sweep 2, one solve
+  under each cause, ``closed_loop.replan_under_causes``), interleaved round by round, each the median of
+  ``REPLAN_REPEATS``;
   the ratio replan / start-up is the issue's figure (target < 0.25), in wall time and in the process's CPU
   time (the machine is shared: another job's burst inflates the wall time of whatever runs then).
 """
@@ -235,12 +237,38 @@ REPLAN_CASES = (
 )
 
 
+CAUSES_CASE = "mid_sweep_2_trend_both_causes"
+
+
+def cause_hypotheses(params, schedule, sim_time_s: float) -> list[tuple[str, dict[str, float]]]:
+    """The two forecasts the battery watch makes of a 30 % harvest loss at sweep 2 (a cloud for an hour, or the
+    propulsion factor that draws as much), as ``BatteryWatch.forecast_hypotheses`` lays them."""
+    from haps_model import energy as energy_model
+    from haps_model.power_factors import PowerFactors
+
+    j = int(schedule.slots_per_sweep * 1.5)
+    z, v, bank = schedule.z_m[j], schedule.speed_mps[j], schedule.bank_rad[j]
+    p_har = float(energy_model.harvest_power_w(params.energy, params.atmosphere, z, params.platform.gravity_mps2))
+    p_mot = float(energy_model.propulsion_power_w(params.platform, params.atmosphere, z, v, bank))
+    clear = PowerFactors().as_dict()
+    return [
+        (
+            "harvest",
+            dict(
+                clear, harvest_factor=0.7, harvest_factor_start_s=sim_time_s, harvest_factor_end_s=sim_time_s + 3600.0
+            ),
+        ),
+        ("propulsion", dict(clear, propulsion_factor=1.0 + 0.3 * p_har / p_mot, propulsion_factor_start_s=sim_time_s)),
+    ]
+
+
 def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
     """Start-up plan against re-plans from a state of it, timed side by side in this process."""
     from haps_model import FlightState, load_params
     from haps_model.flight_state import model_change_to_j
     from haps_model.transitions import slot_start_times_s
     from haps_planner.algorithm1 import PlanInfeasibleError, plan
+    from haps_planner.closed_loop import replan_under_causes
     from haps_planner.replan import replan_from_state
     from haps_planner.settings import planner_settings_from_mapping
 
@@ -249,8 +277,8 @@ def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
     settings = planner_settings_from_mapping({})  # the planner node's defaults
     startup_s: list[float] = []
     startup_cpu: list[float] = []
-    replan_s: dict[str, list[float]] = {name: [] for name, _, _ in REPLAN_CASES}
-    replan_cpu: dict[str, list[float]] = {name: [] for name, _, _ in REPLAN_CASES}
+    replan_s: dict[str, list[float]] = {name: [] for name in [*(c[0] for c in REPLAN_CASES), CAUSES_CASE]}
+    replan_cpu: dict[str, list[float]] = {name: [] for name in replan_s}
     load_before = os.getloadavg()
     outcome: dict[str, dict[str, Any]] = {}
     startup = None
@@ -287,6 +315,23 @@ def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
             replan_s[name].append(time.perf_counter() - t)
             replan_cpu[name].append(time.process_time() - c)
             outcome[name] = {"where": where, "battery_fraction_of_plan": fraction, "sim_time_s": sim_t} | row
+        # the closed loop's re-plan after a trend: one solve under each cause (closed_loop.replan_under_causes)
+        sim_t = where_t["mid-sweep 2"]
+        state = FlightState(sim_t, s.energy_initial_j + model_change_to_j(params, s, sim_t)[0])
+        t, c = time.perf_counter(), time.process_time()
+        chosen = replan_under_causes(params, s, state, settings, cause_hypotheses(params, s, sim_t))
+        replan_s[CAUSES_CASE].append(time.perf_counter() - t)
+        replan_cpu[CAUSES_CASE].append(time.process_time() - c)
+        outcome[CAUSES_CASE] = {
+            "where": "mid-sweep 2",
+            "battery_fraction_of_plan": 1.0,
+            "sim_time_s": sim_t,
+            "feasible": True,
+            "status": f"flown: {chosen.cause}; refused: {[cause for cause, _ in chosen.refused]}",
+            "coverage_km2": chosen.result.coverage_km2,
+            "exact_certified": bool(chosen.result.exact is not None and chosen.result.exact.certified),
+            "sca_gap_rel": chosen.result.sca_gap_rel,
+        }
     assert startup is not None
     t_startup, c_startup = statistics.median(startup_s), statistics.median(startup_cpu)
     cases = {}

@@ -120,3 +120,37 @@ def test_bad_watch_settings_are_refused_naming_the_value():
         WatchSettings(deviation_wh=-1.0)
     with pytest.raises(ValueError, match=r"planner.replan_trend_horizon_s=0"):
         WatchSettings(trend_horizon_s=0.0)
+
+
+def test_replan_under_causes_flies_the_more_cautious_cause_that_can_be_flown():
+    """closed_loop.replan_under_causes against replan_from_state run under each forecast by hand."""
+    import numpy as np
+    from haps_model import load_params
+    from haps_model.flight_state import model_change_to_j
+    from haps_model.power_factors import PowerFactors
+    from haps_model.transitions import slot_start_times_s
+    from haps_planner.algorithm1 import PlannerSettings, plan
+    from haps_planner.closed_loop import replan_under_causes
+    from haps_planner.replan import replan_from_state
+
+    params = load_params().replace(energy={"battery_initial_wh": 2700.0, "battery_capacity_wh": 2700.0})
+    settings = PlannerSettings(n_min=140, n_limit=140)  # energy to trade at this N (tests/test_replan.py)
+    s = plan(params, settings).schedule
+    t = float(slot_start_times_s(params, s)[70]) + 7.0  # mid-sweep 1
+    state = FlightState(t, s.energy_initial_j + model_change_to_j(params, s, t)[0])
+    clear = PowerFactors().as_dict()
+    hypotheses = [
+        ("harvest", dict(clear, harvest_factor=0.8, harvest_factor_start_s=t, harvest_factor_end_s=t + 3600.0)),
+        ("propulsion", dict(clear, propulsion_factor=1.02, propulsion_factor_start_s=t)),
+    ]
+    each = [replan_from_state(params.replace(forecast=f), s, state, settings).coverage_km2 for _, f in hypotheses]
+    chosen = replan_under_causes(params, s, state, settings, hypotheses)
+    assert chosen.cause == hypotheses[int(np.argmin(each))][0] and chosen.refused == []
+    assert chosen.result.coverage_km2 == min(each) and chosen.forecast == hypotheses[int(np.argmin(each))][1]
+    # a cause no plan survives is refused with its reason; with no other, the forecast in force is used
+    impossible = ("propulsion", dict(clear, propulsion_factor=3.0, propulsion_factor_start_s=t))
+    fallback = replan_under_causes(params, s, state, settings, [impossible])
+    assert fallback.cause.startswith("none") and fallback.forecast is None
+    assert [c for c, _ in fallback.refused] == ["propulsion"] and "C14" in fallback.refused[0][1]
+    nominal = replan_from_state(params, s, state, settings)
+    assert fallback.result.coverage_km2 == nominal.coverage_km2

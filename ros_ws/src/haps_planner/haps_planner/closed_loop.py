@@ -36,6 +36,9 @@ from haps_model.params import ModelParams
 from haps_model.schedule import Schedule
 from haps_model.transitions import slot_start_times_s
 
+from .algorithm1 import PlanInfeasibleError, PlannerSettings
+from .replan import ReplanResult, replan_from_state
+
 J_PER_WH = 3600.0
 
 
@@ -206,3 +209,41 @@ class BatteryWatch:
             surplus -= self.schedule.p_com_w[-1]
             change += float(battery_step_j(self.params.energy, surplus, end - t))
         return change
+
+
+@dataclass
+class CauseReplan:
+    """A closed-loop re-plan (``replan_under_causes``): the plan to fly, the cause it was solved for ("harvest",
+    "propulsion", or "none ..." under the forecast in force), the ``model.forecast`` values in force after it (None:
+    the parameters' own) and the causes under which no plan could be flown, with the reason."""
+
+    result: ReplanResult
+    cause: str
+    forecast: dict[str, float] | None
+    refused: list[tuple[str, str]]
+
+
+def replan_under_causes(
+    params: ModelParams,
+    plan_in_force: Schedule,
+    state: FlightState,
+    settings: PlannerSettings,
+    hypotheses: list[tuple[str, dict[str, float]]],
+    belief: dict[str, float] | None = None,
+) -> CauseReplan:
+    """The re-plan from ``state`` under each cause of ``hypotheses`` (``BatteryWatch.forecast_hypotheses``), the
+    more cautious (least coverage) of those that can be flown; with none, or none feasible, under the forecast in
+    force (``belief``, else the parameters'). Raises PlanInfeasibleError if that cannot be flown either."""
+    solved: list[CauseReplan] = []
+    refused: list[tuple[str, str]] = []
+    for cause, forecast in hypotheses:
+        try:
+            result = replan_from_state(params.replace(forecast=forecast), plan_in_force, state, settings)
+            solved.append(CauseReplan(result, cause, forecast, refused))
+        except PlanInfeasibleError as exc:
+            refused.append((cause, str(exc)))
+    if solved:
+        return min(solved, key=lambda c: c.result.coverage_km2)
+    known = params if belief is None else params.replace(forecast=belief)
+    result = replan_from_state(known, plan_in_force, state, settings)
+    return CauseReplan(result, "none" if not hypotheses else "none (no cause admits a plan)", belief, refused)

@@ -49,8 +49,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .algorithm1 import PlanInfeasibleError, plan
-from .closed_loop import BatteryWatch, WatchSettings
-from .replan import replan_from_state
+from .closed_loop import BatteryWatch, WatchSettings, replan_under_causes
 from .settings import settings_from_values
 
 NODE_NAME = "planner"
@@ -343,7 +342,7 @@ class PlannerNode(Node):
         return True
 
     def _replan_once(self, reason: str, state: FlightState) -> None:
-        """The rest of the mission from ``state`` (replan.replan_from_state); the plan in force stays if infeasible."""
+        """The rest of the mission from ``state`` (closed_loop.replan_under_causes); else the plan in force stays."""
         log = self.get_logger()
         model, planner = self._current_values()
         with self._lock:
@@ -357,7 +356,12 @@ class PlannerNode(Node):
             log.info(
                 f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})"
             )
-            result, cause, belief = self._replan_under(params, in_force, state, settings, hypotheses)
+            with self._lock:
+                belief = self._belief
+            chosen = replan_under_causes(params, in_force, state, settings, hypotheses, belief)
+            for cause, why in chosen.refused:
+                log.warning(f"under a {cause} fault the rest of the mission cannot be flown: {why}")
+            result, cause, belief = chosen.result, chosen.cause, chosen.forecast
         except (PlanInfeasibleError, ParameterError, ValueError) as exc:
             with self._lock:
                 if self._watch is not None:
@@ -412,27 +416,6 @@ class PlannerNode(Node):
         )
         log.info(summary)
         self.solves_completed += 1  # last: a caller that waits on it finds the status in place
-
-    def _replan_under(self, params, in_force, state: FlightState, settings, hypotheses):
-        """The re-plan from ``state`` under each cause the battery trend may have
-        (``BatteryWatch.forecast_hypotheses``), the more cautious (least coverage) of those that can be flown;
-        with none, or none feasible, under the forecast in force. Returns (result, cause, the model.forecast
-        values in force after it, or None for the parameters' own)."""
-        results = []
-        for cause, forecast in hypotheses:
-            try:
-                results.append(
-                    (replan_from_state(params.replace(forecast=forecast), in_force, state, settings), cause, forecast)
-                )
-            except PlanInfeasibleError as exc:
-                self.get_logger().warning(f"under a {cause} fault the rest of the mission cannot be flown: {exc}")
-        if results:
-            return min(results, key=lambda r: r[0].coverage_km2)
-        with self._lock:
-            belief = self._belief
-        known = params if belief is None else params.replace(forecast=belief)
-        cause = "none" if not hypotheses else "none (no cause admits a plan)"
-        return replan_from_state(known, in_force, state, settings), cause, belief
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
         status = DiagnosticStatus(
