@@ -237,16 +237,19 @@ REPLAN_CASES = (
 )
 
 
-CAUSES_CASE = "mid_sweep_2_trend_both_causes"
+CAUSES_CASE = "mid_sweep_1_trend_both_causes"
+CAUSES_LOSS = 0.02  # the harvest fraction the trend says is lost (both causes admit a plan at mid-sweep 1)
 
 
 def cause_hypotheses(params, schedule, sim_time_s: float) -> list[tuple[str, dict[str, float]]]:
-    """The two forecasts the battery watch makes of a 30 % harvest loss at sweep 2 (a cloud for an hour, or the
-    propulsion factor that draws as much), as ``BatteryWatch.forecast_hypotheses`` lays them."""
+    """The two forecasts the battery watch makes of a ``CAUSES_LOSS`` harvest loss at ``sim_time_s`` (a cloud for an
+    hour, or the propulsion factor that draws as much), as ``BatteryWatch.forecast_hypotheses`` lays them."""
+    import numpy as np
     from haps_model import energy as energy_model
     from haps_model.power_factors import PowerFactors
+    from haps_model.transitions import slot_start_times_s
 
-    j = int(schedule.slots_per_sweep * 1.5)
+    j = int(np.searchsorted(slot_start_times_s(params, schedule), sim_time_s)) - 1
     z, v, bank = schedule.z_m[j], schedule.speed_mps[j], schedule.bank_rad[j]
     p_har = float(energy_model.harvest_power_w(params.energy, params.atmosphere, z, params.platform.gravity_mps2))
     p_mot = float(energy_model.propulsion_power_w(params.platform, params.atmosphere, z, v, bank))
@@ -255,10 +258,16 @@ def cause_hypotheses(params, schedule, sim_time_s: float) -> list[tuple[str, dic
         (
             "harvest",
             dict(
-                clear, harvest_factor=0.7, harvest_factor_start_s=sim_time_s, harvest_factor_end_s=sim_time_s + 3600.0
+                clear,
+                harvest_factor=1.0 - CAUSES_LOSS,
+                harvest_factor_start_s=sim_time_s,
+                harvest_factor_end_s=sim_time_s + 3600.0,
             ),
         ),
-        ("propulsion", dict(clear, propulsion_factor=1.0 + 0.3 * p_har / p_mot, propulsion_factor_start_s=sim_time_s)),
+        (
+            "propulsion",
+            dict(clear, propulsion_factor=1.0 + CAUSES_LOSS * p_har / p_mot, propulsion_factor_start_s=sim_time_s),
+        ),
     ]
 
 
@@ -316,14 +325,14 @@ def replan_section(repeats: int = REPLAN_REPEATS) -> dict[str, Any]:
             replan_cpu[name].append(time.process_time() - c)
             outcome[name] = {"where": where, "battery_fraction_of_plan": fraction, "sim_time_s": sim_t} | row
         # the closed loop's re-plan after a trend: one solve under each cause (closed_loop.replan_under_causes)
-        sim_t = where_t["mid-sweep 2"]
+        sim_t = where_t["mid-sweep 1"]
         state = FlightState(sim_t, s.energy_initial_j + model_change_to_j(params, s, sim_t)[0])
         t, c = time.perf_counter(), time.process_time()
         chosen = replan_under_causes(params, s, state, settings, cause_hypotheses(params, s, sim_t))
         replan_s[CAUSES_CASE].append(time.perf_counter() - t)
         replan_cpu[CAUSES_CASE].append(time.process_time() - c)
         outcome[CAUSES_CASE] = {
-            "where": "mid-sweep 2",
+            "where": "mid-sweep 1",
             "battery_fraction_of_plan": 1.0,
             "sim_time_s": sim_t,
             "feasible": True,

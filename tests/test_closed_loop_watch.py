@@ -130,7 +130,7 @@ def test_replan_under_causes_flies_the_more_cautious_cause_that_can_be_flown():
     from haps_model.power_factors import PowerFactors
     from haps_model.transitions import slot_start_times_s
     from haps_planner.algorithm1 import PlannerSettings, plan
-    from haps_planner.closed_loop import replan_under_causes
+    from haps_planner.closed_loop import cause_cost_j, replan_under_causes
     from haps_planner.replan import replan_from_state
 
     params = load_params().replace(energy={"battery_initial_wh": 2700.0, "battery_capacity_wh": 2700.0})
@@ -145,8 +145,12 @@ def test_replan_under_causes_flies_the_more_cautious_cause_that_can_be_flown():
     ]
     each = [replan_from_state(params.replace(forecast=f), s, state, settings).coverage_km2 for _, f in hypotheses]
     chosen = replan_under_causes(params, s, state, settings, hypotheses)
-    assert chosen.cause == hypotheses[int(np.argmin(each))][0] and chosen.refused == []
-    assert chosen.result.coverage_km2 == min(each) and chosen.forecast == hypotheses[int(np.argmin(each))][1]
+    # the cause that costs the plan in force more battery is solved first and flown; its plan keeps the less
+    # coverage of the two (the order stands in for solving both)
+    costs = [cause_cost_j(params, s, f) for _, f in hypotheses]
+    first = int(np.argmax(costs))
+    assert min(costs) > 0.0 and chosen.cause == hypotheses[first][0] and chosen.refused == []
+    assert chosen.result.coverage_km2 == each[first] == min(each) and chosen.forecast == hypotheses[first][1]
     # a cause no plan survives is refused with its reason; with no other, the forecast in force is used
     impossible = ("propulsion", dict(clear, propulsion_factor=3.0, propulsion_factor_start_s=t))
     fallback = replan_under_causes(params, s, state, settings, [impossible])

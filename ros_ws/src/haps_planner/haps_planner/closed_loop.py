@@ -33,8 +33,8 @@ from haps_model import energy as energy_model
 from haps_model.energy import battery_step_j
 from haps_model.flight_state import FlightState, mission_end_time_s, model_change_to_j
 from haps_model.params import ModelParams
-from haps_model.schedule import Schedule
-from haps_model.transitions import slot_start_times_s
+from haps_model.schedule import Schedule, build_schedule
+from haps_model.transitions import mission_battery_j, slot_start_times_s
 
 from .algorithm1 import PlanInfeasibleError, PlannerSettings
 from .replan import ReplanResult, replan_from_state
@@ -141,8 +141,8 @@ class BatteryWatch:
         The extra draw the slope implies (through the discharge or charge efficiency, by the sign of the plan's
         surplus at ``sim_time_s``) is laid, on top of the forecast in force, either on the harvest (P_Har of the
         plan's slot at that time scaled down over the persistence horizon: a cloud) or on the propulsion (P_Mot
-        scaled up from now to the end: a headwind or a worn propeller). The caller re-plans under each and flies
-        the more cautious plan.
+        scaled up from now to the end: a headwind or a worn propeller). ``replan_under_causes`` re-plans under the
+        more cautious that can be flown.
         """
         slope = self.trend_j_per_s()
         t = float(sim_time_s)
@@ -231,19 +231,36 @@ def replan_under_causes(
     hypotheses: list[tuple[str, dict[str, float]]],
     belief: dict[str, float] | None = None,
 ) -> CauseReplan:
-    """The re-plan from ``state`` under each cause of ``hypotheses`` (``BatteryWatch.forecast_hypotheses``), the
-    more cautious (least coverage) of those that can be flown; with none, or none feasible, under the forecast in
-    force (``belief``, else the parameters'). Raises PlanInfeasibleError if that cannot be flown either."""
-    solved: list[CauseReplan] = []
+    """The re-plan from ``state`` under the more cautious cause of ``hypotheses`` that can be flown
+    (``BatteryWatch.forecast_hypotheses``); with none, or none feasible, under the forecast in force (``belief``,
+    else the parameters'). Raises PlanInfeasibleError if that cannot be flown either.
+
+    More cautious = the cause under which the plan in force would reach the lower battery (``cause_cost_j``):
+    the causes are solved in that order and the first plan that can be flown is taken, so a re-plan costs one
+    solve (plus a quick refusal per cause that admits none). The more energy a cause takes, the less coverage
+    its plan keeps; tests/test_closed_loop_watch.py checks that order against both solves.
+    """
     refused: list[tuple[str, str]] = []
-    for cause, forecast in hypotheses:
+    ranked = sorted(hypotheses, key=lambda h: -cause_cost_j(params, plan_in_force, h[1]))
+    for cause, forecast in ranked:
         try:
             result = replan_from_state(params.replace(forecast=forecast), plan_in_force, state, settings)
-            solved.append(CauseReplan(result, cause, forecast, refused))
         except PlanInfeasibleError as exc:
             refused.append((cause, str(exc)))
-    if solved:
-        return min(solved, key=lambda c: c.result.coverage_km2)
+            continue
+        return CauseReplan(result, cause, forecast, refused)
     known = params if belief is None else params.replace(forecast=belief)
     result = replan_from_state(known, plan_in_force, state, settings)
     return CauseReplan(result, "none" if not hypotheses else "none (no cause admits a plan)", belief, refused)
+
+
+def cause_cost_j(params: ModelParams, plan_in_force: Schedule, forecast: dict[str, float]) -> float:
+    """How much lower (J) the plan in force's lowest battery would be under ``forecast`` than under the
+    parameters' own (``haps_model.transitions.mission_battery_j`` of its altitudes and powers rebuilt under each)."""
+    z, n = plan_in_force.sweep_altitudes_m, plan_in_force.slots_per_sweep
+
+    def lowest(p: ModelParams) -> float:
+        schedule = build_schedule(p, z, n, radar_power_w=plan_in_force.p_rad_w, comm_power_w=plan_in_force.p_com_w)
+        return float(np.min(mission_battery_j(p, schedule)))
+
+    return lowest(params) - lowest(params.replace(forecast=forecast))
