@@ -24,7 +24,7 @@ def test_the_yaml_of_defaults_has_exactly_the_schema_keys_and_types():
     # sim: + scene.clutter_*, + the weather and efficiency faults (harvest_factor, _start_s, _end_s,
     # propulsion_factor, _start_s); both: + the planner's forecast of those faults (model.forecast.*, five);
     # planner: + replan_trend_horizon_s
-    assert len(schema.node_fields("planner")) == 78 and len(schema.node_fields("platform_sim")) == 90
+    assert len(schema.node_fields("planner")) == 79 and len(schema.node_fields("platform_sim")) == 90
     assert schema.field("model.energy.battery_capacity_wh").default == 1800.0
     assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder", "planner")
 

@@ -20,6 +20,7 @@ LINK_STATE_NAMES = (
     "distance_m",
     "p_com_w",
     "buffer_bits",
+    "buffer_capacity_bits",
     "delivered_bits",
     "dropped_blocks",
     "generated_blocks",

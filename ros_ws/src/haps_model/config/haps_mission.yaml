@@ -139,6 +139,7 @@
       replan_min_interval_s: 300.0      # sim s after a re-plan before an automatic trigger (one cloud, one re-plan)
       replan_trend_shortfall_wh: 5.0    # re-plan when the battery trend takes the lowest level ahead this far below the reserve (Wh)
       replan_trend_horizon_s: 3600.0    # sim s a measured battery deficit trend is assumed to last (trend trigger, inferred cloud)
+      replan_backlog_bits: 1.0e+9       # re-plan to drain the on-board backlog when /downlink/state reports more than this with the link up (bits)
     # ---- ground_station node (parameters prefixed 'ground_station.', so a plain -p overrides them)
     ground_station:
       subaperture_arc_deg: 10.0         # azimuth arc of one PFA sub-aperture (deg); 10 deg: 0.92 m cross-range [S]

@@ -109,13 +109,26 @@ def slot_positions_batch(params: ModelParams, sweep_altitudes_m: ArrayLike, slot
     return geometry.position_on_circle_m(radii[..., m], phi, z[..., m])
 
 
-def least_powers(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sweep: int) -> dict[str, NDArray]:
+def least_powers(
+    params: ModelParams,
+    sweep_altitudes_m: ArrayLike,
+    slots_per_sweep: int,
+    extra_rate_bps: ArrayLike | None = None,
+) -> dict[str, NDArray]:
     """The least powers meeting C8 and C12 at given altitudes, per slot (closed forms).
 
     P_Rad of sweep m is the C12 minimum (constant within the sweep, C10); P_Com(n) is the C8
     minimum at the rate (1 + rate_margin) D_min and the slot's largest distance to the base station
     (``link.slot_worst_distance_m``), so C8 holds over the whole slot. Batch-capable over leading axes.
     P_Mot and P_Har are eq. (29) and (34) per slot without the forecast (``build_schedule`` applies it).
+
+    Also returned: ``data_rate_bps`` (D_min per slot), ``com_rate_bps`` (the rate P_Com is sized for) and
+    ``com_distance_m`` (the distance it is sized at).
+
+    ``extra_rate_bps`` (per slot, broadcast against (..., M N); None = 0) is carried on top of that rate, so
+    P_Com(n) is eq. (27) inverted (``link.min_comm_power_w``) at (1 + rate_margin) D_min + extra(n): the
+    closed loop's drain of an on-board backlog (haps_planner.replan). No cap at P_Com^max here (C11 is the
+    caller's).
     """
     z = np.asarray(sweep_altitudes_m, dtype=float)
     kin = sweep_kinematics(params, z, slots_per_sweep)
@@ -123,11 +136,19 @@ def least_powers(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_per_sw
     positions = slot_positions_batch(params, z, slots_per_sweep)
     distance = link.slot_worst_distance_m(params.link, positions, geometry.slot_arc_rad(slots_per_sweep))
     rate = (1.0 + params.link.rate_margin) * kin["data_rate_bps"][..., m]
+    if extra_rate_bps is not None:
+        extra = np.asarray(extra_rate_bps, dtype=float)
+        if not np.all(np.isfinite(extra) & (extra >= 0.0)):
+            raise ValueError(f"extra_rate_bps: must be finite and >= 0 bit/s per slot, got {extra!r}")
+        rate = rate + extra
     return {
         "p_rad_w": kin["p_rad_min_w"][..., m],
         "p_com_w": link.min_comm_power_w(params.link, rate, distance),
         "p_mot_w": kin["p_mot_w"][..., m],
         "p_har_w": kin["p_har_w"][..., m],
+        "data_rate_bps": kin["data_rate_bps"][..., m],  # D_min of the slot's sweep eq. (17)
+        "com_rate_bps": rate,  # the rate P_Com carries at the distance below
+        "com_distance_m": distance,  # the slot's largest distance to the base station
     }
 
 

@@ -583,6 +583,13 @@ _FIELDS: tuple[Field, ...] = (
                 POSITIVE,
                 "sim seconds a measured battery deficit trend is assumed to last (trend trigger, inferred cloud)",
             ),
+            (
+                "replan_backlog_bits",
+                D,
+                "bit",
+                POSITIVE,
+                "re-plan to drain the on-board backlog when /downlink/state reports more than this with the link up",
+            ),
         ],
         dynamic=PLANNER,
     ),

@@ -20,6 +20,16 @@ not a flat rate.
 
 After a re-plan (``set_reference``) no automatic trigger fires for ``min_interval_s`` of sim time, so one
 cloud does not start a re-plan per sample; the trend restarts from the new reference.
+
+The link (``LinkWatch.on_link_state``, fed every /downlink/state sample): an outage is a sweep sample with
+capacity 0 while the radar produces data (required_bps > 0). It has outgrown the buffer once the buffer is full
+(buffer_bits = buffer_capacity_bits) or a block was dropped on board since it began: reported once per outage
+(``LinkEvent`` "overflow", for the log and the status; nothing can prevent it, there is no link). The trigger
+("drain") is a sample with the link up and the backlog above ``backlog_bits``: after the outage the plan's P_Com
+carries only the raw rate (C8), so the backlog would never drain; the re-plan from the state drains it
+(``replan.replan_from_state(backlog_bits=...)``). No new trigger for ``min_interval_s`` after one, nor while a
+planned drain window is in force (``drain_planned``); one left above the threshold at the window's end triggers
+again.
 """
 
 from __future__ import annotations
@@ -46,9 +56,11 @@ class WatchSettings:
     min_interval_s: float = 300.0  # sim seconds after a re-plan before an automatic trigger
     trend_shortfall_wh: float = 5.0  # trend trigger: the predicted lowest level this far below the reserve
     trend_horizon_s: float = 3600.0  # sim seconds a measured deficit trend is assumed to persist
+    backlog_bits: float = 1.0e9  # link trigger: on-board backlog above this with the link up
 
     def __post_init__(self) -> None:
-        for name in ("deviation_wh", "trend_window_s", "min_interval_s", "trend_shortfall_wh", "trend_horizon_s"):
+        names = ("deviation_wh", "trend_window_s", "min_interval_s", "trend_shortfall_wh", "trend_horizon_s")
+        for name in (*names, "backlog_bits"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"planner.replan_{name}={value!r}: must be a finite value > 0")
@@ -206,3 +218,98 @@ class BatteryWatch:
             surplus -= self.schedule.p_com_w[-1]
             change += float(battery_step_j(self.params.energy, surplus, end - t))
         return change
+
+
+#: a buffer this close to its capacity (relative) is full (the queue holds A - D = capacity exactly when full)
+FULL_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """What a /downlink/state sample means: ``kind`` "overflow" (an outage outgrew the buffer: log and status) or
+    "drain" (re-plan to drain the backlog), a message, and the values for /plan/status."""
+
+    kind: str
+    message: str
+    values: dict[str, str]
+
+
+class LinkWatch:
+    """The on-board buffer and the link, from /downlink/state (module docstring), ROS-free."""
+
+    def __init__(self, settings: WatchSettings = WatchSettings()):
+        self.settings = settings
+        self.last: dict[str, float] | None = None  # the latest sample (its values, and "time_s")
+        self.outage_start_s: float | None = None  # the first sample of the outage in progress
+        self._dropped_before = 0.0  # dropped_blocks at the last sample before the outage
+        self._overflow_reported = False
+        self.outages: list[dict[str, float]] = []  # each ended outage: start_s, end_s, peak buffer, blocks dropped
+        self._peak_bits = 0.0
+        self._quiet_until_s = -math.inf
+        self.drain_until_s: float | None = None  # end of the drain window in force
+
+    def backlog_bits(self) -> float:
+        """The backlog a re-plan from a state should drain: the latest sample's, 0 during an outage (no link)."""
+        last = self.last
+        if last is None or last["capacity_bps"] <= 0.0:
+            return 0.0
+        return float(last["buffer_bits"])
+
+    def drain_planned(self, end_s: float | None) -> None:
+        """A re-plan planned a drain window ending at ``end_s`` (None: none is in force)."""
+        self.drain_until_s = end_s
+
+    def hold_off(self, sim_time_s: float) -> None:
+        """No drain trigger for ``min_interval_s`` from ``sim_time_s``."""
+        self._quiet_until_s = sim_time_s + self.settings.min_interval_s
+
+    def on_link_state(self, sim_time_s: float, values: dict[str, float]) -> LinkEvent | None:
+        """Take a sample (``haps_interfaces.link_codec`` names); the event it raises, or None."""
+        t = float(sim_time_s)
+        capacity, required = values["capacity_bps"], values["required_bps"]
+        buffer, size, dropped = values["buffer_bits"], values["buffer_capacity_bits"], values["dropped_blocks"]
+        previous, self.last = self.last, {**values, "time_s": t}
+        if capacity <= 0.0 and required > 0.0:  # no link while the radar records
+            if self.outage_start_s is None:
+                self.outage_start_s, self._overflow_reported, self._peak_bits = t, False, 0.0
+                self._dropped_before = previous["dropped_blocks"] if previous is not None else dropped
+            self._peak_bits = max(self._peak_bits, buffer)
+            lost = dropped - self._dropped_before
+            if self._overflow_reported or not (buffer >= size * (1.0 - FULL_RTOL) or lost > 0):
+                return None
+            self._overflow_reported = True
+            return LinkEvent(
+                "overflow",
+                f"link outage since t = {self.outage_start_s:.0f} s has outgrown the on-board buffer at t = {t:.0f} s: "
+                f"{buffer:.4g} of {size:.4g} bits held, {lost:.0f} echo blocks dropped on board so far",
+                {
+                    "link_outage_start_s": f"{self.outage_start_s:.3f}",
+                    "buffer_bits": f"{buffer:.6g}",
+                    "buffer_capacity_bits": f"{size:.6g}",
+                    "dropped_blocks_in_outage": f"{lost:.0f}",
+                },
+            )
+        if self.outage_start_s is not None and capacity > 0.0:  # the link is back
+            self.outages.append(
+                {
+                    "start_s": self.outage_start_s,
+                    "end_s": t,
+                    "peak_buffer_bits": self._peak_bits,
+                    "dropped_blocks": dropped - self._dropped_before,
+                }
+            )
+            self.outage_start_s = None
+        if capacity <= 0.0 or buffer <= self.settings.backlog_bits or t < self._quiet_until_s:
+            return None
+        if self.drain_until_s is not None and t <= self.drain_until_s:
+            return None  # a drain is under way
+        self.hold_off(t)
+        after = ""
+        if self.outages:
+            after = f" after the outage of [{self.outages[-1]['start_s']:.0f}, {self.outages[-1]['end_s']:.0f}] s"
+        return LinkEvent(
+            "drain",
+            f"on-board backlog {buffer:.4g} bits at t = {t:.0f} s{after} is above the threshold "
+            f"{self.settings.backlog_bits:.4g} bits (buffer {size:.4g} bits)",
+            {"backlog_bits": f"{buffer:.6g}", "buffer_capacity_bits": f"{size:.6g}"},
+        )

@@ -15,8 +15,12 @@
   (platform_sim/plan) and /battery reports, a re-plan is of the rest of the mission from the flown state
   (``replan.replan_from_state``: the latest /battery sample's time and energy), whatever asked for it: the
   battery watch (``closed_loop.BatteryWatch``: the battery below the plan in force's prediction by more than
-  ``planner.replan_deviation_wh``, or a trend that predicts a brown-out), a model change such as a moved base
-  station, or the service. Before the flight (or with the closed loop off) a re-plan is the start-up problem.
+  ``planner.replan_deviation_wh``, or a trend that predicts a brown-out), the link watch
+  (``closed_loop.LinkWatch`` on /downlink/state: an on-board backlog above ``planner.replan_backlog_bits`` with the
+  link up, as after an outage longer than the buffer can hold; the re-plan drains it), a model change such as a
+  moved base station, or the service. Every re-plan from a state drains the backlog measured with the link up
+  (``replan_from_state(backlog_bits=...)``); an outage that outgrows the buffer is logged and put on plan/status
+  (WARN, the plan in force stays). Before the flight (or with the closed loop off) a re-plan is the start-up problem.
   Each published plan has a version (1 = start-up) and its reason on plan/status. A re-plan from a state that
   cannot be flown publishes ERROR with the energy missing and leaves the plan in force.
 * Ctrl-C or SIGTERM during a solve ends the node at once (the solve is abandoned, nothing is published).
@@ -24,15 +28,18 @@
 
 from __future__ import annotations
 
+import math
 import threading
+import time
 import traceback
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import plan_codec, topics
 from haps_interfaces.environment import run_node
-from haps_interfaces.flow import FlowAcknowledger
+from haps_interfaces.flow import FLOW_ACK, FLOW_ACK_QOS, FlowAcknowledger
 from haps_interfaces.ledger import PublicationLedger, log_info
+from haps_interfaces.link_codec import LinkStateError, msg_to_link_state
 from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.stamps import time_to_seconds
 from haps_model import schema
@@ -44,12 +51,12 @@ from nav_msgs.msg import Path
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import BatteryState
+from sensor_msgs.msg import BatteryState, JointState, TimeReference
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .algorithm1 import PlanInfeasibleError, plan
-from .closed_loop import BatteryWatch, WatchSettings
+from .closed_loop import BatteryWatch, LinkWatch, WatchSettings
 from .replan import replan_from_state
 from .settings import settings_from_values
 
@@ -63,6 +70,7 @@ WATCH_KEYS = (
     "replan_min_interval_s",
     "replan_trend_shortfall_wh",
     "replan_trend_horizon_s",
+    "replan_backlog_bits",
 )
 WATCH_PARAMS = {PLANNER_PREFIX + k for k in WATCH_KEYS}
 LOOP_PARAM = PLANNER_PREFIX + "closed_loop"
@@ -79,6 +87,7 @@ class PlannerNode(Node):
         self._pending: str | None = None
         self._plan_in_force = None  # the schedule the simulator flies (platform_sim/plan)
         self._watch: BatteryWatch | None = None
+        self._link_watch: LinkWatch | None = None  # created with the first plan's settings
         self._battery_sample: FlightState | None = None  # the latest /battery (sim time, energy)
         self._replan_state: FlightState | None = None  # the state the last re-plan started from
         self._belief: dict[str, float] | None = None  # model.forecast the closed loop inferred (None: the parameters')
@@ -105,11 +114,16 @@ class PlannerNode(Node):
         self._pub_status = self.ledger.publisher(DiagnosticArray, topics.PLAN_STATUS, topics.QOS[topics.PLAN_STATUS])
         self.create_service(Trigger, topics.REPLAN_SERVICE, self._on_replan)
         self.create_subscription(BatteryState, topics.BATTERY, self._on_battery, topics.QOS[topics.BATTERY])
+        self.create_subscription(
+            JointState, topics.DOWNLINK_STATE, self._on_link_state, topics.QOS[topics.DOWNLINK_STATE]
+        )
         # a flow consumer of the simulator (haps_interfaces.flow): sim time is acknowledged while no re-plan
         # from a state is due, so the platform cannot fly more than the flow window past the state it started from
         self._holding = False
         self._clock_s = 0.0
         self.flow = FlowAcknowledger(self)
+        self._peer_acks: dict[str, float] = {}  # the other flow consumers' acknowledged sim time (_held_clock_s)
+        self.create_subscription(TimeReference, FLOW_ACK, self._on_flow_ack, FLOW_ACK_QOS)
         self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
         self.create_subscription(
             JointTrajectory, topics.PLAN_IN_FORCE, self._on_plan_in_force, topics.QOS[topics.PLAN_IN_FORCE]
@@ -149,6 +163,8 @@ class PlannerNode(Node):
             with self._lock:
                 if self._watch is not None:
                     self._watch.settings = self._watch_settings()
+                if self._link_watch is not None:
+                    self._link_watch.settings = self._watch_settings()
         if any(n not in APPLIED_ONLY for n in names):
             self.request_replan("parameters changed: " + ", ".join(names))
 
@@ -188,6 +204,11 @@ class PlannerNode(Node):
         if not holding:
             self.flow.ack(clock_s)
 
+    def _on_flow_ack(self, msg: TimeReference) -> None:
+        if msg.source != self.get_name():
+            with self._lock:
+                self._peer_acks[msg.source] = time_to_seconds(msg.time_ref)
+
     def _on_battery(self, msg: BatteryState) -> None:
         params = self.last_params
         if params is None:
@@ -204,6 +225,38 @@ class PlannerNode(Node):
             with self._lock:
                 self._holding = True  # until the re-plan is out (_solve_loop)
             self.request_replan(reason)
+
+    def _on_link_state(self, msg: JointState) -> None:
+        """/downlink/state into the link watch: an outage that outgrew the buffer is reported, a backlog above
+        ``planner.replan_backlog_bits`` with the link up starts a re-plan that drains it (closed loop on)."""
+        if self.last_params is None:
+            return
+        try:
+            values = msg_to_link_state(msg)
+        except LinkStateError as exc:
+            self.get_logger().error(f"/downlink/state rejected: {exc}")
+            return
+        with self._lock:
+            if self._link_watch is None:
+                self._link_watch = LinkWatch(self._watch_settings())
+            event = self._link_watch.on_link_state(time_to_seconds(msg.header.stamp), values)
+            flying = self._plan_in_force is not None
+        if event is None:
+            return
+        if event.kind == "overflow":
+            self.get_logger().warning(event.message)
+            self._publish_status(
+                DiagnosticStatus.WARN,
+                event.message + "; the plan in force stays until the link is back",
+                {"plan_version": str(self.plan_version), "link_event": "overflow", **event.values},
+            )
+            return
+        if not (flying and self._closed_loop()):
+            return
+        self.get_logger().warning(f"re-plan: {event.message}")
+        with self._lock:
+            self._holding = True  # until the re-plan is out (_solve_loop)
+        self.request_replan(event.message)
 
     @property
     def setpoint_check_period_s(self) -> float:
@@ -349,19 +402,26 @@ class PlannerNode(Node):
         with self._lock:
             in_force = self._plan_in_force
             watch = self._watch
+            backlog = self._link_watch.backlog_bits() if self._link_watch is not None else 0.0
         assert in_force is not None  # _flight_state gave a state: a plan is flown
         hypotheses = watch.forecast_hypotheses(state.sim_time_s) if watch is not None and self._closed_loop() else []
         try:
             params = from_flat(model)
             settings = settings_from_values(planner)
             log.info(
-                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh ({reason})"
+                f"re-planning from t = {state.sim_time_s:.1f} s, battery {state.battery_j / 3600:.1f} Wh, "
+                f"backlog {backlog:.4g} bits ({reason})"
             )
-            result, cause, belief = self._replan_under(params, in_force, state, settings, hypotheses)
+            drain_after = self._held_clock_s() if backlog > 0.0 else None
+            result, cause, belief = self._replan_under(
+                params, in_force, state, settings, hypotheses, backlog, drain_after
+            )
         except (PlanInfeasibleError, ParameterError, ValueError) as exc:
             with self._lock:
                 if self._watch is not None:
                     self._watch.hold_off(state.sim_time_s)  # no new trigger before the interval: it would fail alike
+                if self._link_watch is not None:
+                    self._link_watch.hold_off(state.sim_time_s)
             log.error(f"no re-plan from t = {state.sim_time_s:.1f} s (the plan in force stays): {exc}")
             self._publish_status(
                 DiagnosticStatus.ERROR,
@@ -377,9 +437,12 @@ class PlannerNode(Node):
             log.error(f"re-plan failed: {exc}\n{traceback.format_exc()}")
             self._publish_status(DiagnosticStatus.ERROR, f"internal error: {exc}", {"binding_constraint": "none"})
             return
+        drain = result.drain
         with self._lock:
             self._replan_state = state
             self._belief = belief
+            if self._link_watch is not None:
+                self._link_watch.drain_planned(drain.end_s if drain is not None and drain.num_slots > 0 else None)
         if not self._publish_plan(result.schedule, params, settings):
             return
         self.last_replan = result
@@ -408,12 +471,45 @@ class PlannerNode(Node):
                 "sca_gap_rel": f"{result.sca_gap_rel:.3e}",
                 "certified": str(certified).lower(),
                 "altitudes_m": ", ".join(f"{z:.2f}" for z in result.schedule.sweep_altitudes_m),
+                **_drain_values(drain),
             },
         )
         log.info(summary)
         self.solves_completed += 1  # last: a caller that waits on it finds the status in place
 
-    def _replan_under(self, params, in_force, state: FlightState, settings, hypotheses):
+    def _held_clock_s(self, settle_s: float = 0.25, limit_s: float = 30.0) -> float:
+        """The sim time at which the simulator holds for this re-plan. The planner stopped acknowledging at the
+        trigger, so the simulator flies up to a flow window past the state and stops there; a drain sized from
+        the state's adoption slot would lose the slots it flies meanwhile. The simulator is held by the planner
+        alone once every other flow consumer has acknowledged the latest /clock and /clock has not advanced for
+        ``settle_s`` of wall time; that /clock is returned (after ``limit_s`` of wall time, the latest /clock,
+        with a warning: a consumer that does not catch up holds the simulator earlier)."""
+        with self._lock:
+            last = self._clock_s
+        since = start = time.monotonic()
+        while (now := time.monotonic()) - start < limit_s:
+            with self._lock:
+                clock_s, peers = self._clock_s, min(self._peer_acks.values(), default=math.inf)
+            if clock_s != last:
+                last, since = clock_s, now
+            elif now - since >= settle_s and peers >= clock_s - 1e-9:
+                return clock_s
+            time.sleep(0.05)
+        self.get_logger().warning(
+            f"the simulator did not settle within {limit_s:g} s of wall time; the drain starts after t = {last:.1f} s"
+        )
+        return last
+
+    def _replan_under(
+        self,
+        params,
+        in_force,
+        state: FlightState,
+        settings,
+        hypotheses,
+        backlog_bits: float = 0.0,
+        drain_after_s: float | None = None,
+    ):
         """The re-plan from ``state`` under each cause the battery trend may have
         (``BatteryWatch.forecast_hypotheses``), the more cautious (least coverage) of those that can be flown;
         with none, or none feasible, under the forecast in force. Returns (result, cause, the model.forecast
@@ -422,7 +518,13 @@ class PlannerNode(Node):
         for cause, forecast in hypotheses:
             try:
                 results.append(
-                    (replan_from_state(params.replace(forecast=forecast), in_force, state, settings), cause, forecast)
+                    (
+                        replan_from_state(
+                            params.replace(forecast=forecast), in_force, state, settings, backlog_bits, drain_after_s
+                        ),
+                        cause,
+                        forecast,
+                    )
                 )
             except PlanInfeasibleError as exc:
                 self.get_logger().warning(f"under a {cause} fault the rest of the mission cannot be flown: {exc}")
@@ -432,7 +534,7 @@ class PlannerNode(Node):
             belief = self._belief
         known = params if belief is None else params.replace(forecast=belief)
         cause = "none" if not hypotheses else "none (no cause admits a plan)"
-        return replan_from_state(known, in_force, state, settings), cause, belief
+        return replan_from_state(known, in_force, state, settings, backlog_bits, drain_after_s), cause, belief
 
     def _publish_status(self, level, message: str, values: dict[str, str]) -> None:
         status = DiagnosticStatus(
@@ -472,6 +574,22 @@ class PlannerNode(Node):
             # with the process, so Ctrl-C does not wait for it.
             worker.join(timeout=0.5)
         return super().destroy_node()
+
+
+def _drain_values(drain) -> dict[str, str]:
+    """/plan/status values of a re-plan's backlog drain (replan.Drain; {} without one). Slots 1-based."""
+    if drain is None:
+        return {}
+    return {
+        "backlog_bits": repr(float(drain.backlog_bits)),
+        "drain_first_slot": str(drain.first_slot + 1),
+        "drain_last_slot": str(drain.last_slot + 1),
+        "drain_window_s": f"{drain.start_s:.3f}, {drain.end_s:.3f}",
+        "drain_extra_rate_bps": repr(float(drain.extra_rate_bps)),
+        "drain_capped_slots": str(len(drain.capped_slots)),
+        "drain_residual_bits": f"{drain.residual_bits:.6g}",
+        "drain_extra_energy_wh": f"{drain.extra_energy_j / 3600.0:.6g}",
+    }
 
 
 def main(args=None) -> None:

@@ -17,6 +17,23 @@ capacity on the flown part, the model from E_Ini' = battery - (model change over
 passes through the measured level, and booking from the state is the same problem; when a flown
 level would clip, booking from the state is still exact. E_Ini' and that condition are reported.
 
+Backlog drain (``backlog_bits``, the closed loop's link-outage trigger, docs/planner.md "Closed loop"): an
+on-board backlog B left by a link outage drains over the drain window, the slots from the adoption slot (or,
+with ``drain_after_s``, the first slot that starts after it: the node passes the sim time at which the
+simulator holds for the re-plan, up to one flow window past the state, so the window starts where the simulator
+adopts) to the end of the sweep it lies in, a committed sweep: its altitude is fixed, so the window's powers do
+not depend on the free rings. Its P_Com(n) carries (1 + rate_margin) D_min + B / W (W the window's duration):
+``haps_model.schedule.least_powers`` with ``extra_rate_bps``, eq. (27) inverted at the slot's largest
+distance, so the link carries at least B over the window on top of the raw data (C8's margin included). A slot
+that would need more than P_Com^max is capped there (C11); the backlog the capped slots cannot carry is
+reported as the predicted residual (``Drain.residual_bits``) and left to a later re-plan. The transfer after
+the sweep flies the last slot's P_Com (haps_model.transitions), so it is booked at the drain power too. The
+committed part of the booking (``battery_from_state_j``, the booking start) includes the extra energy, and the
+free rings are re-optimised with what is left. A window start in a free sweep (the last slot of the sweep is
+in progress, or the simulator is past it) leaves the window empty: nothing is drained, the residual is B. B is
+the backlog measured at the state; until the window the plan in force carries at least D_min, so it does not
+grow.
+
 Certification is the start-up plan's: the exact search (``exact.solve_exact`` with the bounds and the
 booking start) certifies the optimum of the restricted problem, the SCA (warm-started from the plan
 in force) gives the plan and its gap to that optimum, and the check of record books the chosen
@@ -33,9 +50,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from haps_model import energy as energy_model
+from haps_model import link as link_model
 from haps_model.flight_state import FlightState, battery_from_state_j, equivalent_initial_j, locate
 from haps_model.params import ModelParams
 from haps_model.schedule import Schedule, build_schedule, evaluate, least_powers
+from haps_model.transitions import slot_start_times_s
 from numpy.typing import NDArray
 
 from .algorithm1 import PlanInfeasibleError, PlannerSettings
@@ -47,6 +66,29 @@ from .sca import ScaResult, run_p5
 CHECK_RTOL = 1e-9
 #: constraints of evaluate() that the check books from the state instead (battery from E_Ini in the paper's form)
 BATTERY_ROWS = ("C9", "C13", "C14", "E_capacity")
+
+
+@dataclass(frozen=True)
+class Drain:
+    """The drain of an on-board backlog planned by a re-plan from a state (module docstring). Slots 0-based."""
+
+    backlog_bits: float  # B, measured at the state
+    first_slot: int  # the adoption slot (or the first after ``drain_after_s``)
+    last_slot: int  # the last slot of the sweep the adoption slot lies in (first_slot - 1: empty window)
+    start_s: float  # the window's start and end (sim time, s, of the re-plan's timeline)
+    end_s: float
+    extra_rate_bps: float  # B / W on every slot of the window (0 for an empty window)
+    capped_slots: tuple[int, ...]  # slots whose P_Com was capped at P_Com^max (C11)
+    residual_bits: float  # predicted backlog left at the window's end: B less the least the link carries
+    extra_energy_j: float  # comm energy of the window and of the transfer after it above the raw-rate P_Com
+
+    @property
+    def window_s(self) -> float:
+        return self.end_s - self.start_s
+
+    @property
+    def num_slots(self) -> int:
+        return self.last_slot - self.first_slot + 1
 
 
 @dataclass
@@ -67,6 +109,7 @@ class ReplanResult:
     reserve_margin_j: float  # lowest_battery_j - reserve
     status: str = ""
     timings_s: dict[str, float] = field(default_factory=dict)
+    drain: Drain | None = None  # with backlog_bits > 0
 
     @property
     def exact_status(self) -> str:
@@ -82,9 +125,14 @@ def replan_from_state(
     schedule_in_force: Schedule,
     state: FlightState,
     settings: PlannerSettings | None = None,
+    backlog_bits: float = 0.0,
+    drain_after_s: float | None = None,
 ) -> ReplanResult:
     """The rest of the mission re-planned from ``state`` (module docstring); ``settings`` defaults to
-    ``PlannerSettings()``.
+    ``PlannerSettings()``. ``backlog_bits`` > 0: the on-board backlog at the state, drained over the drain
+    window (module docstring "Backlog drain"; ``ReplanResult.drain``). ``drain_after_s``: the window starts at
+    the first slot that starts after this sim time if that is later than the adoption slot (the simulator's
+    time when it holds for the re-plan: the slots it flies before adopting keep the plan in force).
 
     Raises PlanInfeasibleError naming the binding constraint and the energy missing when the remaining
     mission cannot be flown.
@@ -100,19 +148,31 @@ def replan_from_state(
         raise ValueError(
             f"FlightState.battery_j={state.battery_j!r} exceeds the capacity {p.energy.battery_capacity_j:g} J"
         )
+    if not (math.isfinite(backlog_bits) and backlog_bits >= 0.0):
+        raise ValueError(f"backlog_bits={backlog_bits!r}: must be a finite number of bits >= 0")
     pos = locate(p, plan, state.sim_time_s)
     a, k = pos.adoption_slot, pos.committed_sweeps
     if a >= plan.num_slots:
         raise ValueError(
             f"FlightState.sim_time_s={state.sim_time_s!r}: the last slot is in progress, nothing to re-plan"
         )
+    # the drain window: from the adoption slot (or the first slot after drain_after_s) to the end of its sweep,
+    # if that sweep is committed
+    d0 = a
+    if drain_after_s is not None:
+        d0 = max(a, int(np.searchsorted(slot_start_times_s(p, plan), drain_after_s, side="right")))
+    drain_last = (d0 // n + 1) * n - 1 if backlog_bits > 0.0 and d0 < plan.num_slots and d0 // n < k else d0 - 1
+    extra_rate = np.zeros(plan.num_slots)
+    if drain_last >= d0:
+        extra_rate[d0 : drain_last + 1] = backlog_bits / ((drain_last - d0 + 1) * p.mission.slot_duration_s)
     z_plan = plan.sweep_altitudes_m
     lower = np.full(m, p.mission.altitude_min_m)
     upper = np.full(m, p.mission.altitude_max_m)
     lower[:k], upper[:k] = z_plan[:k], z_plan[:k]
 
     def schedule_at(z: NDArray) -> Schedule:
-        p_com = least_powers(p, z, n)["p_com_w"].copy()
+        p_com = least_powers(p, z, n, extra_rate_bps=extra_rate)["p_com_w"].copy()
+        p_com[d0 : drain_last + 1] = np.minimum(p_com[d0 : drain_last + 1], p.link.power_max_w)  # C11
         p_com[:a] = plan.p_com_w[:a]  # the slots before the adoption slot keep the plan in force
         return build_schedule(p, z, n, comm_power_w=p_com)
 
@@ -183,6 +243,9 @@ def replan_from_state(
     gap = math.nan
     if sca is not None and exact is not None and sca.feasible and exact.feasible and exact.coverage_km2 > 0:
         gap = 1.0 - sca.coverage_km2 / exact.coverage_km2
+    drain = _drain(p, new, z_new, d0, drain_last, backlog_bits, extra_rate) if backlog_bits > 0.0 else None
+    if drain is not None and drain.residual_bits > 0.0:
+        status += f"; the drain window leaves {drain.residual_bits:.4g} bits of the backlog"
     timings["total"] = time.perf_counter() - t0
     return ReplanResult(
         schedule=new,
@@ -199,6 +262,39 @@ def replan_from_state(
         reserve_margin_j=lowest - e.battery_reserve_j,
         status=status,
         timings_s=timings,
+        drain=drain,
+    )
+
+
+def _drain(p: ModelParams, new: Schedule, z: NDArray, a: int, last: int, backlog: float, extra: NDArray) -> Drain:
+    """What the re-plan's drain window does with the backlog (module docstring "Backlog drain")."""
+    n, dt = new.slots_per_sweep, p.mission.slot_duration_s
+    starts = slot_start_times_s(p, new)
+    start_s = float(starts[a]) if a < new.num_slots else float(starts[-1] + dt)
+    if last < a:  # empty window
+        return Drain(backlog, a, last, start_s, start_s, 0.0, (), backlog, 0.0)
+    window = slice(a, last + 1)
+    least = least_powers(p, z, n)
+    drained = least_powers(p, z, n, extra_rate_bps=extra)
+    capped = tuple(int(j) for j in np.flatnonzero(drained["p_com_w"][window] > p.link.power_max_w) + a)
+    # the least the link carries above the raw data at the flown P_Com, at the slot's largest distance
+    carried = link_model.capacity_bps(p.link, new.p_com_w[window], drained["com_distance_m"][window])
+    carried_bits = float(np.sum(carried - drained["data_rate_bps"][window]) * dt)
+    extra_w = new.p_com_w[window] - least["p_com_w"][window]
+    extra_j = float(np.sum(extra_w) * dt)
+    if (last + 1) % n == 0 and last + 1 < new.num_slots:  # the transfer after the sweep flies the last slot's P_Com
+        transfer_s = float(starts[last + 1] - starts[last] - dt)
+        extra_j += float(extra_w[-1]) * transfer_s
+    return Drain(
+        backlog_bits=backlog,
+        first_slot=a,
+        last_slot=last,
+        start_s=start_s,
+        end_s=float(starts[last] + dt),
+        extra_rate_bps=float(extra[a]),
+        capped_slots=capped,
+        residual_bits=max(0.0, backlog - carried_bits),
+        extra_energy_j=extra_j,
     )
 
 

@@ -257,6 +257,7 @@ class MissionSimulator:
             "distance_m": distance_now,
             "p_com_w": powers.p_com_w,
             "buffer_bits": self.queue.backlog_bits,
+            "buffer_capacity_bits": self.queue.buffer_capacity_bits,
             "delivered_bits": self.queue.delivered_bits,
             "dropped_blocks": float(self.queue.dropped_blocks),
             "generated_blocks": float(self.queue.generated_blocks),
