@@ -1,12 +1,17 @@
 """The reduced mission, flown once per test session and shared by the integration test modules.
 
-test_mission_integration.py, test_replay_mission.py, test_replay_live.py and test_multiprocess_mission.py need
-the same in-process run (about 30 s on two shared cores); each asks for it through the session fixtures
-``reduced_run`` and ``reduced_live_image`` (conftest.py), and the first caller pays for it.
+test_mission_integration.py, test_replay_mission.py, test_replay_live.py, test_multiprocess_mission.py and
+test_nodes_by_hand.py need the same in-process run (about 30 s on two shared cores); each asks for it through
+the session fixtures ``reduced_run`` and ``reduced_live_image`` (conftest.py), and the first caller pays for
+it. Under pytest-xdist the run is shared by the workers too: its folder is in the directory every worker's
+basetemp is under (conftest.shared_tmp_root), and an flock on a file beside it lets one worker fly it while
+another that needs it waits; a marker written after a complete run tells the others it is there.
 """
 
 from __future__ import annotations
 
+import fcntl
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,19 +69,29 @@ class MissionRun:
 
 
 def reduced_mission(tmp_root: Path) -> MissionRun:
-    """Run the reduced mission in-process once (under ``tmp_root``), then return the cached run."""
+    """Run the reduced mission in-process once (under ``tmp_root``, shared by every process of the session that
+    passes the same root), then return the cached run."""
     if "reduced" not in _RUNS:
-        from haps_bringup.mission import MissionOptions, run_mission
-
         out_dir = tmp_root / "reduced_mission"
-        summary = run_mission(
-            MissionOptions(
-                params_path=REDUCED_PARAMS, out_dir=out_dir, progress=False, domain_id=domain_id(), timeout_s=300.0
-            )
-        )
-        on_disk = read_json(out_dir / "summary.json")
-        assert on_disk["run_dir"] == summary["run_dir"]
-        _RUNS["reduced"] = MissionRun(out_dir, on_disk)
+        done = tmp_root / "reduced_mission.done"  # written only after a complete run
+        with open(tmp_root / "reduced_mission.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # another worker flying it: wait for its run (released on exit)
+            if not done.exists():
+                from haps_bringup.mission import MissionOptions, run_mission
+
+                shutil.rmtree(out_dir, ignore_errors=True)  # what a failed attempt left
+                summary = run_mission(
+                    MissionOptions(
+                        params_path=REDUCED_PARAMS,
+                        out_dir=out_dir,
+                        progress=False,
+                        domain_id=domain_id(),
+                        timeout_s=300.0,
+                    )
+                )
+                assert read_json(out_dir / "summary.json")["run_dir"] == summary["run_dir"]
+                done.write_text(summary["run_dir"])
+        _RUNS["reduced"] = MissionRun(out_dir, read_json(out_dir / "summary.json"))
     return _RUNS["reduced"]
 
 

@@ -2,7 +2,10 @@
 independent C8 check over each slot's arc.
 
 test_scenarios_plan.py, test_scenarios_flight.py and test_c8_in_slot.py share the plans: the first module
-that asks for a scenario pays for planning it, the others reuse it.
+that asks for a scenario pays for planning it, the others reuse it. Under pytest the plans are also kept in
+SHARED_DIR (set by conftest.py to the directory every xdist worker sees), one pickle per scenario written
+under an flock on a file beside it, so a worker reuses what another one planned (or waits for it) instead
+of planning it again; outside pytest (scripts/scenario_table.py) SHARED_DIR is None and the cache is per process.
 
 Planning here runs Algorithm 1 together with the exact reference over the same N range (``with_exact=True``,
 full resolution, certified to TEST_EXACT_TOL_RADIUS; a few seconds per scenario): the SCA's plan is
@@ -12,7 +15,10 @@ test_scenarios_plan.py holds it against.
 
 from __future__ import annotations
 
+import fcntl
 import math
+import os
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +42,8 @@ INSTANTS_PER_SLOT = 1000
 TEST_EXACT_TOL_RADIUS = 2.5e-5
 
 _PLANS: dict[str, Any] = {}
+#: where the plans are shared between the processes of one test session (conftest.py sets it); None: not shared
+SHARED_DIR: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -49,20 +57,39 @@ class ScenarioPlan:
 
 
 def plan_scenario(name: str) -> ScenarioPlan:
-    """The scenario planned by Algorithm 1 with its own planner settings (cached for the session)."""
+    """The scenario planned by Algorithm 1 with its own planner settings (cached for the session, in SHARED_DIR
+    across the session's processes when it is set)."""
     if name not in _PLANS:
-        from dataclasses import replace
-
-        from haps_model.params import load_document, load_params, ros_parameters
-        from haps_planner.algorithm1 import plan
-        from haps_planner.settings import planner_settings_from_mapping
-
-        path = SCENARIOS[name]
-        params = load_params(path)
-        settings = planner_settings_from_mapping(ros_parameters(load_document(path), "planner"))
-        settings = replace(settings, exact=replace(settings.exact, tol_radius_rel=TEST_EXACT_TOL_RADIUS))
-        _PLANS[name] = ScenarioPlan(params, plan(params, settings, with_exact=True))
+        if SHARED_DIR is None:
+            _PLANS[name] = _plan(name)
+        else:
+            SHARED_DIR.mkdir(parents=True, exist_ok=True)
+            path = SHARED_DIR / f"{name}.pickle"
+            with open(SHARED_DIR / f"{name}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # another worker planning it: wait for its plan
+                if path.exists():
+                    _PLANS[name] = pickle.loads(path.read_bytes())  # written by this session's own code
+                else:
+                    _PLANS[name] = _plan(name)
+                    partial = path.with_suffix(f".{os.getpid()}.part")
+                    partial.write_bytes(pickle.dumps(_PLANS[name]))
+                    partial.rename(path)  # whole or absent
     return _PLANS[name]
+
+
+def _plan(name: str) -> ScenarioPlan:
+    """Algorithm 1 with the exact reference (the work the cache saves)."""
+    from dataclasses import replace
+
+    from haps_model.params import load_document, load_params, ros_parameters
+    from haps_planner.algorithm1 import plan
+    from haps_planner.settings import planner_settings_from_mapping
+
+    path = SCENARIOS[name]
+    params = load_params(path)
+    settings = planner_settings_from_mapping(ros_parameters(load_document(path), "planner"))
+    settings = replace(settings, exact=replace(settings.exact, tol_radius_rel=TEST_EXACT_TOL_RADIUS))
+    return ScenarioPlan(params, plan(params, settings, with_exact=True))
 
 
 def dense_arc_positions_m(schedule, instants: int = INSTANTS_PER_SLOT) -> np.ndarray:

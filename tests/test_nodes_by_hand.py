@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, recorded_multilook_image, reduced_mission
+from mission_runs import REDUCED_PARAMS, recorded_multilook_image
 
 ENTRIES = {
     "recorder": ("haps_bringup", "recorder"),
@@ -95,12 +95,12 @@ def by_hand(tmp_path_factory):
     return out_dir, order, codes
 
 
-def test_shuffled_start_gives_the_in_process_mission(by_hand, tmp_path_factory):
+def test_shuffled_start_gives_the_in_process_mission(by_hand, reduced_run):
     out_dir, order, codes = by_hand
     assert codes == {"planner": 0, "ground_station": 0, "recorder": 0}, order
     for name in ENTRIES:
         assert "Traceback" not in (out_dir / f"{name}.log").read_text(), name
-    reference = reduced_mission(tmp_path_factory.getbasetemp())
+    reference = reduced_run
     assert recorded_counts(out_dir / "mission.mcap") == recorded_counts(reference.mcap), order
     # the same data through the same code: the same final image (float32 as published)
     np.testing.assert_array_equal(

@@ -27,7 +27,9 @@ REPLAY_TIMEOUT_S = 240.0
 
 
 class SpinningStation:
-    """A GroundStationNode reading the run's params.yaml, in its own context, spun on a thread."""
+    """A GroundStationNode reading the run's params.yaml, in its own context, spun on a thread; without the
+    coherent full-circle image (half the imaging work, on a thread the flow acknowledgement does not wait for;
+    no test here compares it)."""
 
     def __init__(self, params_file: str) -> None:
         import rclpy
@@ -37,7 +39,9 @@ class SpinningStation:
 
         self.context = Context()
         rclpy.init(
-            context=self.context, domain_id=domain_id(), args=["station", "--ros-args", "--params-file", params_file]
+            context=self.context,
+            domain_id=domain_id(),
+            args=["station", "--ros-args", "--params-file", params_file, "-p", "ground_station.coherent_image:=false"],
         )
         self.node = GroundStationNode(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)

@@ -17,10 +17,16 @@ def live_quality(reduced_run) -> dict:
     return read_json(reduced_run.out_dir / "quality.json")["imaging"]
 
 
+#: what the replays here leave out: the coherent full-circle image, half the imaging work, which no test here
+#: compares (the multi-look and the metrics are; tests/test_coherent.py and test_mission_integration.py check it)
+NO_COHERENT = ["-p", "ground_station.coherent_image:=false"]
+
+
 @pytest.fixture(scope="module")
 def replayed(reduced_run):
     """Replay plan, link telemetry, echoes and /clock in lockstep into a new GroundStationNode that reads
-    the run's params.yaml; returns (node's result, whether the end-of-sweep trigger fired by itself)."""
+    the run's params.yaml (without the coherent image, NO_COHERENT); returns (node's result, whether the
+    end-of-sweep trigger fired by itself)."""
     import rclpy
     from ground_station.ground_station_node import GroundStationNode
     from haps_bringup.replay import Replayer
@@ -31,7 +37,7 @@ def replayed(reduced_run):
     rclpy.init(
         context=context,
         domain_id=domain_id(),
-        args=["replay-test", "--ros-args", "--params-file", str(reduced_run.params_file)],
+        args=["replay-test", "--ros-args", "--params-file", str(reduced_run.params_file), *NO_COHERENT],
     )
     executor = SingleThreadedExecutor(context=context)
     nodes = []
@@ -117,11 +123,18 @@ def test_replayed_image_and_metrics_match_the_live_run(replayed, reduced_live_im
 
 
 def test_offline_reprocessing_matches_the_live_run(reduced_run, reduced_live_image, live_quality):
+    """The run's params.yaml less the coherent image (as NO_COHERENT)."""
+    from dataclasses import replace
+
+    from ground_station.config import config_from_parameters, default_node_parameters
     from ground_station.offline import form_image_from_mcap
     from haps_model.params import load_params
 
+    config = config_from_parameters(default_node_parameters(str(reduced_run.params_file)))
+    assert config.imaging.coherent_image  # the live run formed it
+    config = replace(config, imaging=replace(config.imaging, coherent_image=False))
     result = form_image_from_mcap(
-        reduced_run.mcap, load_params(reduced_run.params_file), params_file=str(reduced_run.params_file)
+        reduced_run.mcap, load_params(reduced_run.params_file), params_file=str(reduced_run.params_file), config=config
     )
     assert_same_image(result.combined_image, reduced_live_image)
     assert_same_metrics(result.quality, live_quality)

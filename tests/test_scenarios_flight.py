@@ -57,7 +57,8 @@ def test_scenario_flies_without_violating_c8_or_the_reserve(name):
 @pytest.fixture(scope="module")
 def off_default_run(tmp_path_factory):
     """The reduced mission's resolution with the off-default scenario and the strong sun over it, telemetry
-    every step, flown in-process once (about 30 s)."""
+    every step, without the coherent image (half the imaging work; nothing here looks at images), flown
+    in-process once (about 30 s)."""
     from haps_bringup.mission import MissionOptions, run_mission
     from haps_model.jsonio import read_json
     from haps_model.params import deep_merge, normalise_node_keys, read_yaml
@@ -67,6 +68,8 @@ def off_default_run(tmp_path_factory):
     merged = deep_merge(merged, normalise_node_keys(read_yaml(STRONG_SUN)))
     telemetry = {"platform_sim": {"ros__parameters": {"platform_sim": {"telemetry_period_s": TELEMETRY_PERIOD_S}}}}
     merged = deep_merge(merged, normalise_node_keys(telemetry))
+    no_coherent = {"ground_station": {"ros__parameters": {"ground_station": {"coherent_image": False}}}}
+    merged = deep_merge(merged, normalise_node_keys(no_coherent))
     params_path = folder / "offdefault_reduced.yaml"
     params_path.write_text(yaml.safe_dump(merged, sort_keys=False))
     out_dir = folder / "run"
