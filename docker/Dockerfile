@@ -15,7 +15,8 @@ ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 WORKDIR /opt/haps
 
 # Dependencies first, so a source change does not reinstall them. Both files, with the bootstrap's stamp
-# (the image runs the tests too: requirements-dev.txt has pytest-timeout, which pytest.ini needs).
+# (the image runs the tests too: requirements-dev.txt has pytest-timeout, which pytest.ini needs, and pytest-xdist,
+# which scripts/test.sh needs).
 COPY requirements.txt requirements-dev.txt scripts/bootstrap.sh ./bootstrap-cache/
 RUN python3.11 -m venv .venv \
  && .venv/bin/pip install --quiet --disable-pip-version-check \
