@@ -17,6 +17,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 #: processing time first: the workers finish close together). A module missing here only balances worse.
 LONGEST_FIRST = (
     "test_multiprocess_mission.py",
+    "test_closed_loop_mission.py",
     "test_scenarios_flight.py",
     "test_nodes_by_hand.py",
     "test_mission_integration.py",
@@ -26,7 +27,8 @@ LONGEST_FIRST = (
     "test_faults_outage.py",
     "test_faults_recorder.py",
     "test_faults_ground_station.py",
-    "test_closed_loop_mission.py",
+    "test_closed_loop_outage.py",
+    "test_planner_forecast.py",
     "test_entry_points.py",
     "test_faults_base_station.py",
     "test_faults_battery.py",
