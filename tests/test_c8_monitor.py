@@ -116,5 +116,9 @@ def test_link_state_decoder_rejects_bad_input():
     values[LINK_STATE_NAMES.index("capacity_bps")] = float("nan")
     with pytest.raises(ValueError, match="capacity_bps = nan is not finite"):
         msg_to_link_state(JointState(name=list(LINK_STATE_NAMES), position=values))
+    # a recording from before buffer_capacity_bits was published still decodes (the size unknown)
+    old = [n for n in LINK_STATE_NAMES if n != "buffer_capacity_bits"]
+    decoded = msg_to_link_state(JointState(name=old, position=[1.0] * len(old)))
+    assert list(decoded) == list(LINK_STATE_NAMES) and math.isnan(decoded["buffer_capacity_bits"])
     with pytest.raises(ValueError, match="warn_fraction"):
         C8Monitor(None, 20.0, warn_fraction=-1.0)

@@ -1,8 +1,9 @@
 """Link telemetry <-> sensor_msgs/JointState named scalars (``/downlink/state``, docs/interfaces.md).
 
 Each ``name``/``position`` pair is one scalar; ``velocity`` and ``effort`` stay empty. The decoder
-checks that exactly the documented names are present (any order, no duplicates) and that every
-value is a number, and raises ``LinkStateError`` (a ValueError) naming the defect.
+checks that exactly the documented names are present (any order, no duplicates; ``OPTIONAL_NAMES`` may be
+absent, from recordings that predate them, and decode as NaN) and that every value is a number, and raises
+``LinkStateError`` (a ValueError) naming the defect.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ LINK_STATE_NAMES = (
     "generated_blocks",
 )
 """The scalars of /downlink/state, in publication order (units in the names; counts are plain)."""
+
+OPTIONAL_NAMES = ("buffer_capacity_bits",)
+"""Names a recording made before they were published lacks: decoded as NaN (unknown), so old MCAP files replay."""
 
 
 class LinkStateError(ValueError):
@@ -54,7 +58,7 @@ def msg_to_link_state(msg: JointState) -> dict[str, float]:
     if duplicates:
         raise LinkStateError(f"link state repeats {duplicates}")
     unknown = sorted(set(names) - set(LINK_STATE_NAMES))
-    missing = [n for n in LINK_STATE_NAMES if n not in names]
+    missing = [n for n in LINK_STATE_NAMES if n not in names and n not in OPTIONAL_NAMES]
     if unknown or missing:
         raise LinkStateError(f"link state names: unexpected {unknown}, missing {missing}")
     state = dict(zip(names, (float(v) for v in values)))
@@ -65,4 +69,6 @@ def msg_to_link_state(msg: JointState) -> dict[str, float]:
         value = state[name]
         if not (math.isfinite(value) and value >= 0 and value == int(value)):
             raise LinkStateError(f"link state {name} = {value!r} is not a non-negative whole number")
-    return state
+    for name in OPTIONAL_NAMES:
+        state.setdefault(name, math.nan)
+    return {name: state[name] for name in LINK_STATE_NAMES}
