@@ -120,7 +120,8 @@ def test_the_cloud_is_inferred_from_the_battery_and_the_flown_rings_kept(weather
     assert all(float(s["state_time_s"]) > start for s in replans), replans
     assert all(s["certified"] == "true" and float(s["reserve_margin_wh"]) >= -1e-6 for s in replans), replans
     # the plan flown after the last re-plan in the cloud: the forecast it inferred explains the cloud's loss,
-    # 0.3 P_Har at ring 2 (on top of what an earlier re-plan inferred), to the trend fit's round-off
+    # 0.3 P_Har at ring 2 (on top of what an earlier re-plan inferred); /battery's float32 percentages (about 1 J a
+    # sample against tens of kJ of deficit over the trend window) bound the fit far inside 1e-3
     flown = _flown_plans(weather.mcap)
     p_mot, p_har = _ring_powers_w(flown[0], 1)
     inferred = [s for s in replans if start < float(s["state_time_s"]) < end and s["forecast_cause"] == "harvest"]
@@ -170,13 +171,13 @@ def test_the_headwind_is_inferred_as_the_fault_s_factor(headwind):
     assert all(s["certified"] == "true" for s in replans), replans
     chosen = [s for s in replans if s["forecast_cause"] == "propulsion"]
     assert chosen, replans
-    # the first trigger's window straddles the onset: it reads a part of the headwind; the next one, inside it,
-    # reads the rest on top, and lands on the fault's own factor up to the earlier increment (between the state
-    # and the adoption slot the prediction still has the old plan's rows, without it)
+    # a window that straddles the onset reads a part of the headwind (a later one reads the rest on top of what the
+    # prediction holds); the last one, wholly inside it, lands on the fault's own factor. The
+    # bound: /battery carries float32 percentages (2^-24 of 5200 Wh, about 1.1 J a sample, against about 40 kJ of
+    # deficit over a window), far inside 1e-4 on the factor (0.3 % of the 0.03 increment)
     factors = [float(s["forecast_propulsion_factor"]) for s in chosen]
-    assert factors == sorted(factors) and factors[0] > 1.0
-    earlier = factors[-2] - 1.0 if len(factors) > 1 else 0.0
-    assert abs(factors[-1] - fault["propulsion_factor"]) <= max(earlier, 1e-6), factors
+    assert factors == sorted(factors) and factors[0] > 1.0, factors
+    assert abs(factors[-1] - fault["propulsion_factor"]) <= 1e-4, factors
 
 
 def test_headwind_run_loses_no_recorded_message(headwind):

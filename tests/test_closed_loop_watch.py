@@ -147,7 +147,7 @@ def test_replan_under_causes_flies_the_more_cautious_cause_that_can_be_flown():
     chosen = replan_under_causes(params, s, state, settings, hypotheses)
     # the cause that costs the plan in force more battery is solved first and flown; its plan keeps the less
     # coverage of the two (the order stands in for solving both)
-    costs = [cause_cost_j(params, s, f) for _, f in hypotheses]
+    costs = [cause_cost_j(params, s, state, f) for _, f in hypotheses]
     first = int(np.argmax(costs))
     assert min(costs) > 0.0 and chosen.cause == hypotheses[first][0] and chosen.refused == []
     assert chosen.result.coverage_km2 == each[first] == min(each) and chosen.forecast == hypotheses[first][1]

@@ -14,8 +14,9 @@ from the reference state (the mission start at E_Ini, then the state each re-pla
 What the trend means for the rest of the mission (``forecast_hypotheses``): the battery alone cannot tell a
 cloud from a headwind, so the extra draw the slope implies is laid on each cause in turn, a harvest factor over
 the persistence horizon or a propulsion factor to the end, on top of the forecast in force (``model.forecast``,
-which the prediction already includes). The node re-plans under both and flies the more cautious plan; the
-solvers then book the fault where it falls (the outer rings' faster, costlier propulsion, the cloud's hours),
+which the prediction already includes). ``replan_under_causes`` re-plans under the more cautious cause that
+can be flown (the one that costs the plan in force more battery from the state); the solvers then book the fault
+where it falls (the outer rings' faster, costlier propulsion, the cloud's hours),
 not a flat rate.
 
 After a re-plan (``set_reference``) no automatic trigger fires for ``min_interval_s`` of sim time, so one
@@ -41,10 +42,10 @@ from dataclasses import dataclass
 import numpy as np
 from haps_model import energy as energy_model
 from haps_model.energy import battery_step_j
-from haps_model.flight_state import FlightState, mission_end_time_s, model_change_to_j
+from haps_model.flight_state import FlightState, battery_from_state_j, mission_end_time_s, model_change_to_j
 from haps_model.params import ModelParams
 from haps_model.schedule import Schedule, build_schedule
-from haps_model.transitions import mission_battery_j, slot_start_times_s
+from haps_model.transitions import slot_start_times_s
 
 from .algorithm1 import PlanInfeasibleError, PlannerSettings
 from .replan import ReplanResult, replan_from_state
@@ -78,7 +79,19 @@ class BatteryWatch:
         self._quiet_until_s = -math.inf  # no hold-off before the first re-plan
 
     def set_reference(self, params: ModelParams, schedule: Schedule, state: FlightState) -> None:
-        """A new plan in force, predicted from ``state`` on (the state its re-plan started from)."""
+        """A new plan in force, predicted from ``state`` on (the state its re-plan started from).
+
+        With a forecast in ``params`` the plan's rows are rebuilt under it (its altitudes and powers): the rows the
+        simulator flies before it adopts a re-plan are the old plan's, built without the factor just inferred, and
+        would make the next trend read that factor again."""
+        if params.forecast.active:
+            schedule = build_schedule(
+                params,
+                schedule.sweep_altitudes_m,
+                schedule.slots_per_sweep,
+                radar_power_w=schedule.p_rad_w,
+                comm_power_w=schedule.p_com_w,
+            )
         self.params, self.schedule, self.reference = params, schedule, state
         self._end_s = mission_end_time_s(params, schedule)
         # the model's change at every slot start and end: exact in between (a slot holds its powers, so C9 is
@@ -148,7 +161,8 @@ class BatteryWatch:
 
     def forecast_hypotheses(self, sim_time_s: float) -> list[tuple[str, dict[str, float]]]:
         """What the measured deficit trend says about the rest of the mission, one forecast (``model.forecast``
-        values) per cause the battery alone cannot tell apart; [] without a falling trend.
+        values) per cause the battery alone cannot tell apart; [] without a falling trend that would cost at least
+        ``trend_shortfall_wh`` over the persistence horizon.
 
         The extra draw the slope implies (through the discharge or charge efficiency, by the sign of the plan's
         surplus at ``sim_time_s``) is laid, on top of the forecast in force, either on the harvest (P_Har of the
@@ -158,7 +172,8 @@ class BatteryWatch:
         """
         slope = self.trend_j_per_s()
         t = float(sim_time_s)
-        if slope is None or slope >= 0.0:
+        # a trend the trend trigger would not act on (less than ``trend_shortfall_wh`` over the horizon) says nothing
+        if slope is None or -slope * self._horizon_s(t) < self.settings.trend_shortfall_wh * J_PER_WH:
             return []
         p_mot_w, p_har_w, surplus_w = self._model_powers_at(t)
         e = self.params.energy
@@ -253,10 +268,10 @@ def replan_under_causes(
     More cautious = the cause under which the plan in force would reach the lower battery (``cause_cost_j``):
     the causes are solved in that order and the first plan that can be flown is taken, so a re-plan costs one
     solve (plus a quick refusal per cause that admits none). The more energy a cause takes, the less coverage
-    its plan keeps; tests/test_closed_loop_watch.py checks that order against both solves.
+    its plan keeps; tests/test_closed_loop_watch.py checks that order against both solves on one case.
     """
     refused: list[tuple[str, str]] = []
-    ranked = sorted(hypotheses, key=lambda h: -cause_cost_j(params, plan_in_force, h[1]))
+    ranked = sorted(hypotheses, key=lambda h: -cause_cost_j(params, plan_in_force, state, h[1]))
     for cause, forecast in ranked:
         try:
             result = replan_from_state(
@@ -271,14 +286,15 @@ def replan_under_causes(
     return CauseReplan(result, "none" if not hypotheses else "none (no cause admits a plan)", belief, refused)
 
 
-def cause_cost_j(params: ModelParams, plan_in_force: Schedule, forecast: dict[str, float]) -> float:
-    """How much lower (J) the plan in force's lowest battery would be under ``forecast`` than under the
-    parameters' own (``haps_model.transitions.mission_battery_j`` of its altitudes and powers rebuilt under each)."""
+def cause_cost_j(params: ModelParams, plan_in_force: Schedule, state: FlightState, forecast: dict[str, float]) -> float:
+    """How much lower (J) the plan in force's lowest battery from ``state`` on would be under ``forecast`` than
+    under the parameters' own (its altitudes and powers rebuilt under each, booked from the measured state by
+    ``haps_model.flight_state.battery_from_state_j``): what the cause would take from the rest of the mission."""
     z, n = plan_in_force.sweep_altitudes_m, plan_in_force.slots_per_sweep
 
     def lowest(p: ModelParams) -> float:
         schedule = build_schedule(p, z, n, radar_power_w=plan_in_force.p_rad_w, comm_power_w=plan_in_force.p_com_w)
-        return float(np.min(mission_battery_j(p, schedule)))
+        return battery_from_state_j(p, schedule, state).lowest_j
 
     return lowest(params) - lowest(params.replace(forecast=forecast))
 

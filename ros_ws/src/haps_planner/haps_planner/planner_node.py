@@ -164,12 +164,15 @@ class PlannerNode(Node):
                     self._watch.settings = self._watch_settings()
                 if self._link_watch is not None:
                     self._link_watch.settings = self._watch_settings()
+        if any(n.startswith("model.forecast.") for n in names):
+            with self._lock:
+                self._belief = None  # the user's forecast replaces what the closed loop had inferred
         if any(n not in APPLIED_ONLY for n in names):
             self.request_replan("parameters changed: " + ", ".join(names))
 
     def _watch_settings(self) -> WatchSettings:
         values = parameter_values(self, NODE_NAME)
-        return WatchSettings(*(values[PLANNER_PREFIX + k] for k in WATCH_KEYS))
+        return WatchSettings(**{k.removeprefix("replan_"): values[PLANNER_PREFIX + k] for k in WATCH_KEYS})
 
     def _closed_loop(self) -> bool:
         return bool(parameter_values(self, NODE_NAME)[LOOP_PARAM])

@@ -173,7 +173,7 @@ def replan_from_state(
     def schedule_at(z: NDArray) -> Schedule:
         p_com = least_powers(p, z, n, extra_rate_bps=extra_rate)["p_com_w"].copy()
         p_com[d0 : drain_last + 1] = np.minimum(p_com[d0 : drain_last + 1], p.link.power_max_w)  # C11
-        p_com[:a] = plan.p_com_w[:a]  # the slots before the adoption slot keep the plan in force
+        p_com[:d0] = plan.p_com_w[:d0]  # the slots flown before the simulator adopts keep the plan in force
         return build_schedule(p, z, n, comm_power_w=p_com)
 
     def check(z: NDArray) -> bool:
