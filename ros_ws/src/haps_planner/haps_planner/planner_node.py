@@ -446,6 +446,10 @@ class PlannerNode(Node):
         with self._lock:
             self._replan_state = state
             self._belief = belief
+            if self._watch is not None:
+                # quiet from the state on: until the simulator's /platform_sim/plan of this re-plan comes back, the
+                # watch still predicts with the plan in force, and its samples after the state would trigger again
+                self._watch.hold_off(state.sim_time_s)
             if self._link_watch is not None:
                 self._link_watch.drain_planned(drain.end_s if drain is not None and drain.num_slots > 0 else None)
         if not self._publish_plan(result.schedule, params, settings):
