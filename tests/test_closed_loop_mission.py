@@ -76,19 +76,25 @@ def _statuses(mcap):
     return [{kv.key: kv.value for kv in m.status[0].values} for _, m in decoded(mcap, "/plan/status", DiagnosticArray)]
 
 
-def test_a_cloud_in_sweep_2_is_absorbed_closed_loop_within_5_percent_of_the_oracle(weather):
-    """Harvest at 70 % for one hour from sweep 2 (faults_closed_loop_weather.yaml): the start-up plan flown open
-    loop browns out; closed loop completes above the reserve, within 5 % of an oracle that knew the cloud."""
-    report = weather.summary["faults"]["power_disturbances"]
-    cloud = scenario_extra("closed_loop_weather")["platform_sim"]["ros__parameters"]["platform_sim"]
-    assert report["disturbances"]["harvest_factor"] == cloud["harvest_factor"]
-    assert weather.summary["completed"] is True and weather.summary["brownout"] is None
-    assert report["battery_min_j"] >= 0.0  # the reserve of this mission
+def _assert_absorbed_near_the_oracle(run, scenario: str, factor: str) -> None:
+    """The power-disturbance report of a closed-loop run: the simulator flew the scenario's fault; the mission
+    completed above the reserve (0 here); the start-up plan flown open loop browns out; the closed loop's coverage
+    is within 5 % of the oracle's and not above its certified optimum (the exact search's tolerance, 4e-4)."""
+    report = run.summary["faults"]["power_disturbances"]
+    fault = scenario_extra(scenario)["platform_sim"]["ros__parameters"]["platform_sim"]
+    assert report["disturbances"][factor] == fault[factor]
+    assert run.summary["completed"] is True and run.summary["brownout"] is None
+    assert report["battery_min_j"] >= 0.0
     coverage = report["coverage"]
     assert coverage["open_loop"]["completed"] is False and "brown-out" in coverage["open_loop"]["brownout"]
     closed, oracle = coverage["closed_loop"]["coverage_km2"], coverage["oracle"]["coverage_km2"]
-    assert closed >= 0.95 * oracle
-    assert closed <= oracle * (1.0 + 4e-4)  # not above the oracle's certified optimum (exact search tolerance)
+    assert 0.95 * oracle <= closed <= oracle * (1.0 + 4e-4)
+
+
+def test_a_cloud_in_sweep_2_is_absorbed_closed_loop_within_5_percent_of_the_oracle(weather):
+    """Harvest at 70 % for one hour from sweep 2 (faults_closed_loop_weather.yaml): the start-up plan flown open
+    loop browns out; closed loop completes above the reserve, within 5 % of an oracle that knew the cloud."""
+    _assert_absorbed_near_the_oracle(weather, "closed_loop_weather", "harvest_factor")
 
 
 def _ring_powers_w(plan, ring: int) -> tuple[float, float]:
@@ -153,15 +159,7 @@ def test_a_headwind_from_sweep_2_is_absorbed_closed_loop_within_5_percent_of_the
     """Propulsion 3 % above the model from mid-sweep 2 to the end (faults_closed_loop_efficiency.yaml): open loop
     browns out; closed loop infers the propulsion factor from the battery, re-plans rings 3-4 under it and
     completes above the reserve, within 5 % of an oracle that knew the headwind."""
-    report = headwind.summary["faults"]["power_disturbances"]
-    fault = scenario_extra("closed_loop_efficiency")["platform_sim"]["ros__parameters"]["platform_sim"]
-    assert report["disturbances"]["propulsion_factor"] == fault["propulsion_factor"]
-    assert headwind.summary["completed"] is True and headwind.summary["brownout"] is None
-    assert report["battery_min_j"] >= 0.0
-    coverage = report["coverage"]
-    assert coverage["open_loop"]["completed"] is False and "brown-out" in coverage["open_loop"]["brownout"]
-    closed, oracle = coverage["closed_loop"]["coverage_km2"], coverage["oracle"]["coverage_km2"]
-    assert 0.95 * oracle <= closed <= oracle * (1.0 + 4e-4)
+    _assert_absorbed_near_the_oracle(headwind, "closed_loop_efficiency", "propulsion_factor")
 
 
 def test_the_headwind_is_inferred_as_the_fault_s_factor(headwind):

@@ -147,11 +147,16 @@ def slot_start_times_for_s(params: ModelParams, sweep_altitudes_m: ArrayLike, sl
     return _slot_starts(params, legs["duration_s"], slots_per_sweep)
 
 
+def _sweep_shifts_s(durations_s: NDArray) -> NDArray:
+    """How late each sweep starts against back-to-back sweeps: the transfers flown before it, (..., M)."""
+    zeros = np.zeros(durations_s.shape[:-1] + (1,))
+    return np.concatenate([zeros, np.cumsum(durations_s, axis=-1)], axis=-1)
+
+
 def _slot_starts(params: ModelParams, durations_s: NDArray, slots_per_sweep: int) -> NDArray:
     num_sweeps = durations_s.shape[-1] + 1
     n = np.arange(slots_per_sweep * num_sweeps)
-    zeros = np.zeros(durations_s.shape[:-1] + (1,))
-    shifts = np.concatenate([zeros, np.cumsum(durations_s, axis=-1)], axis=-1)
+    shifts = _sweep_shifts_s(durations_s)
     return params.mission.start_time_s + n * params.mission.slot_duration_s + shifts[..., n // slots_per_sweep]
 
 
@@ -199,10 +204,8 @@ def sweep_factor_sums(params: ModelParams, sweep_altitudes_m: ArrayLike, slots_p
     n, dt = int(slots_per_sweep), mission.slot_duration_s
     legs = leg_geometry(params, z, n)
     durations = legs["duration_s"]
-    zeros = np.zeros(durations.shape[:-1] + (1,))
-    shifts = np.concatenate([zeros, np.cumsum(durations, axis=-1)], axis=-1)
     sweep_len = n * dt
-    start = mission.start_time_s + np.arange(z.shape[-1]) * sweep_len + shifts
+    start = mission.start_time_s + np.arange(z.shape[-1]) * sweep_len + _sweep_shifts_s(durations)
     end = start + sweep_len
     out: dict[str, NDArray] = {"sweep_start_s": start, "leg_duration_s": durations}
     for key, factor, window in (
