@@ -99,6 +99,21 @@
       clutter_seed: 1                   # seed of the reflectivity field (the same field for every pulse)
       clutter_cell_m: 0.5               # lattice cell (m); below 1 m the mean power of every 10 deg sub-aperture image is uniform
       clutter_diameter_m: 180.0         # clutter disc (m) <= scene_diameter_m; the map grid outside it measures the noise
+      # CTSSAR coverage tiles (haps_model.coverage, docs/imaging.md "CTSSAR rings"): small scenes of three point
+      # targets plus sigma_0 clutter on every ring's swath (inner edge, middle, outer edge; three azimuths each),
+      # placed from the plan's ring geometry, each with its own echo gate; control targets beyond the coverage
+      # and on the ring boundaries. Explicit lists replace the default layout.
+      tiles_enabled: true
+      tile_diameter_m: 60.0             # tile (m): gate and presum; targets within 0.24 D of its centre
+      tile_rcs_m2: 1.0e+4               # each tile target (a corner reflector, as the CSAR lattice)
+      tile_clutter_enabled: true        # sigma_0 clutter over 0.8 of each tile (cell clutter_cell_m)
+      tile_azimuths_deg: []             # empty: three azimuths 120 deg apart, staggered by ring and position
+      tile_east_m: []                   # explicit tile centres (map frame, m); empty: the default layout
+      tile_north_m: []
+      tile_edge_margin_fraction: 0.08   # inner / outer tiles this fraction of the swath width inside its edges
+      control_east_m: []                # explicit control targets; empty: beyond the edge and on ring boundaries
+      control_north_m: []
+      control_beyond_m: 200.0           # the default beyond-coverage controls this far outside the outer edge
     # ---- platform_sim node (parameters prefixed 'platform_sim.', so a plain -p overrides them)
     platform_sim:
       step_s: 1.0                       # fixed sim step (s); slot length and start time must be whole multiples (a transfer's last step is shorter)

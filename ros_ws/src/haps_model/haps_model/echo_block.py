@@ -3,8 +3,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import numpy as np
 from numpy.typing import NDArray
 
 
@@ -18,6 +19,14 @@ class EchoBlock:
     sample_rate_hz: float
     presum: int
     iq: NDArray  # (P, Ns) complex64 baseband samples
+    # which scene the gate holds: 0 the CSAR scene at the map origin, k >= 1 coverage tile k - 1
+    # (haps_model.coverage.CSAR_GATE, Tile.gate)
+    gate: int = 0
+    # the gate's reference point (the tile centre; the origin for the CSAR scene), map frame: a ground station
+    # images the block in the frame of this point (antenna positions minus it)
+    reference_m: NDArray = field(default_factory=lambda: np.zeros(3))
+    # (P, 3) boresight aim point per pulse (ground); None when not known (recordings before issue 12)
+    aim_m: NDArray | None = None
 
     @property
     def num_pulses(self) -> int:
