@@ -168,6 +168,20 @@ def coverage_scene_from_parameters(
     return CoverageScene(tiles, _controls(values, inner, outer), inner, outer)
 
 
+def tile_at(
+    gate: int, centre_m: ArrayLike, scene: Mapping[str, Any], clutter_cell_m: float | None = None, ring: int = -1
+) -> Tile:
+    """The tile of echo gate ``gate`` (>= 1) centred at ``centre_m``, as ``coverage_scene_from_parameters`` lays
+    it out (targets from the centre's azimuth and ``scene.tile_*``): what a ground station that knows only a
+    block's gate and reference point compares its image with. ``ring`` -1 = not known."""
+    if gate < 1:
+        raise ValueError(f"echo gate {gate}: tiles have gates >= 1 (0 is the CSAR scene)")
+    centre = np.asarray(centre_m, dtype=float).reshape(-1)
+    radius, azimuth = math.hypot(centre[0], centre[1]), math.atan2(centre[1], centre[0])
+    values = _values(scene)
+    return _tile(gate - 1, ring, "explicit", radius, azimuth, values, float(values["tile_diameter_m"]), clutter_cell_m)
+
+
 def _values(scene: Mapping[str, Any]) -> dict[str, Any]:
     given = {key: scene[key] for key in TILE_KEYS if key in scene}
     checked = schema.subtree(schema.validate(schema.prefixed(given, "scene"), "scene", partial=True), "scene")
