@@ -9,6 +9,13 @@ and the received echo blocks (raw_bits they stand for, block_seq for gaps). Leve
   consecutive telemetry samples, or a block arrived out of order;
 * OK otherwise.
 Each status is DiagnosticArray-ready (name, level, message, key/value strings).
+
+Per sweep (``set_sweep_windows``), C8 is also checked on the streamed echo data alone: the raw volume the
+received blocks stand for, by their delivery stamps within the sweep's window (plus one telemetry period,
+the latest a block completed at the window's end can be delivered when D_c >= D_min keeps the buffer empty),
+must reach the volume the plan's D_min generates over the sweep, less one block (the raw pulses after the last
+whole presummed pulse travel in no block); no block of it may be missing, and with the blocks' raw windows
+known none may arrive later than that period after its window closed (a backlog, i.e. D_c < D_min for a while).
 """
 
 from __future__ import annotations
@@ -84,6 +91,12 @@ class C8Monitor:
         self.bits_received = 0.0
         self.telemetry_samples = 0
         self.dropped_blocks = 0
+        # per sweep, the streamed-data check (set_sweep_windows)
+        self.sweep_windows_s: list[tuple[float, float]] = []
+        self.slots_per_sweep = 0
+        self._blocks: list[tuple[int, float, float, float]] = []  # (seq, raw bits, stamp, latency or nan)
+        self._last_stamp_s: float | None = None
+        self.max_telemetry_interval_s = 0.0
 
     def set_plan_altitudes(self, slot_altitudes_m: ArrayLike) -> None:
         """Per-slot altitudes z(n), n = 1..MN (from /plan/schedule): D_min(n) of eq. (17)."""
@@ -92,13 +105,23 @@ class C8Monitor:
             raise ValueError(f"plan altitudes must be a finite 1-D array, got shape {z.shape}")
         self.required_by_slot = radar_model.raw_data_rate_bps(self.radar, z)
 
+    def set_sweep_windows(self, windows_s: list[tuple[float, float]], slots_per_sweep: int) -> None:
+        """Sim-time window [start, end) of every sweep (the plan's slots): the streamed per-sweep check."""
+        if slots_per_sweep < 1 or any(not (math.isfinite(a) and math.isfinite(b) and b > a) for a, b in windows_s):
+            raise ValueError(f"sweep windows {windows_s!r} / slots per sweep {slots_per_sweep!r} are not valid")
+        self.sweep_windows_s = [(float(a), float(b)) for a, b in windows_s]
+        self.slots_per_sweep = int(slots_per_sweep)
+
     @property
     def last_seq(self) -> int | None:
         """Sequence number of the newest echo block accounted (None before the first)."""
         return self._last_seq
 
-    def on_block(self, block_seq: int, raw_bits: float, stamp_s: float) -> None:
-        """A received echo block: delivered volume and sequence gaps (gaps raise ERROR at the next status)."""
+    def on_block(self, block_seq: int, raw_bits: float, stamp_s: float, window_end_s: float | None = None) -> None:
+        """A received echo block: delivered volume and sequence gaps (gaps raise ERROR at the next status);
+        ``window_end_s``, when the message states it, gives the block's latency (stamp - end of its raw window)."""
+        latency = math.nan if window_end_s is None else float(stamp_s) - float(window_end_s)
+        self._blocks.append((int(block_seq), float(raw_bits), float(stamp_s), latency))
         self.blocks_received += 1
         self.bits_received += raw_bits
         slot = self._current_slot
@@ -124,6 +147,9 @@ class C8Monitor:
     def on_link_state(self, values: Mapping[str, float], stamp_s: float) -> C8Status:
         """One /downlink/state sample -> the current status (also kept in ``self.status``)."""
         self.telemetry_samples += 1
+        if self._last_stamp_s is not None:
+            self.max_telemetry_interval_s = max(self.max_telemetry_interval_s, float(stamp_s) - self._last_stamp_s)
+        self._last_stamp_s = float(stamp_s)
         if self.first_telemetry_stamp_s is None:
             self.first_telemetry_stamp_s = float(stamp_s)
         slot = int(round(values["slot"]))
@@ -195,8 +221,60 @@ class C8Monitor:
             return float(values["required_bps"]), "telemetry"
         raise ValueError(f"/downlink/state slot {slot}: no plan altitude and no required_bps to compare D_c with")
 
+    def sweep_reports(self) -> list[dict]:
+        """The streamed-data C8 check of every sweep whose window (plus one telemetry period) has been passed
+        by the telemetry; see the module docstring. Empty before ``set_sweep_windows``."""
+        reports = []
+        if self.required_by_slot is None or not self.sweep_windows_s or self._last_stamp_s is None:
+            return reports
+        tolerance = self.max_telemetry_interval_s
+        for m, (start, end) in enumerate(self.sweep_windows_s):
+            if self._last_stamp_s < end + tolerance:
+                break  # not over yet
+            slots = self.required_by_slot[m * self.slots_per_sweep : (m + 1) * self.slots_per_sweep]
+            required_bits = float(np.sum(slots)) * self.slot_duration_s
+            mine = [b for b in self._blocks if start <= b[2] <= end + tolerance]
+            seqs = sorted({b[0] for b in mine})
+            missing = sum(b - a - 1 for a, b in zip(seqs, seqs[1:]) if b > a + 1)
+            received = sum(b[1] for b in mine)
+            largest = max((b[1] for b in mine), default=0.0)
+            latencies = [b[3] for b in mine if math.isfinite(b[3])]
+            late = sum(1 for value in latencies if value > tolerance)
+            first_slot, last_slot = m * self.slots_per_sweep + 1, (m + 1) * self.slots_per_sweep
+            violations = sorted(s for s in self.slots_in_violation if first_slot <= s <= last_slot)
+            holds = bool(mine) and missing == 0 and late == 0 and received >= required_bits - largest
+            reports.append(
+                {
+                    "sweep": m + 1,
+                    "window_s": [start, end],
+                    "blocks": len(mine),
+                    "missing_blocks": missing,
+                    "raw_bits_received": received,
+                    "raw_bits_required": required_bits,
+                    "received_fraction": received / required_bits if required_bits > 0 else None,
+                    "largest_block_bits": largest,
+                    "max_latency_s": max(latencies) if latencies else None,
+                    "late_blocks": late,
+                    "latency_bound_s": tolerance,
+                    "telemetry_slots_in_violation": violations,
+                    "streamed_c8_holds": holds,
+                }
+            )
+        return reports
+
+    def sweep_status(self, report: Mapping) -> C8Status:
+        """One sweep's streamed check as a diagnostic status (name ``... sweep m``)."""
+        holds = report["streamed_c8_holds"] and not report["telemetry_slots_in_violation"]
+        message = (
+            f"sweep {report['sweep']}: streamed {100 * (report['received_fraction'] or 0):.3f} % of D_min's volume, "
+            f"{report['missing_blocks']} missing, {report['late_blocks']} late blocks"
+        )
+        values = {k: f"{v:.12g}" if isinstance(v, float) else str(v) for k, v in report.items()}
+        return C8Status(f"{self.NAME} sweep {report['sweep']}", OK if holds else ERROR, message, 0, values)
+
     def summary(self) -> dict:
         return {
+            "per_sweep": self.sweep_reports(),
             "min_margin_bps": None if math.isinf(self.min_margin_bps) else self.min_margin_bps,
             "min_margin_fraction": None if math.isinf(self.min_margin_fraction) else self.min_margin_fraction,
             "violations": self.violations,

@@ -152,6 +152,11 @@ class GroundStation:
         if sweep > schedule.num_sweeps:
             raise ValueError(f"ground_station.csar_sweep: {sweep} exceeds the plan's {schedule.num_sweeps} sweeps")
         starts = slot_start_times_s(self.params, schedule)
+        n, span = schedule.slots_per_sweep, schedule.slots_per_sweep * schedule.slot_duration_s
+        with self._monitor_lock:
+            self.monitor.set_sweep_windows(
+                [(float(starts[m * n]), float(starts[m * n] + span)) for m in range(schedule.num_sweeps)], n
+            )
         first = starts[(sweep - 1) * schedule.slots_per_sweep]
         slots = slice((sweep - 1) * schedule.slots_per_sweep, sweep * schedule.slots_per_sweep)
         self.former.set_radar_plan(
@@ -195,10 +200,21 @@ class GroundStation:
         self.account_block(block_seq, raw_bits_per_pulse * block.num_pulses, stamp_s)
         return self.image_block(block, block_seq, raw_bits_per_pulse, stamp_s)
 
-    def account_block(self, block_seq: int, bits: float, stamp_s: float) -> None:
-        """C8 link accounting of a received block (``bits``: its raw bits); cheap, no imaging."""
+    def account_block(self, block_seq: int, bits: float, stamp_s: float, window_end_s: float | None = None) -> None:
+        """C8 link accounting of a received block (``bits``: its raw bits; ``window_end_s`` the end of its raw
+        window when the message states it); cheap, no imaging."""
         with self._monitor_lock:
-            self.monitor.on_block(block_seq, bits, stamp_s)
+            self.monitor.on_block(block_seq, bits, stamp_s, window_end_s)
+
+    def mark_time(self, t_s: float) -> None:
+        """Echo data of sim time ``t_s`` arrived (any gate): at or after the CSAR window's end the sweep is over."""
+        if self.sweep_window_s is not None and t_s >= self.sweep_window_s[1]:
+            self.sweep_complete = True
+
+    def sweep_statuses(self) -> list[C8Status]:
+        """Diagnostic statuses of the per-sweep streamed C8 check, for the sweeps that are over."""
+        with self._monitor_lock:
+            return [self.monitor.sweep_status(r) for r in self.monitor.sweep_reports()]
 
     def _c8_summary(self) -> dict[str, Any]:
         with self._monitor_lock:
