@@ -128,6 +128,17 @@ def test_controls_beyond_the_edge_are_dark_and_the_boundaries_lit(default_flight
         assert c["expected"] == name.startswith("boundary")
         assert c["illuminated"] == c["expected"] and c["ok"], c
     assert report["controls_ok"]
+    assert report["tiles_illuminated"] == len(scene.tiles) == 24
+
+
+def test_no_position_in_any_window_lights_nothing(default_flight):
+    _, scene, exact, _ = default_flight
+    t, p, _ = fly(DEFAULT_ALTITUDES_M[:1])
+    raster = flown_footprint(RADAR, t, p, [(t[-1] + 1.0, t[-1] + 100.0)])
+    report = coverage_report(raster, scene, exact)
+    assert raster.area_m2 == 0.0 and report["measured_km2"] == 0.0 and report["relative_difference"] == -1.0
+    assert [c["illuminated"] for c in report["controls"]] == [False] * len(scene.controls)
+    assert not report["controls_ok"] and report["tiles_illuminated"] == 0
 
 
 def test_half_ring_drops_half_the_last_annulus_less_one_footprint(default_flight, half_ring_flight):

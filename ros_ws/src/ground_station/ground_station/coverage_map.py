@@ -241,7 +241,7 @@ def coverage_report(raster: FootprintRaster, coverage_scene: CoverageScene, plan
     (module docstring); ``rings`` the lit area inside each ring's planned annulus [max(inner, 0), outer) of
     ground radius against its planned area (with the same bound for that annulus), ``outside_planned_km2``
     the lit area beyond the last outer edge; ``controls`` every control target, illuminated (its cell lit)
-    against expected."""
+    against expected; ``tiles`` whether each tile's centre is lit."""
     if not (math.isfinite(plan_coverage_m2) and plan_coverage_m2 > 0.0):
         raise ValueError(f"plan_coverage_m2: must be positive, got {plan_coverage_m2!r}")
     p = raster.pixel_m
@@ -285,6 +285,17 @@ def coverage_report(raster: FootprintRaster, coverage_scene: CoverageScene, plan
                 "why": c.why,
             }
         )
+    tiles = [
+        {
+            "gate": t.gate,
+            "ring": t.ring + 1,
+            "position": t.position,
+            "east_m": float(t.centre_m[0]),
+            "north_m": float(t.centre_m[1]),
+            "illuminated": bool(raster.contains(np.asarray(t.centre_m, dtype=float))),
+        }
+        for t in coverage_scene.tiles
+    ]
     bound = l1_perimeter_m(raster.mask, p) * p
     return {
         "measured_km2": measured / 1e6,
@@ -299,6 +310,8 @@ def coverage_report(raster: FootprintRaster, coverage_scene: CoverageScene, plan
         "rings": rings,
         "controls": controls,
         "controls_ok": all(c["ok"] for c in controls),
+        "tiles": tiles,
+        "tiles_illuminated": sum(t["illuminated"] for t in tiles),
         "frame": MAP_FRAME_ORIGIN,
     }
 
@@ -479,7 +492,7 @@ def write_coverage_geotiff(
     its own float32 GeoTIFF of magnitude (dB) beside it, ``<stem>_gate<k>.tif`` in the same CRS, so a GIS
     overlays them. Returns the paths written, the mask first."""
     import rasterio  # type: ignore[import-untyped]
-    from rasterio.transform import from_origin  # type: ignore[import-untyped]
+    from affine import Affine
 
     crs = map_frame_crs(origin_lat_deg, origin_lon_deg)
     path = Path(path)
@@ -501,7 +514,7 @@ def write_coverage_geotiff(
         "count": 1,
         "dtype": "uint8",
         "crs": crs,
-        "transform": from_origin(west, top, p, p),
+        "transform": Affine(p, 0.0, west, 0.0, -p, top),  # x = west + p col, y = top - p row
         "compress": "deflate",
         "nodata": None,
     }
@@ -528,7 +541,7 @@ def write_coverage_geotiff(
             count=1,
             dtype="float32",
             crs=crs,
-            transform=from_origin(w, n, de, dn),
+            transform=Affine(de, 0.0, w, 0.0, -dn, n),
             compress="deflate",
         ) as out:
             out.write(ti.magnitude_db.astype(np.float32), 1)
