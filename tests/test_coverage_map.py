@@ -184,8 +184,8 @@ def test_a_ring_flown_too_far_out_leaves_the_boundary_control_dark():
 
 def test_ring_one_lights_the_disc_out_to_its_far_side_edge():
     """Ring 1's beam crosses the centre: rotated, its far-side edge z_1 tan(beta + alpha / 2) - x_1 (3.42 km)
-    bounds the lit disc, beyond its planned outer edge x_1 - z_1 tan(beta - alpha / 2) (3.02 km). So a
-    control on the ring 1/2 boundary is lit by ring 1 alone: only boundary_2_3 and beyond can catch a gap."""
+    bounds the lit disc, beyond its planned outer edge x_1 - z_1 tan(beta - alpha / 2) (3.02 km). The ring 1/2
+    boundary control therefore sits past that reach: ring 1 alone leaves it dark, so it can catch a gap."""
     t, p, windows = fly(DEFAULT_ALTITUDES_M[:1])
     raster = flown_footprint(RADAR, t, p, windows)
     inner, outer = geometry.footprint_edges_m(RADAR, DEFAULT_ALTITUDES_M[:1])
@@ -193,7 +193,7 @@ def test_ring_one_lights_the_disc_out_to_its_far_side_edge():
     scene = coverage_scene_from_parameters({}, RADAR, DEFAULT_ALTITUDES_M)
     report = coverage_report(raster, scene, math.pi * inner[0] ** 2)
     assert abs(raster.area_m2 - math.pi * inner[0] ** 2) <= report["area_error_bound_km2"] * 1e6
-    assert {c["name"]: c["illuminated"] for c in report["controls"]}["boundary_1_2"]
+    assert not {c["name"]: c["illuminated"] for c in report["controls"]}["boundary_1_2"]
 
 
 def test_geotiff_is_north_up_in_the_map_frame(half_ring_flight, tmp_path):

@@ -161,7 +161,8 @@ def coverage_scene_from_parameters(
     ``tile_azimuths_deg`` (empty: three, 100 deg apart between 50 and 310 deg, staggered by ring and position,
     so that no pass wraps through the sweep's start at azimuth 0). Explicit centres are assigned to the ring
     whose planned swath holds them. Default controls: one just beyond the outer edge on each of two azimuths, and one on
-    every boundary between consecutive rings (the gap a wrong C2 would leave)."""
+    every boundary between consecutive rings, just inside the outer ring's inner beam edge (the gap a ring
+    placed too far out would leave)."""
     values = _values(scene)
     inner, outer = geometry.footprint_edges_m(radar, np.asarray(sweep_altitudes_m, dtype=float))
     tiles = () if not values["tiles_enabled"] else _tiles(values, inner, outer, clutter_cell_m)
@@ -287,13 +288,18 @@ def _controls(values: Mapping[str, Any], inner: NDArray, outer: NDArray) -> tupl
         for k, a in enumerate((math.radians(100.0), math.radians(250.0)))
     ]
     for ring in range(outer.size - 1):
+        # just beyond all that rings 1..ring+1 light (ring 1's beam crosses the centre and reaches -inner[0]):
+        # only the next ring's inner beam edge lights it, so it goes dark if that ring sits too far out
+        lit_before = max(float(outer[: ring + 1].max()), float(-inner[: ring + 1].min()))
+        radius = lit_before + 0.02 * (outer[ring + 1] - inner[ring + 1])
         a = math.radians(200.0 + 50.0 * ring)
         controls.append(
             ControlTarget(
                 f"boundary_{ring + 1}_{ring + 2}",
-                outer[ring] * np.array([math.cos(a), math.sin(a), 0.0]),
+                radius * np.array([math.cos(a), math.sin(a), 0.0]),
                 True,
-                f"on the edge shared by rings {ring + 1} and {ring + 2} (a C2 without the altitude term leaves a gap)",
+                f"just past what rings 1-{ring + 1} light, inside ring {ring + 2}'s inner beam edge "
+                f"(dark if ring {ring + 2} were placed too far out: a gap between the footprints)",
             )
         )
     return tuple(controls)

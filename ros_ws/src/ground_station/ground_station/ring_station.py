@@ -1,0 +1,160 @@
+"""The ground station's CTSSAR side without ROS: ring tiles, the flown footprint and the coverage map.
+
+Fed message by message like ``station.GroundStation`` (which keeps the CSAR sweep): echo blocks of tile
+gates (>= 1) go to the ring-tile former (ring_tiles), every ``/odom`` position to the footprint record, the
+plan to the sweep windows and the planned coverage. ``finalize`` forms what is left, computes the union of the
+flown -3 dB footprints (haps_model.coverage through coverage_map), judges the control targets and writes the
+CTSSAR products: ``ctssar.json`` (written last, in one step), ``coverage_map.png``, ``coverage_map.tif``,
+``ring_tiles.png``. One lock serialises the former and finalize (worker vs executor thread).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from haps_model import coverage, geometry
+from haps_model.echo_block import EchoBlock
+from haps_model.jsonio import write_json
+from haps_model.params import ModelParams
+from haps_model.schedule import Schedule
+from haps_model.transitions import slot_start_times_s
+
+from . import coverage_map
+from .ring_tiles import RingTileConfig, RingTileFormer, TileResult
+
+CTSSAR_FILES = {
+    "ctssar_json": "ctssar.json",
+    "coverage_map_png": "coverage_map.png",
+    "coverage_map_tif": "coverage_map.tif",
+    "ring_tiles_png": "ring_tiles.png",
+}
+
+
+class RingStation:
+    def __init__(
+        self,
+        params: ModelParams,
+        scene: Mapping[str, Any],
+        config: RingTileConfig,
+        output_dir: str = "",
+        coverage_pixel_m: float = 25.0,
+    ):
+        self.params = params
+        self.scene_values = dict(scene)
+        self.former = RingTileFormer(params.radar, self.scene_values, config)
+        self.output_dir = output_dir
+        self.coverage_pixel_m = float(coverage_pixel_m)
+        self.sweep_windows_s: list[tuple[float, float]] = []
+        self.coverage_scene: coverage.CoverageScene | None = None
+        self.plan_coverage_m2: float | None = None
+        self.mission_end_s = math.inf
+        self._odom_t: list[float] = []
+        self._odom_p: list[tuple[float, float, float]] = []
+        self._latest_s = -math.inf
+        self._lock = threading.Lock()
+        self.report: dict[str, Any] | None = None
+        self.outputs: dict[str, str] = {}
+        self.errors: list[str] = []
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.scene_values.get("tiles_enabled", True))
+
+    def set_plan(self, schedule: Schedule) -> None:
+        """Sweep windows (radar on), the planned coverage and the control targets of the plan's rings. The
+        first plan fixes the tiles' and controls' layout (the ground does not move when a re-plan moves rings)."""
+        starts = slot_start_times_s(self.params, schedule)
+        n, span = schedule.slots_per_sweep, schedule.slots_per_sweep * schedule.slot_duration_s
+        with self._lock:
+            self.sweep_windows_s = [
+                (float(starts[m * n]), float(starts[m * n] + span)) for m in range(schedule.num_sweeps)
+            ]
+            self.mission_end_s = self.sweep_windows_s[-1][1]
+            self.plan_coverage_m2 = float(geometry.coverage_exact_m2(self.params.radar, schedule.sweep_altitudes_m))
+            if self.coverage_scene is None:
+                self.coverage_scene = coverage.coverage_scene_from_parameters(
+                    self.scene_values, self.params.radar, schedule.sweep_altitudes_m
+                )
+            self.planned_altitudes_m = np.asarray(schedule.sweep_altitudes_m, dtype=float)
+
+    def on_odom(self, t_s: float, position_m: tuple[float, float, float]) -> None:
+        with self._lock:
+            self._odom_t.append(float(t_s))
+            self._odom_p.append(tuple(float(v) for v in position_m))
+
+    def ingest(self, block: EchoBlock) -> list[TileResult]:
+        """A tile gate's pulses; returns the tiles whose pass is over (formed now)."""
+        with self._lock:
+            if self.report is not None:
+                return []
+            self.former.ingest(block)
+            self._latest_s = max(self._latest_s, float(block.t_s[-1]))
+            return self.former.form_ready(self._latest_s)
+
+    def note_time(self, t_s: float) -> list[TileResult]:
+        """Echo data of sim time ``t_s`` arrived without a tile gate: passes that ended before it are over."""
+        with self._lock:
+            if self.report is not None:
+                return []
+            self._latest_s = max(self._latest_s, float(t_s))
+            return self.former.form_ready(self._latest_s)
+
+    # -------------------------------------------------------------- finalize
+    def finalize(self, write_outputs: bool = True) -> tuple[dict[str, Any], list[TileResult]]:
+        """Form the tiles left, the flown footprint and the report (once); returns it and the tiles formed now."""
+        with self._lock:
+            if self.report is not None:
+                return self.report, []
+            formed = self.former.flush()
+            self.report = self._report()
+            if write_outputs and self.output_dir:
+                self.outputs = self._write(Path(self.output_dir))
+                self.report["outputs"] = dict(self.outputs)
+            return self.report, formed
+
+    def _raster(self) -> coverage.FootprintRaster | None:
+        if not self._odom_t or not self.sweep_windows_s:
+            return None
+        return coverage_map.flown_footprint(
+            self.params.radar,
+            np.asarray(self._odom_t),
+            np.asarray(self._odom_p),
+            self.sweep_windows_s,
+            pixel_m=self.coverage_pixel_m,
+        )
+
+    def _report(self) -> dict[str, Any]:
+        tiles = self.former.report()
+        self._raster_cache = raster = self._raster()
+        if raster is None or self.coverage_scene is None or self.plan_coverage_m2 is None:
+            footprint: dict[str, Any] = {"measured": False, "why": "no plan or no /odom during a sweep"}
+        else:
+            footprint = coverage_map.coverage_report(raster, self.coverage_scene, self.plan_coverage_m2)
+        return {"tiles": tiles, "coverage": footprint, "errors": list(self.errors)}
+
+    def _write(self, directory: Path) -> dict[str, str]:
+        directory.mkdir(parents=True, exist_ok=True)
+        paths: dict[str, str] = {}
+        raster = self._raster_cache
+        images = self.former.tile_images()
+        if raster is not None and self.coverage_scene is not None:
+            paths["coverage_map_png"] = str(directory / CTSSAR_FILES["coverage_map_png"])
+            coverage_map.write_coverage_png(paths["coverage_map_png"], raster, self.coverage_scene, images)
+            paths["coverage_map_tif"] = str(directory / CTSSAR_FILES["coverage_map_tif"])
+            coverage_map.write_coverage_geotiff(paths["coverage_map_tif"], raster, images)
+        if images:
+            paths["ring_tiles_png"] = str(directory / CTSSAR_FILES["ring_tiles_png"])
+            self.former.write_png(paths["ring_tiles_png"])
+        path = directory / CTSSAR_FILES["ctssar_json"]
+        paths["ctssar_json"] = str(path)
+        assert self.report is not None
+        partial = path.with_name(path.name + ".partial")
+        write_json(partial, {**self.report, "outputs": dict(paths)}, indent=2)
+        os.replace(partial, path)  # last: it marks the CTSSAR products complete
+        return paths
