@@ -171,6 +171,10 @@
       output_dir: ""                    # write final_image.png, subaperture.png, quality.json here ("" = do not write)
       csar_sweep: 1                     # sweep (1-based) imaged as the CSAR circle; its end triggers the final image
       diagnostics_period_s: 1.0         # sim-time period (s) of /diagnostics publication
+      coverage_pixel_m: 25.0            # flown-footprint raster cell (m): area error <= perimeter x cell (0.3 % by default)
+      geotiff_crs: local                # coverage_map.tif: 'local' (map frame, origin = scene centre) or 'tmerc'
+      geotiff_origin_lat_deg: 0.0       # geographic map origin for geotiff_crs tmerc (deg)
+      geotiff_origin_lon_deg: 0.0
     # ---- mission node (parameters prefixed 'mission.', so a plain -p overrides them)
     # Fault scenarios of haps-mission (haps_bringup.faults, docs/faults.md); every default injects nothing.
     # Times are sim seconds; a fault acts at the first simulator step boundary at or after its time.

@@ -713,6 +713,22 @@ _FIELDS: tuple[Field, ...] = (
                 "sim-time period of /diagnostics publication",
                 {"dynamic": STATION},
             ),
+            (
+                "coverage_pixel_m",
+                D,
+                "m",
+                Range(1.0, 1000.0),
+                "cell of the flown-footprint raster (coverage_map.tif); area error <= perimeter x cell",
+            ),
+            (
+                "geotiff_crs",
+                S,
+                "",
+                ("local", "tmerc"),
+                "coverage_map.tif CRS: 'local' (map frame, origin the scene centre) or 'tmerc' at the origin below",
+            ),
+            ("geotiff_origin_lat_deg", D, "deg", Range(-90.0, 90.0), "latitude of the map origin (geotiff_crs tmerc)"),
+            ("geotiff_origin_lon_deg", D, "deg", Range(-180.0, 180.0), "longitude of the map origin (tmerc)"),
         ],
     ),
     *_prefixed(
