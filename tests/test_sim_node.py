@@ -119,7 +119,7 @@ def _graph(context, schedule, battery_wh: float, corrupt: bool = False):
 
 
 def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
-    from haps_interfaces.echo_codec import msg_to_block
+    from haps_interfaces.echo_codec import msg_to_blocks
 
     params, schedule = default_plan(with_battery(default_plan()[0], 3000.0))  # enough for the transitions
     listener, planner, _, sim, executor = _graph(ros_context, schedule, 3000.0)
@@ -159,11 +159,19 @@ def test_node_flies_the_latched_plan_and_publishes_everything(ros_context):
         assert battery.power_supply_status == battery.POWER_SUPPLY_STATUS_DISCHARGING
         link = msg_to_link_state(got["link"][-1])
         assert link["generated_blocks"] == generated and link["dropped_blocks"] == 0
-        blocks = [msg_to_block(m) for m in got["echo"]]
+        blocks = [msg_to_blocks(m) for m in got["echo"]]
         assert [seq for _, seq, _ in blocks] == list(range(generated))
-        for msg, (block, _, _) in zip(got["echo"], blocks):
+        # echo_sweeps "all": the CSAR gate on ring 1's blocks only, coverage tiles (the stand-in synthesiser)
+        # on every sweep; every gate's pulses recorded before the block is delivered
+        gates = [{b.gate for b in gate_blocks} for gate_blocks, _, _ in blocks]
+        sweep_1 = sim.sim.flight.sweep_phase(0).end_step  # steps: blocks of sweep 1 end before the transfer
+        assert any(0 in g for g in gates) and any(g and 0 not in g for g in gates)
+        assert sum(map(bool, gates)) < len(gates)  # CTSSAR blocks between passes carry no gate
+        for msg, (gate_blocks, _, _) in zip(got["echo"], blocks):
             stamp = time_to_seconds(msg.header.stamp)
-            assert stamp >= block.t_s[-1]
+            assert all(stamp >= b.t_s[-1] for b in gate_blocks)
+            if any(b.gate == 0 for b in gate_blocks):
+                assert stamp <= sim.sim.flight.step_bounds_s[sweep_1]
         status = power_status()[0]
         assert status.level == status.OK and "complete" in status.message
         warnings = [s for a in got["diag"] for s in a.status if s.name == "platform_sim: transition"]

@@ -120,7 +120,7 @@
       real_time_factor: 0.0             # sim seconds per wall second; 0 = as fast as possible (still one step per executor turn)
       autostep: true                    # step on a steady-clock executor timer; false: the mission runner calls step()
       telemetry_period_s: 5.0           # period (sim s) of /odom, /battery, /downlink/state; a whole number of steps
-      echo_sweeps: "1"                  # sweeps with synthesised echoes: "1" (CSAR sweep), "all", "none" or a list "1,3"
+      echo_sweeps: "all"                # sweeps with synthesised echoes: "all" (CSAR + coverage tiles), "1", "none" or a list "1,3"
       pulses_per_block: 64              # presummed pulses per /downlink/echo message
       buffer_capacity_bits: 8.0e+9      # on-board raw-data buffer (bits), 1 GB: about 200 s of D_min, 8 default blocks
       seed: 0                           # seed of the echo thermal noise

@@ -64,6 +64,7 @@ class EchoSynthesizer:
         presum_margin: float = 4.0,
         range_margin_m: float = 20.0,
         phase_tolerance_rad: float = 1.0e-3,
+        num_samples: int | None = None,
     ):
         for name, value, low in (("oversampling", oversampling, 1.2), ("presum_margin", presum_margin, 1.0)):
             if not (math.isfinite(value) and value >= low):
@@ -83,6 +84,15 @@ class EchoSynthesizer:
         self.chirp_rate_hz_per_s = radar.pulse_bandwidth_hz / radar.pulse_duration_s
         self.range_bin_m = C / (2.0 * self.sample_rate_hz)
         self.clutter_field = None if scene.clutter is None else ClutterField(scene.clutter)
+        self._num_samples: int | None = None
+        if num_samples is not None:
+            needed = self.n_samples()
+            if isinstance(num_samples, bool) or int(num_samples) != num_samples or num_samples < needed:
+                raise ParameterError(
+                    f"echo.num_samples: {num_samples!r} is shorter than the {needed} samples the scene of diameter "
+                    f"{scene.diameter_m!r} m needs"
+                )
+            self._num_samples = int(num_samples)
 
     # ----------------------------------------------------------------- sizes
     @property
@@ -113,7 +123,11 @@ class EchoSynthesizer:
 
         The window length is fixed for the synthesizer (every block has the same Ns); the sample rate is
         oversampling x B_w >= 1.2 B_w; rounded up to a multiple of 8 plus one bin for gate quantisation.
+        ``num_samples`` (constructor) lengthens the window (the gate start stays), e.g. so that a coverage tile's
+        gate has the Ns of the CSAR gate it shares a /downlink/echo message with.
         """
+        if self._num_samples is not None:
+            return self._num_samples
         sin_far = math.sin(self.radar.far_edge_angle_rad)
         span_m = self.scene.diameter_m * sin_far + 2.0 * self.range_margin_m + C * self.radar.pulse_duration_s / 2.0
         count = int(math.ceil(span_m / self.range_bin_m)) + 1

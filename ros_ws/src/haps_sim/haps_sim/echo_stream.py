@@ -5,6 +5,10 @@ with T_ps = presum / PRF; its time stamp is the mean of those, S + i T_ps + (pre
 Block k holds pulses [k P, (k + 1) P) and stands for the raw-data window
 [S + k P T_ps, S + (k + 1) P T_ps). The last raw pulses of a sweep that do not fill a presummed
 pulse are still counted as raw flow on the link, but carry no echo.
+
+Coverage tiles (docs/imaging.md "CTSSAR rings") have their own presummed grid over each pass (raw pulses on
+the sweep's PRF grid from the pass start, presum from ``tile_presum_factor``); a block carries the records
+of every tile whose presummed pulse times fall in its window [start_s, end_s) (``TileGate``).
 """
 
 from __future__ import annotations
@@ -36,8 +40,20 @@ class Synthesizer(Protocol):
 
 
 @dataclass(frozen=True)
+class TileGate:
+    """The presummed pulses of one coverage tile (echo gate ``gate``) that fall in one block's window."""
+
+    gate: int
+    pulse_times_s: NDArray
+    presum: int
+
+
+@dataclass(frozen=True)
 class BlockSpec:
-    """One echo block: sequence number, sweep (0-based), raw-data window and pulse times (s)."""
+    """One echo block: sequence number, sweep (0-based), raw-data window and pulse times (s) of the link grid.
+
+    ``csar``: the block carries the CSAR gate (0) at ``pulse_times_s``; ``tiles``: the tile gates it carries.
+    The raw volume is the link grid's, ``raw_bits_per_pulse`` x its pulses, whatever gates it carries."""
 
     seq: int
     sweep: int
@@ -46,6 +62,12 @@ class BlockSpec:
     pulse_times_s: NDArray
     presum: int
     raw_bits_per_pulse: float
+    csar: bool = True
+    tiles: tuple[TileGate, ...] = ()
+
+    @property
+    def block_raw_bits(self) -> float:
+        return self.raw_bits_per_pulse * self.pulse_times_s.size
 
 
 def plan_sweep_blocks(
@@ -102,3 +124,38 @@ def parse_echo_sweeps(text: str, num_sweeps: int) -> tuple[int, ...]:
             raise ValueError(f"platform_sim.echo_sweeps: sweep {m} outside 1..{num_sweeps} (value {text!r})")
         sweeps.append(m - 1)
     return tuple(sorted(set(sweeps)))
+
+
+def bearing_rate_rad_s(apc_m: NDArray, velocity_mps: NDArray, point_m: NDArray) -> NDArray:
+    """Rate (rad/s) of the bearing of the antenna's horizontal position seen from ``point_m``:
+    d/dt atan2(dy, dx) = (dx v_y - dy v_x) / (dx^2 + dy^2), with (dx, dy) = apc - point, per pulse (..., 3)."""
+    apc, vel, point = (np.asarray(a, dtype=float) for a in (apc_m, velocity_mps, point_m))
+    dx, dy = apc[..., 0] - point[..., 0], apc[..., 1] - point[..., 1]
+    return (dx * vel[..., 1] - dy * vel[..., 0]) / (dx**2 + dy**2)
+
+
+def tile_presum_factor(synthesizer: Synthesizer, apc_m: NDArray, velocity_mps: NDArray, centre_m: NDArray) -> int:
+    """``presum_factor`` generalised to a tile seen from a pass (antenna samples ``apc_m``, ``velocity_mps``,
+    (K, 3)): at the sample of the largest bearing rate seen from the tile centre, the horizontal distance and
+    height above the tile and the equivalent revolution 2 pi / rate (a CSAR circle about the tile flown at that
+    rate needs the same presummed pulse density there), so the grid is angularly Nyquist over the whole pass."""
+    rate = np.abs(bearing_rate_rad_s(apc_m, velocity_mps, centre_m))
+    k = int(np.argmax(rate))
+    if not (np.isfinite(rate[k]) and rate[k] > 0.0):
+        raise ValueError(
+            f"tile_presum_factor: the bearing from the tile at {np.asarray(centre_m).tolist()} does not turn"
+        )
+    apc, centre = np.asarray(apc_m, dtype=float)[k], np.asarray(centre_m, dtype=float)
+    horizontal = math.hypot(apc[0] - centre[0], apc[1] - centre[1])
+    return int(synthesizer.presum_factor(horizontal, float(apc[2] - centre[2]), 2.0 * math.pi / float(rate[k])))
+
+
+def tile_pass_times_s(
+    pass_start_s: float, pass_end_s: float, sweep_start_s: float, prf_hz: float, presum: int
+) -> NDArray:
+    """Presummed pulse times of one pass: raw pulses on the sweep's grid sweep_start + j / PRF from the first one
+    at or after the pass start; every presummed pulse whose raw pulses all lie within the pass."""
+    first = sweep_start_s + math.ceil((pass_start_s - sweep_start_s) * prf_hz - 1e-6) / prf_hz
+    interval = presum / prf_hz
+    count = int(math.floor((pass_end_s - first) * prf_hz / presum + 1e-9)) if pass_end_s > first else 0
+    return first + np.arange(count) * interval + (presum - 1) / (2.0 * prf_hz)

@@ -43,7 +43,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from .attitude import body_twist, quaternion_xyzw, rpy_of_state
 from .parameters import NODE_NAME, split_parameters
-from .simulator import Delivery, MissionSimulator, StepReport
+from .simulator import Delivery, MissionSimulator, StepReport, coverage_for_plan, default_tile_synthesizer
 
 POWER_STATUS = "platform_sim: power"
 PLAN_STATUS = "platform_sim: plan"
@@ -81,14 +81,26 @@ class PlatformSimNode(Node):
         node_name: str = NODE_NAME,
         *,
         synthesizer_factory: Callable[[Any, dict[str, Any], int], Any] | None = None,
+        tile_synthesizer_factory: Callable[[Any, Any, int, int | None], Any] | None = None,
         **node_kwargs: Any,
     ):
+        """``synthesizer_factory(radar, scene values, seed)`` makes the CSAR gate's synthesiser and
+        ``tile_synthesizer_factory(radar, tile, seed, Ns)`` each coverage tile's (MissionSimulator). Without a tile
+        factory: the real one (``default_tile_synthesizer``), unless a stand-in ``synthesizer_factory`` is given,
+        which then stands in for the tiles too, called as ``synthesizer_factory(radar, scene values, seed)``."""
         cli_args = [*topics.node_arguments()["cli_args"], *(node_kwargs.pop("cli_args", None) or [])]
         super().__init__(node_name, cli_args=cli_args, **node_kwargs)
         values = declare_parameters(self, NODE_NAME)  # read-only but for the two applied below
         model_flat, self._scene, self.sim_config, self.node_config = split_parameters(values)
         self.params = from_flat(model_flat, source=f"{node_name} parameters")
         self._synthesizer_factory = synthesizer_factory or default_synthesizer_factory
+        if tile_synthesizer_factory is None and synthesizer_factory is not None:
+            stand_in = synthesizer_factory
+
+            def tile_synthesizer_factory(radar, tile, seed, num_samples):
+                return stand_in(radar, self._scene, seed)
+
+        self._tile_synthesizer_factory = tile_synthesizer_factory or default_tile_synthesizer
         self.sim: MissionSimulator | None = None
         self._pending: deque[Delivery] = deque()
         self._telemetry_steps = round(self.node_config.telemetry_period_s / self.sim_config.step_s)
@@ -218,10 +230,13 @@ class PlatformSimNode(Node):
         try:
             p = self.params
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
-            synthesizer = None
+            synthesizer = coverage = None
             if self.sim_config.echo_sweeps.strip().lower() not in ("none", ""):
                 synthesizer = self._synthesizer_factory(p.radar, self._scene, self.sim_config.seed)
-            self.sim = MissionSimulator(p, schedule, self.sim_config, synthesizer)
+                coverage = coverage_for_plan(p, schedule, self._scene)  # once, from the start-up plan
+            self.sim = MissionSimulator(
+                p, schedule, self.sim_config, synthesizer, coverage, self._tile_synthesizer_factory
+            )
             if self._link_outage is not None:
                 self.sim.set_link_outage(*self._link_outage)
         except (ValueError, ParameterError, ImportError) as err:
@@ -392,7 +407,7 @@ class PlatformSimNode(Node):
         return len(self._pending)
 
     def _publish_pending(self) -> None:
-        from haps_interfaces.echo_codec import block_to_msg
+        from haps_interfaces.echo_codec import blocks_to_msg
 
         rate = self.node_config.max_echo_rate_hz
         for _ in range(min(self.node_config.max_echo_per_step, len(self._pending))):
@@ -401,9 +416,9 @@ class PlatformSimNode(Node):
                 return
             self._last_echo_wall_s = time.monotonic()
             delivery = self._pending.popleft()
-            self._pub_echo.publish(
-                block_to_msg(delivery.block, delivery.seq, delivery.raw_bits_per_pulse, seconds_to_time(delivery.t_s))
-            )
+            assert delivery.block_raw_bits is not None  # Delivery fills it in
+            stamp = seconds_to_time(delivery.t_s)
+            self._pub_echo.publish(blocks_to_msg(delivery.blocks, delivery.seq, delivery.block_raw_bits, stamp))
             self.published["echo"] += 1
 
     def _publish_telemetry(self, report: StepReport, stamp: Time) -> None:

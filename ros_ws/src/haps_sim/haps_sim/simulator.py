@@ -2,24 +2,41 @@
 
 ``MissionSimulator.step()`` flies one fixed step and returns a ``StepReport`` (what the node
 publishes); ``summary()`` gives the flown energies and link figures for the mission summary.
+
+Echo gates (docs/simulator.md "Echo blocks"): the link block grid of a sweep is the CSAR synthesiser's
+(``plan_sweep_blocks``, the full-swath raw volume of the link model). A block carries the CSAR gate (0) on
+the sweep whose beam looks at the scene centre (ring 1, C1) and the records of every coverage tile whose
+pulses fall in its window (tile passes: ``haps_model.coverage.ring_pass_intervals_s`` on the flown ring).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from haps_model import coverage as coverage_model
 from haps_model import radar, schema
+from haps_model.coverage import CoverageScene, Tile
+from haps_model.echo_block import EchoBlock
 from haps_model.params import ModelParams, ParameterError
 from haps_model.schedule import Schedule
+from numpy.typing import NDArray
 
 from .disturbances import PowerDisturbances
 from .downlink import DownlinkQueue, QueuedBlock
-from .echo_stream import BlockSpec, Synthesizer, parse_echo_sweeps, plan_sweep_blocks
+from .echo_stream import (
+    BlockSpec,
+    Synthesizer,
+    TileGate,
+    parse_echo_sweeps,
+    plan_sweep_blocks,
+    tile_pass_times_s,
+    tile_presum_factor,
+)
 from .flight import (
     LEAD_IN,
     SWEEP,
@@ -44,6 +61,7 @@ ENERGY_KEYS = (
 )
 
 
+TILE_CHUNK_PULSES = 256  # a tile's pass is synthesised in runs of this many pulses (a block holds a few of them)
 COMMITTED_RING_TOL_M = 1e-6  # a new plan that moves a committed ring by more than this is not flown whole
 
 
@@ -52,7 +70,7 @@ class SimConfig:
     """The simulator's own parameters (``platform_sim.*`` in the mission YAML)."""
 
     step_s: float = 1.0
-    echo_sweeps: str = "1"
+    echo_sweeps: str = "all"
     pulses_per_block: int = 64
     buffer_capacity_bits: float = 8.0e9
     seed: int = 0
@@ -94,13 +112,32 @@ class SimConfig:
 
 @dataclass
 class Delivery:
-    """An echo block delivered by the downlink: publish it stamped ``t_s``."""
+    """A link block delivered by the downlink: publish ``blocks`` (one EchoBlock per gate, CSAR first; empty:
+    no gate was in the beam) stamped ``t_s`` (haps_interfaces.echo_codec.blocks_to_msg).
+
+    ``block`` is the CSAR gate's block (None when the block does not carry it); ``raw_bits_per_pulse`` the
+    link grid's raw bits per presummed pulse and ``block_raw_bits`` the block's raw volume (the link model's,
+    whatever gates it carries). Built with ``block`` only (older callers), ``blocks`` is [block] and
+    ``block_raw_bits`` raw_bits_per_pulse x its pulses."""
 
     seq: int
     t_s: float
-    block: Any  # haps_model.echo_block.EchoBlock
+    block: Any  # haps_model.echo_block.EchoBlock | None
     raw_bits_per_pulse: float
     sweep: int
+    blocks: list[EchoBlock] = field(default_factory=list)
+    block_raw_bits: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.blocks and self.block is not None:
+            self.blocks = [self.block]
+        if self.block_raw_bits is None:
+            pulses = self.block.num_pulses if self.block is not None else 0
+            self.block_raw_bits = self.raw_bits_per_pulse * pulses
+
+    @property
+    def gates(self) -> list[int]:
+        return [int(b.gate) for b in self.blocks]
 
 
 @dataclass
@@ -119,8 +156,32 @@ class StepReport:
     phase_started: str | None = None
 
 
+def coverage_for_plan(params: ModelParams, schedule: Schedule, scene: Mapping[str, Any]) -> CoverageScene:
+    """The coverage scene of the ``scene.*`` values for the plan's sweep altitudes (ParameterError naming the key).
+
+    Built once, from the start-up plan: the tiles are physical targets on the ground and do not move when a
+    re-plan changes the rings later (a tile a new ring no longer sees simply gets no pass)."""
+    cell = scene.get("clutter_cell_m")
+    return coverage_model.coverage_scene_from_parameters(
+        scene, params.radar, schedule.sweep_altitudes_m, None if cell is None else float(cell)
+    )
+
+
+def default_tile_synthesizer(radar_params, tile: Tile, seed: int, num_samples: int | None) -> Synthesizer:
+    """The real synthesiser of a tile, in the tile's frame, seeded ``seed`` (the simulator passes seed + gate)."""
+    from .echo import EchoSynthesizer
+
+    return EchoSynthesizer(radar_params, tile.scene, seed=seed, num_samples=num_samples)
+
+
 class MissionSimulator:
-    """Fly ``schedule`` under ``params``; echo blocks come from ``synthesizer`` (None: volumes only)."""
+    """Fly ``schedule`` under ``params``; echo blocks come from ``synthesizer`` (None: volumes only).
+
+    ``coverage`` (with a synthesizer): the coverage tiles whose passes the sweeps of ``echo_sweeps`` carry as
+    extra gates; build it once from the start-up plan (``coverage_for_plan``: the targets do not move when a
+    re-plan changes rings). Tile k's synthesiser is ``tile_synthesizer(radar, tile, seed + tile.gate, Ns)``
+    (default ``default_tile_synthesizer``; Ns: the CSAR synthesiser's ``n_samples()`` when it has one, so
+    every gate of a message has one window length)."""
 
     def __init__(
         self,
@@ -128,6 +189,8 @@ class MissionSimulator:
         schedule: Schedule,
         config: SimConfig | None = None,
         synthesizer: Synthesizer | None = None,
+        coverage: CoverageScene | None = None,
+        tile_synthesizer: Callable[[Any, Tile, int, int | None], Synthesizer] | None = None,
     ):
         self.params, self.schedule = params, schedule
         self.config = config or SimConfig()
@@ -137,6 +200,18 @@ class MissionSimulator:
         self.disturbances = self.config.disturbances()
         self.echo_sweeps = parse_echo_sweeps(self.config.echo_sweeps, schedule.num_sweeps) if synthesizer else ()
         self.synthesizer = synthesizer
+        self.coverage = coverage if synthesizer is not None else None
+        self.tile_synthesizers: dict[int, Synthesizer] = {}
+        # (sweep, gate) -> its passes and their runs' first pulse indices (and the pass length)
+        self._tile_passes: dict[tuple[int, int], list[tuple[TileGate, NDArray]]] = {}
+        self._tile_chunks: dict[tuple[int, int, int, int], EchoBlock] = {}  # (sweep, gate, pass, chunk)
+        if self.coverage is not None:
+            factory = tile_synthesizer or default_tile_synthesizer
+            n_samples = getattr(synthesizer, "n_samples", None)
+            ns = int(n_samples()) if callable(n_samples) else None
+            self.tile_synthesizers = {
+                t.gate: factory(params.radar, t, self.config.seed + t.gate, ns) for t in self.coverage.tiles
+            }
         self.queue = DownlinkQueue(self.config.buffer_capacity_bits, 0.0, self.config.record_history)
         self.raw_rate_bps = np.asarray(radar.raw_data_rate_bps(params.radar, self.flight.altitudes_m), dtype=float)
         self.step_index = 0
@@ -406,30 +481,134 @@ class MissionSimulator:
             float(self.raw_rate_bps[m]),
             self._next_seq,
         )
+        csar = self.sweep_sees_centre(m)
+        passes = self.tile_passes(m)
+        for key in [k for k in self._tile_chunks if k[0] != m]:
+            del self._tile_chunks[key]  # the earlier sweeps' blocks are all synthesised by now
+        for part in passes:
+            self._tile_passes.setdefault((m, part.gate), []).append((part, self._runs(m, part.pulse_times_s)))
+        specs = [
+            dataclasses.replace(spec, csar=csar, tiles=_tiles_in_window(passes, spec.start_s, spec.end_s))
+            for spec in specs
+        ]
         for spec in specs:
             self.queue.schedule_block(spec.seq, spec.start_s, spec.end_s)
             self._specs[spec.seq] = spec
         self._next_seq += len(specs)
 
+    def sweep_sees_centre(self, m: int) -> bool:
+        """Whether sweep m's beam holds the CSAR scene centre (the map origin): ring 1 under C1, whose boresight
+        meets the ground there; the CSAR gate is synthesised on that sweep only."""
+        apc = self.flight.circle_positions_m(m, np.array([float(self.flight.sweep_start_s[m])]))
+        return bool(coverage_model.in_beam(self.params.radar, apc, self.flight.boresight_aim_m(m, apc), np.zeros(3))[0])
+
+    def tile_passes(self, m: int) -> list[TileGate]:
+        """Every coverage tile's presummed pulses on sweep m (the flown ring): one TileGate per pass interval of
+        ``ring_pass_intervals_s`` (a pass that wraps through the sweep start gives two), presum from
+        ``tile_presum_factor`` over all its passes of the sweep (one presum per tile and sweep)."""
+        if self.coverage is None:
+            return []
+        flight, radar_params = self.flight, self.params.radar
+        radius, altitude = float(flight.radii_m[m]), float(flight.altitudes_m[m])
+        start, duration = float(flight.sweep_start_s[m]), flight.sweep_duration_s
+        out = []
+        for tile in self.coverage.tiles:
+            intervals = coverage_model.ring_pass_intervals_s(
+                radar_params, radius, altitude, start, duration, tile.centre_m
+            )
+            if not intervals:
+                continue
+            samples = np.concatenate([np.linspace(a, b, 65) for a, b in intervals])
+            apc, velocity, _ = flight.circle_state(m, samples)
+            presum = tile_presum_factor(self.tile_synthesizers[tile.gate], apc, velocity, tile.centre_m)
+            for a, b in intervals:
+                times = tile_pass_times_s(a, b, start, radar_params.prf_hz, presum)
+                if times.size:
+                    out.append(TileGate(tile.gate, times, presum))
+        return out
+
     def _synthesize(self, block: QueuedBlock) -> None:
         spec = self._specs[block.seq]
-        apc, velocity, acceleration = self.flight.circle_state(spec.sweep, spec.pulse_times_s)
         slot = self.flight.slot_index(0.5 * (spec.start_s + spec.end_s), spec.sweep)
+        power = float(self.schedule.p_rad_w[slot])
         assert self.synthesizer is not None  # echo blocks exist only with a synthesizer
-        self._ready[block.seq] = self.synthesizer.synthesize(
-            spec.pulse_times_s,
-            apc,
-            float(self.schedule.p_rad_w[slot]),
-            spec.presum,
+        blocks = []
+        if spec.csar:
+            blocks.append(self._synthesize_gate(self.synthesizer, spec.sweep, spec.pulse_times_s, spec.presum, power))
+        assert self.coverage is not None or not spec.tiles
+        for part in spec.tiles:
+            blocks.append(self._tile_records(spec.sweep, part))
+        self._ready[block.seq] = blocks
+
+    def _runs(self, m: int, times: NDArray) -> NDArray:
+        """First pulse index of each synthesis run of a pass (a new run at every plan slot and after
+        TILE_CHUNK_PULSES pulses), then the pass length."""
+        slots = np.array([self.flight.slot_index(float(t), m) for t in times])
+        starts = [0]
+        for i in range(1, times.size):
+            if slots[i] != slots[i - 1] or i - starts[-1] >= TILE_CHUNK_PULSES:
+                starts.append(i)
+        return np.array([*starts, times.size])
+
+    def _tile_records(self, m: int, part: TileGate) -> EchoBlock:
+        """A tile's pulses of one block, cut from runs of its pass synthesised at once (a block holds only a few
+        tile pulses; a synthesis call per block would pay its overhead each time). A run lies in one plan slot
+        and is synthesised at that slot's radar power when the first block that needs it completes."""
+        pieces = []
+        wanted = part.pulse_times_s
+        for index, (whole, runs) in enumerate(self._tile_passes[(m, part.gate)]):
+            times = whole.pulse_times_s
+            lo = int(np.searchsorted(times, wanted[0]))
+            if lo >= times.size or times[lo] > wanted[-1]:
+                continue
+            hi = int(np.searchsorted(times, wanted[-1])) + 1
+            for run in range(
+                int(np.searchsorted(runs, lo, side="right")) - 1, int(np.searchsorted(runs, hi - 1, side="right"))
+            ):
+                key = (m, part.gate, index, run)
+                a, b = int(runs[run]), int(runs[run + 1])
+                if key not in self._tile_chunks:
+                    for old in [k for k in self._tile_chunks if k[:3] == key[:3] and k[3] < run]:
+                        del self._tile_chunks[old]  # blocks come in time order: earlier runs are done
+                    tile = self.coverage.tile_by_gate(part.gate)  # type: ignore[union-attr]
+                    power = float(self.schedule.p_rad_w[self.flight.slot_index(float(times[a]), m)])
+                    self._tile_chunks[key] = self._synthesize_gate(
+                        self.tile_synthesizers[part.gate], m, times[a:b], whole.presum, power, tile
+                    )
+                pieces.append((self._tile_chunks[key], max(lo - a, 0), min(hi, b) - a))
+        out = _join(pieces)
+        if not np.array_equal(out.t_s, part.pulse_times_s):
+            raise RuntimeError(f"tile gate {part.gate}: block pulses do not match the pass grid")  # cannot happen
+        return out
+
+    def _synthesize_gate(
+        self, synthesizer: Synthesizer, m: int, t_s, presum: int, power_w: float, tile: Tile | None = None
+    ) -> EchoBlock:
+        """One gate's pulses, synthesised in the gate's frame (antenna and aim minus its reference point: the
+        map origin for CSAR, the tile centre for a tile), returned with apc and aim in the map frame."""
+        apc, velocity, acceleration = self.flight.circle_state(m, t_s)
+        aim = self.flight.boresight_aim_m(m, apc)
+        reference = np.zeros(3) if tile is None else np.asarray(tile.centre_m, dtype=float)
+        out = synthesizer.synthesize(
+            t_s,
+            apc - reference,
+            power_w,
+            presum,
             velocity_mps=velocity,
             acceleration_mps2=acceleration,
-            aim_m=self.flight.boresight_aim_m(spec.sweep, apc),
+            aim_m=aim - reference,
         )
+        gate = coverage_model.CSAR_GATE if tile is None else tile.gate
+        return dataclasses.replace(out, apc_m=apc, aim_m=aim, reference_m=reference.copy(), gate=gate)
 
     def _delivery(self, block: QueuedBlock) -> Delivery:
         spec = self._specs.pop(block.seq)
         self.max_latency_s = max(self.max_latency_s, block.delivered_s - block.end_s)
-        return Delivery(block.seq, block.delivered_s, self._ready.pop(block.seq), spec.raw_bits_per_pulse, spec.sweep)
+        blocks = self._ready.pop(block.seq)
+        csar = blocks[0] if spec.csar else None
+        return Delivery(
+            block.seq, block.delivered_s, csar, spec.raw_bits_per_pulse, spec.sweep, blocks, spec.block_raw_bits
+        )
 
     def _book(self, name: str, powers: StepPowers, dt: float, battery_change: float, curtailed: float) -> None:
         book = self.books[name]
@@ -551,3 +730,31 @@ class MissionSimulator:
             "plan_adoptions": list(self.plan_adoptions),
             "base_station_moves": list(self.base_station_moves),
         }
+
+
+def _tiles_in_window(passes: list[TileGate], start_s: float, end_s: float) -> tuple[TileGate, ...]:
+    """The tile pulses of ``passes`` with start_s <= t < end_s, one TileGate per gate (a gate's passes joined)."""
+    by_gate: dict[int, list[TileGate]] = {}
+    for part in passes:
+        inside = part.pulse_times_s[(part.pulse_times_s >= start_s) & (part.pulse_times_s < end_s)]
+        if inside.size:
+            by_gate.setdefault(part.gate, []).append(TileGate(part.gate, inside, part.presum))
+    return tuple(
+        TileGate(gate, np.concatenate([p.pulse_times_s for p in parts]), parts[0].presum)
+        for gate, parts in sorted(by_gate.items())
+    )
+
+
+def _join(pieces: list[tuple[EchoBlock, int, int]]) -> EchoBlock:
+    """The pulses [a, b) of each block, in order, as one block (same gate, presum and reference)."""
+    first = pieces[0][0]
+    cut = [(b, slice(lo, hi)) for b, lo, hi in pieces]
+    aims = [b.aim_m[s] for b, s in cut if b.aim_m is not None]
+    return dataclasses.replace(
+        first,
+        t_s=np.concatenate([b.t_s[s] for b, s in cut]),
+        apc_m=np.concatenate([b.apc_m[s] for b, s in cut]),
+        range_start_m=np.concatenate([b.range_start_m[s] for b, s in cut]),
+        iq=np.concatenate([b.iq[s] for b, s in cut]),
+        aim_m=np.concatenate(aims) if len(aims) == len(cut) else None,
+    )
