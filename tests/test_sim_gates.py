@@ -4,6 +4,7 @@ model's; the tile presum's bearing rate against finite differences."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -18,6 +19,7 @@ from haps_sim.simulator import MissionSimulator, SimConfig, coverage_for_plan
 from test_sim_helpers import default_plan, independent_raw_rate_bps, with_battery
 
 AZIMUTH_DEG = 130.0
+WRAP_AZIMUTH_DEG = 3.0  # a tile whose pass wraps through the sweep start (azimuth 0)
 PULSES_PER_BLOCK = 64
 
 
@@ -39,16 +41,20 @@ def _ring(schedule, sweep, t, start, duration):
 
 @pytest.fixture(scope="module")
 def ring_two():
-    """Sweep 2 of the test plan with echoes, one explicit tile (no clutter) in the middle of ring 2's swath."""
+    """Sweep 2 of the test plan with echoes, two explicit tiles (no clutter) in the middle of ring 2's swath."""
     params, schedule = default_plan(with_battery(default_plan()[0], 3000.0))
     assert params.radar.look_angle_deg == 25.0
     inner, outer = geometry.footprint_edges_m(params.radar, schedule.sweep_altitudes_m)
     radius = 0.5 * (inner[1] + outer[1])
-    a = math.radians(AZIMUTH_DEG)
+    a, w = math.radians(AZIMUTH_DEG), math.radians(WRAP_AZIMUTH_DEG)
     scene = dict(ros_parameters(load_document())["scene"])
-    scene.update(tile_east_m=[radius * math.cos(a)], tile_north_m=[radius * math.sin(a)], tile_clutter_enabled=False)
+    scene.update(
+        tile_east_m=[radius * math.cos(a), radius * math.cos(w)],
+        tile_north_m=[radius * math.sin(a), radius * math.sin(w)],
+        tile_clutter_enabled=False,
+    )
     coverage = coverage_for_plan(params, schedule, scene)
-    assert [t.ring for t in coverage.tiles] == [1]
+    assert [t.ring for t in coverage.tiles] == [1, 1]
     synthesizer = synthesizer_from_parameters(params.radar, scene, 0)
     config = SimConfig(echo_sweeps="2", pulses_per_block=PULSES_PER_BLOCK)
     sim = MissionSimulator(params, schedule, config, synthesizer, coverage)
@@ -56,7 +62,7 @@ def ring_two():
     end = sim.flight.sweep_phase(1).end_step
     while sim.step_index < end:
         deliveries += sim.step().deliveries
-    return params, schedule, sim, coverage.tiles[0], deliveries
+    return params, schedule, sim, coverage.tiles, deliveries
 
 
 def _grid(sim, schedule):
@@ -65,11 +71,22 @@ def _grid(sim, schedule):
     return sim.synthesizer.presum_factor(x, z, sim.flight.sweep_duration_s)
 
 
+def _only(deliveries, gate):
+    """The deliveries with the records of ``gate`` alone (the other tile's records dropped)."""
+    out = []
+    for d in deliveries:
+        blocks = [b for b in d.blocks if b.gate == gate]
+        out.append(dataclasses.replace(d, blocks=blocks))
+    return out
+
+
 def test_a_ctssar_sweep_carries_the_tile_gate_during_its_pass_only(ring_two):
-    params, schedule, sim, tile, deliveries = ring_two
-    assert deliveries and {d.sweep for d in deliveries} == {1}
+    params, schedule, sim, tiles, all_deliveries = ring_two
+    tile = tiles[0]
+    assert all_deliveries and {d.sweep for d in all_deliveries} == {1}
     assert sim.sweep_sees_centre(0) and not sim.sweep_sees_centre(1)  # ring 2 carries no CSAR gate
-    assert all(d.block is None and set(d.gates) <= {tile.gate} for d in deliveries)
+    assert all(d.block is None and set(d.gates) <= {1, 2} for d in all_deliveries)
+    deliveries = _only(all_deliveries, tile.gate)
     start, duration, prf = float(sim.flight.sweep_start_s[1]), sim.flight.sweep_duration_s, params.radar.prf_hz
     # the pass from the beam geometry written out here, on a 0.05 s grid of the sweep
     fine = start + np.arange(0.0, duration, 0.05)
@@ -121,8 +138,29 @@ def test_a_ctssar_sweep_carries_the_tile_gate_during_its_pass_only(ring_two):
         assert np.all(np.linalg.norm(b.apc_m, axis=-1) > b.range_start_m + window_m + 1000.0)
 
 
+def test_a_pass_through_the_sweep_start_gives_both_of_its_intervals(ring_two):
+    params, schedule, sim, tiles, deliveries = ring_two
+    tile = tiles[1]
+    start, duration, prf = float(sim.flight.sweep_start_s[1]), sim.flight.sweep_duration_s, params.radar.prf_hz
+    carrying = [d.seq for d in deliveries if tile.gate in d.gates]
+    seqs = [d.seq for d in deliveries]
+    assert carrying[0] == seqs[0] and carrying[-1] == seqs[-1]  # at the start and at the end of the sweep
+    gap = np.flatnonzero(np.diff(carrying) > 1)
+    assert gap.size == 1  # two runs of blocks, none in between
+    blocks = [b for d in deliveries for b in d.blocks if b.gate == tile.gate]
+    times = np.concatenate([b.t_s for b in blocks])
+    presum = blocks[0].presum
+    assert {b.presum for b in blocks} == {presum}  # one presum per tile and sweep
+    steps = np.diff(times)
+    assert np.sum(steps > 1.5 * presum / prf) == 1  # one jump, from the start interval to the end one
+    # the tile is lit on both sides of azimuth 0: at the sweep's first and last instants (written out here)
+    apc, aim = _ring(schedule, 1, np.array([start, start + duration]), start, duration)
+    assert np.all(_off_boresight_rad(apc, aim, tile.centre_m) <= math.radians(params.radar.beamwidth_deg) / 2)
+    assert times[0] - start < 2 * presum / prf and start + duration - times[-1] < 2 * presum / prf
+
+
 def test_block_raw_volume_is_the_link_models_and_survives_the_codec(ring_two):
-    params, schedule, sim, tile, deliveries = ring_two
+    params, schedule, sim, tiles, deliveries = ring_two
     z, prf = schedule.z_m[schedule.slots_per_sweep], params.radar.prf_hz
     grid_presum = _grid(sim, schedule)
     rate = independent_raw_rate_bps(params, z)
@@ -143,14 +181,31 @@ def test_block_raw_volume_is_the_link_models_and_survives_the_codec(ring_two):
     assert total == pytest.approx(rate * pulses * grid_presum / prf, rel=1e-9)
 
 
-def test_tile_echo_holds_its_targets(ring_two):
-    """Synthesised in the tile frame, the gate holds the three targets' echoes: mean power per sample well
-    above the presummed noise k T F_n B_w / presum (pure noise: a ratio of 1 within a few per cent)."""
-    params, schedule, sim, tile, deliveries = ring_two
-    middle = [d for d in deliveries if d.gates][len([d for d in deliveries if d.gates]) // 2]
-    (b,) = middle.blocks
-    noise = sim.tile_synthesizers[tile.gate].noise_power_w / b.presum
-    assert float(np.mean(np.abs(b.iq) ** 2)) / noise > 1.5
+def test_tile_echo_holds_its_targets_at_the_radar_equation_power(ring_two):
+    """Synthesised in the tile frame, the gate holds the three targets' echoes at the power of the radar
+    equation and the two-way pattern (written out here) seen from the map-frame antenna and aim: the mean power
+    per sample is noise k T F_n B_w / presum plus, per target, P_r x (T_p f_s samples of chirp) / Ns. The
+    presum's boxcar loss (< 0.25 dB at the tile edge, docs/imaging.md) and the chirp's edge sample bound it to
+    within 8 %; a beam aimed wrong (aim not in the tile frame) gives noise only."""
+    params, schedule, sim, tiles, all_deliveries = ring_two
+    tile, r = tiles[0], params.radar
+    deliveries = [d for d in _only(all_deliveries, tile.gate) if d.blocks]
+    (b,) = deliveries[len(deliveries) // 2].blocks
+    start, delta = float(sim.flight.sweep_start_s[1]), params.mission.slot_duration_s
+    slot = schedule.slots_per_sweep + int((b.t_s.mean() - start) // delta)
+    gains = 10 ** ((r.tx_gain_db + r.rx_gain_db - r.system_loss_db) / 10)
+    wavelength = SPEED_OF_LIGHT_MPS / r.carrier_frequency_hz
+    signal = 0.0
+    for x, rcs in zip(tile.targets_map_m, tile.scene.rcs_m2):
+        slant = np.linalg.norm(b.apc_m - x, axis=-1)
+        pattern = np.sinc(0.886 * _off_boresight_rad(b.apc_m, b.aim_m, x) / math.radians(r.beamwidth_deg)) ** 2
+        power = schedule.p_rad_w[slot] * gains * wavelength**2 * rcs / ((4 * math.pi) ** 3 * slant**4) * pattern**2
+        signal += float(np.mean(power)) * r.pulse_duration_s * b.sample_rate_hz / b.num_samples
+    k_boltzmann = 1.380649e-23
+    noise = k_boltzmann * r.receiver_temperature_k * 10 ** (r.noise_figure_db / 10) * r.pulse_bandwidth_hz / b.presum
+    measured = float(np.mean(np.abs(b.iq) ** 2))
+    assert signal > 0.8 * noise  # the check below is about the targets as much as the noise
+    assert measured == pytest.approx(noise + signal, rel=0.08)
 
 
 def test_bearing_rate_matches_finite_differences():

@@ -29,6 +29,7 @@ import math
 import numpy as np
 from haps_model.params import SPEED_OF_LIGHT_MPS
 from haps_model.scene import ClutterSpec
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 from scipy import fft as sfft
 from scipy import special
@@ -79,6 +80,11 @@ class ClutterField:
         # spectrum[i, l] = sum a exp(+j 2 pi (i m' + l n') / M), m' = m - centre: the field at k = 2 pi (i, l) / (M d)
         self.spectrum = sfft.ifft2(padded) * self.size**2
         self.dk = 2.0 * math.pi / (self.size * d)
+        # every taps x taps neighbourhood of the periodic spectrum as a view: windows[i, l] = spectrum[i + a, l + b]
+        # (indices mod size), so an interpolation gathers one window per point (no per-tap index arithmetic)
+        wrapped = np.concatenate([self.spectrum, self.spectrum[: KERNEL_TAPS - 1]], axis=0)
+        wrapped = np.concatenate([wrapped, wrapped[:, : KERNEL_TAPS - 1]], axis=1)
+        self._windows = sliding_window_view(wrapped, (KERNEL_TAPS, KERNEL_TAPS))
 
     @property
     def num_cells(self) -> int:
@@ -97,10 +103,8 @@ class ClutterField:
         ke, kn = np.ravel(k_east), np.ravel(k_north)
         base_e, weight_e = _weights(ke / self.dk)  # (Q,), (Q, T)
         base_n, weight_n = _weights(kn / self.dk)
-        index_e = (base_e[:, None] + _TAPS) % self.size
-        index_n = (base_n[:, None] + _TAPS) % self.size
-        values = self.spectrum.ravel()[index_e[:, :, None] * self.size + index_n[:, None, :]]  # (Q, T, T)
-        out = np.einsum("qab,qa,qb->q", values, weight_e, weight_n, optimize=True)
+        values = self._windows[(base_e + _TAPS[0]) % self.size, (base_n + _TAPS[0]) % self.size]  # (Q, T, T)
+        out = np.einsum("qa,qa->q", np.matmul(values, weight_n[:, :, None])[:, :, 0], weight_e)
         # the lattice point at index c sits offset_m from the origin in both axes: a linear phase in k
         return (out * np.exp(1j * (ke + kn) * self.offset_m)).reshape(shape)
 
