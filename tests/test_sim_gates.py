@@ -246,3 +246,13 @@ def test_pass_pulses_lie_on_the_sweep_prf_grid():
     assert raw_first[0] == pytest.approx(100.001, abs=1e-12)  # the first raw pulse at or after the start
     np.testing.assert_allclose(np.diff(times), 0.007, atol=1e-12)
     assert raw_first[-1] + 0.007 <= 101.0 + 1e-12 < raw_first[-1] + 0.014  # every raw pulse within the pass
+
+
+def test_a_tile_wider_than_the_csar_window_is_refused_naming_the_parameter():
+    params, schedule = default_plan()
+    scene = dict(ros_parameters(load_document())["scene"])
+    scene.update(tile_diameter_m=400.0, tile_clutter_enabled=False)  # the CSAR scene: 220 m
+    coverage = coverage_for_plan(params, schedule, scene)
+    synthesizer = synthesizer_from_parameters(params.radar, scene, 0)
+    with pytest.raises(ValueError, match=r"scene.tile_diameter_m: a tile of 400.0 m needs \d+ fast-time samples"):
+        MissionSimulator(params, schedule, SimConfig(), synthesizer, coverage)

@@ -171,6 +171,14 @@ def default_tile_synthesizer(radar_params, tile: Tile, seed: int, num_samples: i
     """The real synthesiser of a tile, in the tile's frame, seeded ``seed`` (the simulator passes seed + gate)."""
     from .echo import EchoSynthesizer
 
+    own = EchoSynthesizer(radar_params, tile.scene, seed=seed)
+    if num_samples is None or num_samples == own.n_samples():
+        return own
+    if num_samples < own.n_samples():
+        raise ParameterError(
+            f"scene.tile_diameter_m: a tile of {tile.scene.diameter_m!r} m needs {own.n_samples()} fast-time "
+            f"samples, more than the {num_samples} of the CSAR scene's window its gate shares a message with"
+        )
     return EchoSynthesizer(radar_params, tile.scene, seed=seed, num_samples=num_samples)
 
 
