@@ -386,6 +386,7 @@ def estimate_background(
     peak_powers: NDArray,
     clutter_radius_m: float = 0.0,
     decimate: int = 2,
+    clutter_guard_cells: float = CLUTTER_GUARD_CELLS,
 ) -> Background:
     """Mean |I|^2 over target-free pixels: outside the clutter disc (+ guard) = noise, inside it (- guard) =
     noise + clutter; both within the flat-noise part of the grid (|u|, |v| <= NOISE_FLAT_FRACTION x extent).
@@ -428,7 +429,7 @@ def estimate_background(
         )
     free = flat & (leakage <= LEAKAGE_FRACTION * rough)
     radius = np.hypot(east, north)
-    guard = CLUTTER_GUARD_CELLS * theory.width_range_m
+    guard = clutter_guard_cells * theory.width_range_m
     if clutter_radius_m > 0.0:
         noise_mask = free & (radius > clutter_radius_m + guard)
         clutter_mask = free & (radius < clutter_radius_m - guard)
@@ -467,9 +468,12 @@ def measure_targets(
     carrier: NDArray | None = None,
     expected_level_db: NDArray | None = None,
     clutter_radius_m: float = 0.0,
+    clutter_guard_cells: float = CLUTTER_GUARD_CELLS,
 ) -> list[TargetQuality]:
     """Quality of every known target of a sub-aperture image (map grid, complex), judged at its SNR."""
-    return measure_subaperture(image, grid, targets_en, theory, carrier, expected_level_db, clutter_radius_m)[0]
+    return measure_subaperture(
+        image, grid, targets_en, theory, carrier, expected_level_db, clutter_radius_m, clutter_guard_cells
+    )[0]
 
 
 def measure_subaperture(
@@ -480,8 +484,11 @@ def measure_subaperture(
     carrier: NDArray | None = None,
     expected_level_db: NDArray | None = None,
     clutter_radius_m: float = 0.0,
+    clutter_guard_cells: float = CLUTTER_GUARD_CELLS,
 ) -> tuple[list[TargetQuality], Background]:
-    """Targets measured, the image's background estimated, every check judged at the target's SNR."""
+    """Targets measured, the image's background estimated, every check judged at the target's SNR.
+    ``clutter_guard_cells``: range cells between the clutter disc's edge and the regions measured (a small
+    clutter disc, such as a ring tile's, needs a narrower guard to leave any clutter region)."""
     targets = np.asarray(targets_en, dtype=float)[:, :2]
     check_on_grid(grid, targets)
     spline = SplineImage(image, grid, carrier)
@@ -525,7 +532,13 @@ def measure_subaperture(
         )
     peaks = np.array([[r.peak_east_m, r.peak_north_m] for r in results])
     background = estimate_background(
-        image, grid, theory, peaks, np.array([10.0 ** (r.peak_db / 10.0) for r in results]), clutter_radius_m
+        image,
+        grid,
+        theory,
+        peaks,
+        np.array([10.0 ** (r.peak_db / 10.0) for r in results]),
+        clutter_radius_m,
+        clutter_guard_cells=clutter_guard_cells,
     )
     for r in results:
         level_w = background.at(r.true_east_m, r.true_north_m, clutter_radius_m)
