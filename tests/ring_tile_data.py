@@ -56,7 +56,7 @@ def tile_pass(
     t = syn.pulse_times(t0, t1 - t0, presum)
     apc, velocity, acceleration = geometry.circle_motion(x, z, omega, t)
     aim = coverage.boresight_aim_m(radar, apc)
-    arc = select_arc(radar, apc - centre, aim - centre, config, t, presum)
+    arc = select_arc(radar, apc - centre, aim - centre, config, t, presum, diameter_m=tile.scene.diameter_m)
     lo = max(arc.guard_first - margin_pulses, 0)
     hi = min(arc.guard_last + margin_pulses, t.size - 1) + 1
     power = float(radar_model.min_radar_power_w(radar, z, omega * x))
@@ -97,6 +97,7 @@ def doppler_presum(
     rel = apc - centre
     arc = select_arc(radar, rel, coverage.boresight_aim_m(radar, apc) - centre, config, fine, 1)
     rows = slice(max(arc.guard_first - 2 * config.guard_pulses, 0), arc.guard_last + 2 * config.guard_pulses)
+    # (the ground presum's longer guards reach about 5 s further at the arc's Doppler: within the margin)
     wavelength_min = 2.99792458e8 / (radar.carrier_frequency_hz + radar.pulse_bandwidth_hz / 2.0)
     slant = np.linalg.norm(rel, axis=-1)
     bearing_rate = np.gradient(np.unwrap(np.arctan2(rel[:, 1], rel[:, 0])), fine)

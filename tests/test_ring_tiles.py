@@ -124,7 +124,7 @@ def test_a_wrong_reference_point_fails(model_params, formed):
 
 def test_off_default_tile_other_diameter_rcs_and_presum(model_params):
     """An explicit tile centre (ring 2), 80 m tiles of 3e3 m^2 targets, and a presum three times coarser than
-    the Doppler over the arc needs: the presum response then falls to about sinc(3 / 8) = 0.79 at the arc's
+    the Doppler over the arc needs: the presum response then falls below 0.9 at the arc's
     ends and is compensated; the tile still meets the strict tolerances."""
     radar = model_params.radar
     section = {**SCENE, "tile_east_m": [-4100.0], "tile_north_m": [-5600.0], "tile_diameter_m": 80.0}
@@ -136,7 +136,7 @@ def test_off_default_tile_other_diameter_rcs_and_presum(model_params):
     data = tile_pass(radar, tile, 1, seed=5, presum=3 * fine.presum)
     result = form_shuffled(radar, section, data, seed=3)
     assert_focused(result, data, CONFIG, radar)
-    assert result.arc.presum_gain_min < 0.9  # the compensation mattered
+    assert result.arc is not None and result.arc.presum_gain_min < 0.9  # the compensation mattered
     assert np.allclose(result.targets_map_m, tile.targets_map_m)
 
 

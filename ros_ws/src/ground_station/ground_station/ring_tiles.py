@@ -6,28 +6,37 @@ with echo gate k >= 1 and ``reference_m`` = the tile centre. On a ring the tile 
 the incidence sin(theta) changes by up to 10 %, twice the 5 % fractional bandwidth, so a polar-format rectangle
 inscribed in the whole pass would lose most of the range band. Each tile is therefore imaged from one arc:
 
-1. Pulses of the gate, deduplicated and put on their presummed pulse grid (slot = round((t - t0) presum / PRF));
+1. Pulses of the gate, deduplicated and put on their presummed pulse grid (slot = round((t - t0) PRF / presum));
    missing slots inside the data are zero-filled, their antenna positions interpolated along the circle about
-   the map origin (radius, azimuth, height) and their aim points recomputed (``coverage.boresight_aim_m``).
-2. Arc: centred on the pulse whose boresight passes nearest the tile centre (largest gain), extended
-   symmetrically in bearing (seen from the tile) while (a) the tile centre stays in the -3 dB beam on every arc
-   pulse, (b) the inscribed rectangle (pfa.inscribed_support over the arc and its guard pulses) keeps at least
-   ``band_fraction`` of the range band 4 pi B sin(theta_c) / c at the centre pulse's incidence, (c) the bearing
-   extent stays within ``max_arc_deg``, and (d) ``guard_pulses`` of data remain beyond each end for the
-   interpolation taps. ``limited_by`` says which one stopped it. (b) counts both losses of the rectangle: the
-   incidence change over the arc and the curvature of the annular sector (k_hi - sqrt(k_hi^2 - kv1^2)); at the
-   default 0.95 it binds first, at 6-8 deg on the default rings (a 10 deg CSAR sub-aperture keeps 0.93).
-3. Antenna pattern and range compensation: each pulse's phase history is divided by the one-way power pattern
-   sinc^2(0.886 psi / alpha) at the tile centre (psi from the antenna, its aim point and the centre: the echo
-   amplitude carries one factor of it) and multiplied by (R_p / R_c)^2 (amplitude ~ 1 / R^2), so the k-space
-   support is flat and the rectangular-window PSF theory holds.
-4. PFA in the tile frame (antenna positions minus ``reference_m``; the phase history's scene-centre reference is
+   the map origin (radius, azimuth, height) and their aim points recomputed (``coverage.boresight_aim_m``, also
+   for blocks without ``aim_m``).
+2. Arc (``select_arc``): centred on the pulse whose boresight passes nearest the tile centre (largest gain),
+   extended symmetrically in bearing (seen from the tile) while (a) the tile centre stays in the -3 dB beam on
+   every arc pulse, (b) the inscribed rectangle (pfa.inscribed_support over the arc and its guards) keeps at
+   least ``band_fraction`` of the range band 4 pi B sin(theta_c) / c at the centre pulse's incidence, (c) the
+   bearing extent stays within ``max_arc_deg``, (d) the guards are in the data and (e) the on-board presum's
+   response to the tile centre's Doppler (``presum_gain``) stays >= ``min_presum_gain``; ``limited_by`` says
+   which one stopped it. (b) counts both losses of the rectangle: the incidence change over the arc and the
+   curvature of the annular sector (k_hi - sqrt(k_hi^2 - kv1^2)); at the default 0.95 it binds first, at 6-8 deg
+   on the default rings (a 10 deg CSAR sub-aperture keeps 0.93).
+3. Compensation: each pulse's phase history is divided by the one-way power pattern sinc^2(0.886 psi / alpha)
+   at the tile centre (psi from the antenna, its aim point and the centre: the echo amplitude carries one factor
+   of it) and by the presum response at each frequency, and multiplied by (R_p / R_c)^2 (amplitude ~ 1 / R^2),
+   so the k-space support is flat and the rectangular-window PSF theory holds. The tile is seen squinted away
+   from the centre pulse (the beam looks at the ring centre): its centre's Doppler is not zero there, and the
+   mean of ``presum`` raw pulses attenuates it (docs/imaging.md "CTSSAR ring tiles").
+4. Ground presum (``decimate``): after the tile-centre reference the centre has zero Doppler, so groups of
+   ``decimation`` pulses are averaged (odd, centred on the arc's centre pulse), keeping ``decimation_margin`` x
+   the tile's azimuth Nyquist rate; PFA then interpolates a few hundred pulses instead of thousands.
+5. PFA in the tile frame (antenna positions minus ``reference_m``; the phase history's scene-centre reference is
    the tile centre) on a local ``ImageGrid`` about the tile centre (map-frame axes: east = centre east + local
    east), with the arc centre's bearing as the sub-aperture azimuth.
-5. Theory from the processed support (``quality.SubapertureTheory.from_support``: 0.886 2 pi / (N dk), and the
+6. Theory from the processed support (``quality.SubapertureTheory.from_support``: 0.886 2 pi / (N dk), and the
    formulas 0.886 c / (2 B sin theta), 0.886 lambda / (4 sin theta sin(dphi / 2)) for that arc beside it);
-   quality and the SNR-aware judgement of the CSAR sub-apertures (``quality.measure_subaperture`` with the
-   tile's clutter disc), so clutter (sigma_0 of model.radar) is measured and judged as there.
+   quality and the SNR-aware judgement of the CSAR sub-apertures (``quality.measure_subaperture``,
+   ``quality.apply_checks``) with the tile's clutter disc, each target measured with its neighbours' fitted
+   responses subtracted (``isolate_targets``: a tile's targets are a few cells apart), the background (noise
+   outside the clutter disc, clutter + noise inside) on the image minus all of them.
 
 Streaming: ``ingest`` accumulates blocks per gate in any order (duplicates dropped at formation); a gate is
 formed by ``form_ready`` once a pulse later than ``pass_gap_s`` after its last pulse has been seen on any gate
@@ -53,7 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import quality
 from .grid import ImageGrid, KSupport
-from .pfa import form_pfa
+from .pfa import form_pfa, rotated_size
 from .rangecomp import PhaseHistory, phase_history
 
 C = SPEED_OF_LIGHT_MPS
@@ -84,7 +93,12 @@ class RingTileConfig:
     max_arc_deg: float = 15.0  # (c): bearing extent of the arc at most this
     window: str = "rect"
     interpolation_taps: int = 8
-    guard_pulses: int = 32  # beyond each end of the arc, for the interpolation (as ground_station.guard_pulses)
+    # pulses beyond each end of the arc (after the ground presum) for the interpolation: at least this, more when
+    # PFA's azimuth kernel reaches further (select_arc)
+    guard_pulses: int = 8
+    # ground presum (step 4): consecutive pulses averaged while the tile still gets this x its azimuth Nyquist
+    # rate (the synthesizer's presum_margin); 0 = none
+    decimation_margin: float = 4.0
     image_size_px: int = 384
     pixel_spacing_m: float = 0.25
     pass_gap_s: float = 30.0  # a gate's pass is over once a pulse this much later than its last one is seen
@@ -119,6 +133,10 @@ class RingTileConfig:
             raise bad("pass_gap_s", "positive")
         if not (0.0 < self.min_coverage <= 1.0):
             raise bad("min_coverage", "in (0, 1]")
+        if not (
+            math.isfinite(self.decimation_margin) and (self.decimation_margin == 0.0 or self.decimation_margin >= 1.0)
+        ):
+            raise bad("decimation_margin", "0 (off) or >= 1")
         if not (0.0 < self.min_presum_gain <= 1.0):
             raise bad("min_presum_gain", "in (0, 1]")
         if not (math.isfinite(self.clutter_guard_cells) and self.clutter_guard_cells >= 0.0):
@@ -150,6 +168,8 @@ class TileArc:
     pulses_used: int  # received pulses handed to PFA (arc and guards)
     missing_pulses: int  # zero-filled slots among them
     pulses_received: int  # unique pulses of the gate
+    decimation: int  # pulses averaged into one before PFA (odd; 1 = none)
+    centre_index: int = field(default=0, repr=False)
     first_index: int = field(default=0, repr=False)  # arc and guard window on the gate's pulse grid
     last_index: int = field(default=0, repr=False)
     guard_first: int = field(default=0, repr=False)
@@ -157,7 +177,7 @@ class TileArc:
 
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
-        for key in ("first_index", "last_index", "guard_first", "guard_last"):
+        for key in ("centre_index", "first_index", "last_index", "guard_first", "guard_last"):
             out.pop(key)
         return out
 
@@ -240,10 +260,14 @@ def select_arc(
     t_s: NDArray,
     presum: int = 1,
     received: NDArray | None = None,
+    diameter_m: float | None = None,
 ) -> TileArc:
     """The arc of a pass (module docstring, step 2) from antenna positions and aim points in the tile frame
     (P, 3), on the regular pulse grid in time order. Geometry only: a test can select the arc before it
-    synthesises a single echo. ValueError when no arc of at least two pulses each side exists."""
+    synthesises a single echo. ``diameter_m`` (the tile's) sets the ground presum (``decimation``: the pulses
+    per radian of bearing at the centre pulse over ``decimation_margin`` x 2 D sin(theta) / lambda_min, the
+    Nyquist rate, made odd);
+    the guards are then ``guard_pulses`` averaged pulses. ValueError when no arc of at least 5 pulses exists."""
     apc = np.asarray(apc_tile_m, dtype=float)
     aim = np.asarray(aim_tile_m, dtype=float)
     count = apc.shape[0]
@@ -267,7 +291,22 @@ def select_arc(
     f_lo = radar.carrier_frequency_hz - radar.pulse_bandwidth_hz / 2.0
     f_hi = radar.carrier_frequency_hz + radar.pulse_bandwidth_hz / 2.0
     nominal = 4.0 * math.pi * radar.pulse_bandwidth_hz * sin_theta[centre] / C
-    guard = int(config.guard_pulses)
+    decimation = 1
+    if diameter_m is not None and config.decimation_margin > 0.0:
+        wavelength_min = C / f_hi
+        # at the centre pulse (so the factor does not depend on how much of the pass was received); over the
+        # arc the bearing rate changes by a few per cent, well inside the margin
+        needed = config.decimation_margin * 2.0 * diameter_m * float(sin_theta[centre]) / wavelength_min  # per rad
+        local = float(np.abs(step[min(centre, step.size - 1)]))
+        decimation = max(1, int(math.floor(1.0 / (local * needed))))
+        decimation -= 1 - decimation % 2  # odd: the average is centred on a pulse
+    # guards: the reach of PFA's decimating azimuth kernel (pfa.interpolate_rows: half-width taps x 0.85 x the
+    # output spacing in pulses), at least guard_pulses, in averaged pulses
+    k_lo = 4.0 * math.pi * f_lo * float(sin_theta[centre]) / C
+    dk = 2.0 * math.pi / (rotated_size(config.grid) * config.pixel_spacing_m)
+    spacing = dk / (k_lo * float(np.abs(step[min(centre, step.size - 1)])) * decimation)
+    reach = int(math.ceil(config.interpolation_taps * 0.85 * max(1.0, spacing))) + 2
+    guard = max(int(config.guard_pulses), reach) * decimation
     delta = np.abs(bearing - bearing[centre])
     max_half = 0.5 * math.radians(config.max_arc_deg)
 
@@ -329,11 +368,33 @@ def select_arc(
         pulses_used=int(np.count_nonzero(used)),
         missing_pulses=int(used.size - np.count_nonzero(used)),
         pulses_received=int(np.count_nonzero(got)),
+        decimation=decimation,
+        centre_index=centre,
         first_index=first,
         last_index=last,
         guard_first=g0,
         guard_last=g1,
     )
+
+
+def decimate(ph: PhaseHistory, received: NDArray, centre_row: int, factor: int) -> tuple[PhaseHistory, NDArray]:
+    """Ground presum: the mean of the received pulses of consecutive groups of ``factor`` (odd) pulses, one
+    group centred on ``centre_row``; each group takes its middle pulse's time and antenna position (the data are
+    referenced to the tile centre, whose own Doppler is then zero: only the tile's small band is left, and the
+    boxcar keeps it within the synthesizer's 0.25 dB at the tile's edge). Missing pulses do not count; a group
+    with none is missing."""
+    if factor <= 1:
+        data = np.where(received[:, None], ph.data, 0.0)
+        return PhaseHistory(ph.freq_hz, data, ph.apc_m, ph.t_s), received.copy()
+    half = factor // 2
+    start = (centre_row - half) % factor
+    groups = (ph.num_pulses - start) // factor
+    rows = start + np.arange(groups * factor).reshape(groups, factor)
+    weight = received[rows].astype(float)
+    count = weight.sum(axis=1)
+    data = np.einsum("gk,gkf->gf", weight, ph.data[rows]) / np.maximum(count, 1.0)[:, None]
+    middle = rows[:, half]
+    return PhaseHistory(ph.freq_hz, data, ph.apc_m[middle], ph.t_s[middle]), count > 0
 
 
 # --------------------------------------------------------------------------- target isolation
@@ -551,7 +612,9 @@ class RingTileFormer:
         track = self._track(state)
         centre = state.reference_m
         apc_t, aim_t = track.apc_m - centre, track.aim_m - centre
-        arc = select_arc(self.radar, apc_t, aim_t, self.config, track.t_s, state.layout[2], track.received)
+        arc = select_arc(
+            self.radar, apc_t, aim_t, self.config, track.t_s, state.layout[2], track.received, tile.scene.diameter_m
+        )
         result.arc = arc
         covered = np.count_nonzero(track.received[arc.first_index : arc.last_index + 1]) / arc.pulses_arc
         if covered < self.config.min_coverage:
@@ -566,8 +629,12 @@ class RingTileFormer:
             state.layout[1],
         )
         data = ph.data * self._gain_correction(apc_t, aim_t, track.t_s, state.layout[2], rows, ph.freq_hz)
-        data[~track.received[rows]] = 0.0
-        ph = PhaseHistory(ph.freq_hz, data, ph.apc_m, ph.t_s)
+        ph, received = decimate(
+            PhaseHistory(ph.freq_hz, data, ph.apc_m, ph.t_s),
+            track.received[rows],
+            arc.centre_index - arc.guard_first,
+            arc.decimation,
+        )
         half = 0.5 * math.radians(arc.bearing_extent_deg)
         pfa = form_pfa(
             ph,
@@ -584,12 +651,15 @@ class RingTileFormer:
         expected = self._expected_levels_db(
             tile, apc_t[arc.first_index : arc.last_index + 1], aim_t[arc.first_index : arc.last_index + 1]
         )
-        measure = {
-            "clutter_radius_m": tile.scene.clutter_radius_m,
-            "clutter_guard_cells": self.config.clutter_guard_cells,
-        }
+        radius, guard = tile.scene.clutter_radius_m, self.config.clutter_guard_cells
         targets, background = quality.measure_subaperture(
-            pfa.image, self.grid, tile.scene.positions_m, theory, expected_level_db=expected, **measure
+            pfa.image,
+            self.grid,
+            tile.scene.positions_m,
+            theory,
+            expected_level_db=expected,
+            clutter_radius_m=radius,
+            clutter_guard_cells=guard,
         )
         if self.config.isolate_targets and len(targets) > 1:
             pfa_args = (self.grid, half, self.band, self.config.window, self.config.interpolation_taps)
@@ -597,12 +667,13 @@ class RingTileFormer:
                 pfa.image,
                 targets,
                 ph,
-                track.received[rows],
+                received,
                 pfa_args,
                 math.radians(arc.bearing_centre_deg),
                 theory,
                 expected,
-                **measure,
+                radius,
+                guard,
             )
         result.theory, result.support, result.targets, result.background = theory, pfa.support, targets, background
         result.image = pfa.image.astype(np.complex64)
