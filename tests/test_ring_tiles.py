@@ -43,6 +43,7 @@ def form_shuffled(radar, scene_section, data: TilePass, seed: int = 0, config: R
     former.ingest(data.blocks[order[0]])  # a duplicate block: dropped at formation
     (result,) = former.flush()
     assert former.results() == [result]
+    assert result.duplicate_pulses == data.blocks[order[0]].num_pulses and result.other_pass_pulses == 0
     json.dumps(former.report(), allow_nan=False)  # JSON-able
     return result
 
@@ -156,7 +157,11 @@ def test_streaming_rules(model_params, layout):
     assert former.ingest(dataclasses.replace(data.blocks[0], gate=0)) == []
     assert former.ignored_blocks == 1 and former.open_gates() == [tile.gate]
     former.ingest(data.blocks[0])  # the first block, late but before formation
+    # the same tile seen again later (another sweep): a separate pass, not mixed into this one
+    again = dataclasses.replace(data.blocks[2], t_s=data.blocks[2].t_s - 400.0)
+    former.ingest(again)
     (result,) = former.form_ready(last + CONFIG.pass_gap_s + 1.0)
+    assert result.other_pass_pulses == again.num_pulses
     assert result.gate == tile.gate and result.passed and former.open_gates() == []
     assert former.ingest(data.blocks[3]) == [] and result.late_pulses == data.blocks[3].num_pulses
     report = former.report()

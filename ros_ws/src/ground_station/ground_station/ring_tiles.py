@@ -41,6 +41,9 @@ inscribed in the whole pass would lose most of the range band. Each tile is ther
 Streaming: ``ingest`` accumulates blocks per gate in any order (duplicates dropped at formation); a gate is
 formed by ``form_ready`` once a pulse later than ``pass_gap_s`` after its last pulse has been seen on any gate
 (its pass is over), or by ``flush``/``form``; a gate is formed once: blocks arriving later are counted as late.
+One pass per tile: a gate's pulses that pause for more than ``pass_gap_s`` (the tile seen again on another
+sweep) are split, and the part holding the pulse nearest boresight is imaged (``other_pass_pulses`` counts the
+rest). Raw blocks are kept until their gate is formed (memory: one pass of each open gate, complex64).
 Nothing in the data makes ``form`` raise: a tile that cannot be imaged gets a result with ``image`` None,
 ``passed`` False and its reasons. ``ingest`` raises ValueError (before any state changes) only for a block that
 is itself invalid or contradicts its gate's earlier blocks (other reference point or layout).
@@ -199,7 +202,9 @@ class TileResult:
     passed: bool
     reasons: list[str]
     formation_time_s: float
-    late_pulses: int = 0
+    late_pulses: int = 0  # arrived after the tile was formed
+    duplicate_pulses: int = 0
+    other_pass_pulses: int = 0  # the gate's pulses in other passes (more than pass_gap_s away), not imaged
 
     def map_east_north(self) -> tuple[NDArray, NDArray]:
         """(east, north) map coordinates of every pixel of ``image``."""
@@ -216,11 +221,17 @@ class TileResult:
             "reasons": list(self.reasons),
             "formation_time_s": self.formation_time_s,
             "late_pulses": self.late_pulses,
+            "duplicate_pulses": self.duplicate_pulses,
+            "other_pass_pulses": self.other_pass_pulses,
             "background": None if self.background is None else self.background.as_dict(),
         }
         if self.theory is not None:
             out.update(quality.summary(self.targets, self.theory))
             out["pass"] = self.passed
+            for row in out["targets"]:  # -3 dB widths relative to the theory they are judged against (None: NaN)
+                for axis in ("range", "cross"):
+                    ratio = row[f"width_{axis}_m"] / getattr(self.theory, f"width_{axis}_m")
+                    row[f"width_{axis}_vs_theory"] = ratio if math.isfinite(ratio) else None
         else:
             out.update(targets=[], theory=None)
         return out
@@ -247,6 +258,7 @@ class _Track:
     iq: NDArray  # (P, Ns) complex64
     received: NDArray  # (P,) bool
     duplicates: int
+    other_pass_pulses: int  # pulses of the gate in other passes (not imaged)
 
 
 # --------------------------------------------------------------------------- arc selection
@@ -610,6 +622,7 @@ class RingTileFormer:
 
     def _form_into(self, result: TileResult, state: _Gate, tile: coverage.Tile) -> None:
         track = self._track(state)
+        result.duplicate_pulses, result.other_pass_pulses = track.duplicates, track.other_pass_pulses
         centre = state.reference_m
         apc_t, aim_t = track.apc_m - centre, track.aim_m - centre
         arc = select_arc(
@@ -727,11 +740,21 @@ class RingTileFormer:
         slot = np.round((t - t.min()) / interval).astype(np.int64)
         unique, first = np.unique(slot, return_index=True)
         duplicates = int(slot.size - unique.size)
+        # one pass only: the gate's pulses split where they pause for more than pass_gap_s (a tile seen again on
+        # another sweep), the part holding the pulse nearest boresight kept
+        breaks = np.flatnonzero(np.diff(t[first]) > self.config.pass_gap_s) + 1
+        other = 0
+        if breaks.size:
+            off = coverage.off_boresight_rad(apc[first], aim[first], state.reference_m)
+            parts = np.split(np.arange(unique.size), breaks)
+            keep = next(p for p in parts if int(np.argmin(off)) in p)
+            other = int(unique.size - keep.size)
+            unique, first = unique[keep] - unique[keep[0]], first[keep]
         count = int(unique[-1]) + 1
         received = np.zeros(count, dtype=bool)
         received[unique] = True
         grid = np.arange(count)
-        full_t = t.min() + grid * interval
+        full_t = t[first[0]] + grid * interval
         full_t[unique] = t[first]
         radius = np.interp(grid, unique, np.hypot(apc[first, 0], apc[first, 1]))
         azimuth = np.interp(grid, unique, np.unwrap(np.arctan2(apc[first, 1], apc[first, 0])))
@@ -743,7 +766,7 @@ class RingTileFormer:
         full_gate = np.interp(grid, unique, gate[first])
         full_iq = np.zeros((count, iq.shape[1]), dtype=np.complex64)
         full_iq[unique] = iq[first]
-        return _Track(full_t, full_apc, full_aim, full_gate, full_iq, received, duplicates)
+        return _Track(full_t, full_apc, full_aim, full_gate, full_iq, received, duplicates, other)
 
     # ---------------------------------------------------------------- report
     def report(self) -> dict[str, Any]:
