@@ -106,3 +106,22 @@ def doppler_presum(
     band = syn.scene.diameter_m * sin_theta * np.abs(bearing_rate) / wavelength_min
     f_max = float(np.max((doppler + band)[rows]))
     return max(1, int(math.floor(radar.prf_hz / (2.0 * syn.presum_margin * f_max))))
+
+
+def bearing_rate_presum(
+    radar: RadarParams,
+    tile: coverage.Tile,
+    ring: int,
+    altitudes_m: np.ndarray = DEFAULT_Z,
+    revolution_s: float = REVOLUTION_S,
+) -> int:
+    """The CSAR rule applied to a tile: EchoSynthesizer.presum_factor for the tile's diameter with the largest
+    bearing rate seen from the tile over its pass (2 pi / rate as the revolution), blind to the squint Doppler."""
+    x, z = float(geometry.ring_radii_m(radar, altitudes_m)[ring]), float(altitudes_m[ring])
+    omega = 2.0 * math.pi / revolution_s
+    ((t0, t1),) = coverage.ring_pass_intervals_s(radar, x, z, 0.0, revolution_s, tile.centre_m)
+    fine = np.linspace(t0, t1, 4001)
+    rel = geometry.circle_motion(x, z, omega, fine)[0] - tile.centre_m
+    rate = float(np.max(np.abs(np.gradient(np.unwrap(np.arctan2(rel[:, 1], rel[:, 0])), fine))))
+    horizontal = float(np.max(np.hypot(rel[:, 0], rel[:, 1])))
+    return EchoSynthesizer(radar, tile.scene).presum_factor(horizontal, z, 2.0 * math.pi / rate)

@@ -19,7 +19,7 @@ from ground_station.ring_tiles import RingTileConfig, RingTileFormer, TileResult
 from haps_model import coverage
 from haps_model.params import load_document
 from haps_sim import echo as sim_echo
-from ring_tile_data import DEFAULT_Z, TilePass, tile_pass
+from ring_tile_data import DEFAULT_Z, TilePass, bearing_rate_presum, tile_pass
 
 SCENE = load_document()["/**"]["ros__parameters"]["scene"]
 CONFIG = RingTileConfig()
@@ -80,12 +80,13 @@ def assert_focused(result: TileResult, data: TilePass, config: RingTileConfig, r
     assert arc.presum_gain_min >= config.min_presum_gain
     assert arc.missing_pulses == 0 and arc.pulses_used == arc.guard_last - arc.guard_first + 1
     # processed rectangle vs the formulas of that arc: range 0.886 c / (2 B sin theta) widened by at most
-    # 1 / band_fraction; cross-range 0.886 lambda / (4 sin theta sin(dphi / 2)) against k_lo tan(dphi / 2) (the
-    # inscribed rectangle's half width) instead of k_c sin(dphi / 2), within the kv sampling step
+    # 1 / band_fraction (to within one k sample); cross-range 0.886 lambda / (4 sin theta sin(dphi / 2)) with
+    # k_lo tan(dphi / 2) (the inscribed rectangle's half width) instead of k_c sin(dphi / 2), within a kv sample
     support = result.support
     assert support is not None
     ratio = theory.width_range_m / theory.table_width_range_m
-    assert 1.0 <= ratio <= 1.0 / config.band_fraction + support.dk / support.extent_u, ratio
+    step = support.dk / support.extent_u  # the rectangle holds a whole number of k samples
+    assert 1.0 - step <= ratio <= 1.0 / config.band_fraction + step, ratio
     half = math.radians(arc.bearing_extent_deg) / 2.0
     f_lo = radar.carrier_frequency_hz - radar.pulse_bandwidth_hz / 2.0
     expected = radar.carrier_frequency_hz / f_lo * math.sin(half) / math.tan(half)
@@ -139,6 +140,20 @@ def test_off_default_tile_other_diameter_rcs_and_presum(model_params):
     assert_focused(result, data, CONFIG, radar)
     assert result.arc is not None and result.arc.presum_gain_min < 0.9  # the compensation mattered
     assert np.allclose(result.targets_map_m, tile.targets_map_m)
+
+
+def test_a_presum_blind_to_the_squint_limits_the_arc(model_params, layout):
+    """The CSAR presum rule (bearing rate and tile diameter only: 171 on ring 3's inner tile) nulls the squinted
+    tile's echo within a few degrees of the centre pulse: the arc stops where the presum response falls to
+    min_presum_gain, and that shorter arc still focuses to its own (coarser) theory."""
+    radar = model_params.radar
+    tile = next(t for t in layout.tiles_of_ring(2) if t.position == "inner")
+    presum = bearing_rate_presum(radar, tile, 2)
+    data = tile_pass(radar, tile, 2, seed=4, presum=presum)
+    result = form_shuffled(radar, SCENE, data, seed=1)
+    assert_focused(result, data, CONFIG, radar)
+    assert result.arc is not None and result.arc.limited_by == "presum"
+    assert result.arc.bearing_extent_deg < 3.0  # against 7.1 deg at the Doppler presum (9)
 
 
 def test_streaming_rules(model_params, layout):
