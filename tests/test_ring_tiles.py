@@ -145,7 +145,8 @@ def test_off_default_tile_other_diameter_rcs_and_presum(model_params):
 def test_a_presum_blind_to_the_squint_limits_the_arc(model_params, layout):
     """The CSAR presum rule (bearing rate and tile diameter only: 171 on ring 3's inner tile) nulls the squinted
     tile's echo within a few degrees of the centre pulse: the arc stops where the presum response falls to
-    min_presum_gain, and that shorter arc still focuses to its own (coarser) theory."""
+    min_presum_gain, and that shorter arc still focuses to its own (coarser) theory; without the limit (data
+    presumed Doppler-free) the image of the full arc is defocused and fails."""
     radar = model_params.radar
     tile = next(t for t in layout.tiles_of_ring(2) if t.position == "inner")
     presum = bearing_rate_presum(radar, tile, 2)
@@ -154,6 +155,13 @@ def test_a_presum_blind_to_the_squint_limits_the_arc(model_params, layout):
     assert_focused(result, data, CONFIG, radar)
     assert result.arc is not None and result.arc.limited_by == "presum"
     assert result.arc.bearing_extent_deg < 3.0  # against 7.1 deg at the Doppler presum (9)
+    # without the limit and its compensation the band-limited arc holds presum nulls: defocused in cross-range
+    blind = RingTileConfig(compensate_presum=False)
+    data = tile_pass(radar, tile, 2, config=blind, seed=4, presum=presum)
+    result = form_shuffled(radar, SCENE, data, seed=1, config=blind)
+    assert result.arc is not None and result.arc.limited_by == "band" and not result.passed
+    assert result.theory is not None
+    assert all(r.width_cross_m > 1.2 * result.theory.width_cross_m for r in result.targets)
 
 
 def test_streaming_rules(model_params, layout):

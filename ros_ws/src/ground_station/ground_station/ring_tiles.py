@@ -108,6 +108,9 @@ class RingTileConfig:
     min_coverage: float = 0.5  # received / grid pulses in the arc
     min_presum_gain: float = 0.7  # (e): the presum's response to the tile centre's Doppler at least this
     compensate_pattern: bool = True  # step 3, pattern, range and presum response (off: raw amplitudes)
+    # the on-board presum is the plain mean of raw pulses (haps_sim.echo): limit (e) and its compensation; off
+    # for data presummed about the tile centre's range history (no squint loss to limit or undo)
+    compensate_presum: bool = True
     # range cells between the tile's clutter disc edge and the background regions (quality: 4 for the CSAR
     # scene's 180 m disc; a 48 m tile disc with 4 cells leaves no clutter region to measure)
     clutter_guard_cells: float = 1.5
@@ -293,7 +296,11 @@ def select_arc(
         raise ValueError(f"bearing from the tile is not monotonic over the {count} pulses of the pass")
     slant = np.linalg.norm(apc, axis=-1)
     sin_theta = np.hypot(apc[:, 0], apc[:, 1]) / slant
-    gain = presum_gain(np.gradient(slant, t), radar.carrier_frequency_hz, presum, radar.prf_hz)
+    gain = (
+        presum_gain(np.gradient(slant, t), radar.carrier_frequency_hz, presum, radar.prf_hz)
+        if config.compensate_presum
+        else np.ones(count)
+    )
     centre = int(np.argmin(np.where(got, off, np.inf)))
     if off[centre] > half_beam:
         raise ValueError(
@@ -711,6 +718,8 @@ class RingTileFormer:
         rate = np.gradient(slant_all, t_s)[rows]
         # within the arc the response is >= min_presum_gain; a guard pulse near a null is not blown up
         response = np.maximum(presum_gain(rate[:, None], freq_hz[None, :], presum, self.radar.prf_hz), 0.25)
+        if not self.config.compensate_presum:
+            response = np.ones_like(response)
         return ((slant / slant[slant.size // 2]) ** 2 / pattern)[:, None] / response
 
     def _expected_levels_db(self, tile: coverage.Tile, apc_t: NDArray, aim_t: NDArray) -> NDArray:
