@@ -281,8 +281,8 @@ def select_arc(
     (P, 3), on the regular pulse grid in time order. Geometry only: a test can select the arc before it
     synthesises a single echo. ``diameter_m`` (the tile's) sets the ground presum (``decimation``: the pulses
     per radian of bearing at the centre pulse over ``decimation_margin`` x 2 D sin(theta) / lambda_min, the
-    Nyquist rate, made odd);
-    the guards are then ``guard_pulses`` averaged pulses. ValueError when no arc of at least 5 pulses exists."""
+    Nyquist rate, made odd); the guards are the reach of PFA's azimuth kernel in averaged pulses (at least
+    ``guard_pulses``). ValueError when no arc of at least 5 pulses exists."""
     apc = np.asarray(apc_tile_m, dtype=float)
     aim = np.asarray(aim_tile_m, dtype=float)
     count = apc.shape[0]
