@@ -25,7 +25,7 @@ from ground_station.grid import ImageGrid
 from ground_station.products import read_complex
 from ground_station.rangecomp import PhaseHistory, phase_history
 from haps_interfaces import topics
-from haps_interfaces.echo_codec import msg_to_block
+from haps_interfaces.echo_codec import msg_to_blocks
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_model.jsonio import write_json
 from haps_model.params import load_params
@@ -38,10 +38,13 @@ CHIP_SPACING_M = 0.004
 
 
 def recorded_phase_history(mcap_path: Path, radar) -> PhaseHistory:
-    """Every recorded echo block, range-compressed and stacked in pulse-time order."""
+    """Every recorded echo block of the CSAR gate (0), range-compressed and stacked in pulse-time order."""
     data, apc, t_s, freq = [], [], [], None
     for message in McapBagReader(mcap_path).messages(topics=[topics.absolute(topics.DOWNLINK_ECHO, "/")]):
-        block, _, _ = msg_to_block(deserialize_message(message.data, PointCloud2))
+        blocks, _, _ = msg_to_blocks(deserialize_message(message.data, PointCloud2))
+        block = next((b for b in blocks if b.gate == 0), None)
+        if block is None:
+            continue
         ph = phase_history(radar, block.iq, block.range_start_m, block.apc_m, block.t_s, block.sample_rate_hz)
         if freq is not None and not np.array_equal(freq, ph.freq_hz):
             raise ValueError(f"{mcap_path}: echo blocks with different range bins (block at t = {block.t_s[0]} s)")

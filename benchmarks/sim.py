@@ -26,7 +26,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 import rclpy  # noqa: E402
 from builtin_interfaces.msg import Time  # noqa: E402
 from haps_interfaces import topics  # noqa: E402
-from haps_interfaces.echo_codec import block_to_msg  # noqa: E402
+from haps_interfaces.echo_codec import blocks_to_msg  # noqa: E402
 from haps_interfaces.plan_codec import schedule_to_msg  # noqa: E402
 from haps_model import load_params  # noqa: E402
 from haps_model.jsonio import write_json  # noqa: E402
@@ -155,7 +155,7 @@ def throughput(deliveries) -> dict:
         plain_node = Node("bench_plain", context=context)
         plain = plain_node.create_publisher(PointCloud2, topics.DOWNLINK_ECHO, topics.QOS[topics.DOWNLINK_ECHO])
         executor.add_node(plain_node)
-        prebuilt = [block_to_msg(d.block, d.seq, d.raw_bits_per_pulse, Time(sec=int(d.t_s))) for d in deliveries]
+        prebuilt = [blocks_to_msg(d.blocks, d.seq, d.block_raw_bits, Time(sec=int(d.t_s))) for d in deliveries]
         for _ in range(100):  # discovery
             executor.spin_once(timeout_sec=0.01)
         rates = {"node": [], "plain": []}

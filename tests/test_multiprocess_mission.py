@@ -170,9 +170,9 @@ def test_no_echo_block_lost_between_processes(run, recording):
     assert generated > 0 and summary["link"]["dropped_blocks"] == 0
     assert summary["messages"]["echo_received_by_ground_station"] == generated
     assert summary["messages"]["recorded"][topic("downlink/echo")] == generated
-    from haps_interfaces.echo_codec import msg_to_block
+    from haps_interfaces.echo_codec import msg_to_blocks
 
-    sequences = sorted(msg_to_block(m)[1] for m in recording[topic("downlink/echo")])
+    sequences = sorted(msg_to_blocks(m)[1] for m in recording[topic("downlink/echo")])
     assert sequences == list(range(generated))
 
 

@@ -256,3 +256,43 @@ def test_a_tile_wider_than_the_csar_window_is_refused_naming_the_parameter():
     synthesizer = synthesizer_from_parameters(params.radar, scene, 0)
     with pytest.raises(ValueError, match=r"scene.tile_diameter_m: a tile of 400.0 m needs \d+ fast-time samples"):
         MissionSimulator(params, schedule, SimConfig(), synthesizer, coverage)
+
+
+def test_steered_presum_matches_every_raw_pulse_and_keeps_a_squinted_tile():
+    """A tile seen squinted (ring 3, 40 s before its beam-centre crossing: the centre's range rate is about
+    1 m/s): the steered fast presum agrees with every raw pulse steered and averaged to -60 dB, and keeps the
+    tile centre's echo at full strength where a plain mean of the same raw pulses loses most of it."""
+    from haps_model import coverage
+    from haps_model.params import load_params
+
+    radar = load_params().radar
+    z = np.array([20000.0, 26180.0, 32000.0])
+    revolution = 3040.0
+    tile = coverage.coverage_scene_from_parameters(load_document()["/**"]["ros__parameters"]["scene"], radar, z).tiles[
+        -4
+    ]
+    x = float(geometry.ring_radii_m(radar, z)[tile.ring])
+    ((a, b),) = coverage.ring_pass_intervals_s(radar, x, float(z[tile.ring]), 0.0, revolution, tile.centre_m)
+    presum = 180
+    t = 0.5 * (a + b) - 40.0 + np.arange(3) * presum / radar.prf_hz
+    apc, vel, acc = geometry.circle_motion(x, float(z[tile.ring]), 2 * math.pi / revolution, t)
+    local = apc - tile.centre_m
+    aim = coverage.boresight_aim_m(radar, apc) - tile.centre_m
+    rate = np.sum(local * vel, axis=-1) / np.linalg.norm(local, axis=-1)
+    assert np.all(np.abs(rate) > 0.5)  # squinted: a plain boxcar of 180 pulses nulls 2 R' / lambda ~ 13 Hz
+    kwargs = dict(velocity_mps=vel, acceleration_mps2=acc, aim_m=aim, noise=False)
+    point_tile = dataclasses.replace(tile.scene, clutter=None)
+    single = EchoSynthesizer(radar, point_tile).synthesize(t, local, 2.0, 1, **kwargs)  # no averaging
+    blocks = {}
+    for steer in (True, False):
+        syn = EchoSynthesizer(radar, point_tile, steer_presum=steer)
+        fast = syn.synthesize(t, local, 2.0, presum, **kwargs)
+        exact = syn.synthesize(t, local, 2.0, presum, exact_presum=True, **kwargs)
+        # against the echo's own level (a plain mean nulls most of it: relative to that the error would grow)
+        error = np.linalg.norm(fast.iq - exact.iq) / np.linalg.norm(single.iq)
+        assert 20 * math.log10(error) < -60.0, (steer, error)
+        blocks[steer] = fast
+    energy = {k: float(np.sum(np.abs(v.iq) ** 2)) for k, v in blocks.items()}
+    reference = float(np.sum(np.abs(single.iq) ** 2))
+    assert energy[True] / reference > 0.9  # the tile's own band is within the steered presum's passband
+    assert energy[False] / reference < 0.5

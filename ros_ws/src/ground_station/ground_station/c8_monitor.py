@@ -222,15 +222,15 @@ class C8Monitor:
         raise ValueError(f"/downlink/state slot {slot}: no plan altitude and no required_bps to compare D_c with")
 
     def sweep_reports(self) -> list[dict]:
-        """The streamed-data C8 check of every sweep whose window (plus one telemetry period) has been passed
-        by the telemetry; see the module docstring. Empty before ``set_sweep_windows``."""
-        reports = []
+        """The streamed-data C8 check of every sweep whose end the telemetry has reached (the mission's last
+        sample is at the last sweep's end); see the module docstring. Empty before ``set_sweep_windows``."""
+        reports: list[dict] = []
         if self.required_by_slot is None or not self.sweep_windows_s or self._last_stamp_s is None:
             return reports
         tolerance = self.max_telemetry_interval_s
         for m, (start, end) in enumerate(self.sweep_windows_s):
-            if self._last_stamp_s < end + tolerance:
-                break  # not over yet
+            if self._last_stamp_s < end - 1e-6 * max(1.0, abs(end)):
+                break  # not over yet (its blocks are delivered by the telemetry sample at its end, or later)
             slots = self.required_by_slot[m * self.slots_per_sweep : (m + 1) * self.slots_per_sweep]
             required_bits = float(np.sum(slots)) * self.slot_duration_s
             mine = [b for b in self._blocks if start <= b[2] <= end + tolerance]

@@ -7,13 +7,14 @@ them are checked where they matter (``ImagingConfig``: guard pulses against inte
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from haps_model import schema
 from haps_model.params import ParameterError, load_document
 
 from .imaging import ImagingConfig
+from .ring_tiles import RingTileConfig
 
 NODE_SECTION = "ground_station"
 IMAGING_KEYS = (
@@ -37,6 +38,9 @@ class GroundStationConfig:
     output_dir: str
     csar_sweep: int
     diagnostics_period_s: float
+    ring_tiles: RingTileConfig = field(default_factory=RingTileConfig)
+    coverage_pixel_m: float = 25.0
+    geotiff_origin_deg: tuple[float, float] | None = None  # (lat, lon) with geotiff_crs tmerc
 
 
 def default_node_parameters(path: str | None = None) -> dict[str, Any]:
@@ -57,6 +61,20 @@ def config_from_parameters(values: Mapping[str, Any]) -> GroundStationConfig:
         imaging = ImagingConfig(**{key: v[key] for key in IMAGING_KEYS})
     except ValueError as exc:
         raise ParameterError(str(exc)) from exc
+    try:
+        ring_tiles = RingTileConfig(
+            band_fraction=v["ring_band_fraction"],
+            max_arc_deg=v["ring_max_arc_deg"],
+            window=v["window"],
+            interpolation_taps=v["interpolation_taps"],
+            image_size_px=v["ring_image_size_px"],
+            pixel_spacing_m=v["ring_pixel_spacing_m"],
+            pass_gap_s=v["ring_pass_gap_s"],
+            min_coverage=v["min_coverage"],
+            compensate_presum=not v["ring_presum_steered"],
+        )
+    except ValueError as exc:
+        raise ParameterError(f"ground_station.{exc}") from exc
     return GroundStationConfig(
         imaging=imaging,
         warn_fraction=v["warn_fraction"],
@@ -65,4 +83,9 @@ def config_from_parameters(values: Mapping[str, Any]) -> GroundStationConfig:
         output_dir=v["output_dir"],
         csar_sweep=v["csar_sweep"],
         diagnostics_period_s=v["diagnostics_period_s"],
+        ring_tiles=ring_tiles,
+        coverage_pixel_m=v["coverage_pixel_m"],
+        geotiff_origin_deg=(
+            (v["geotiff_origin_lat_deg"], v["geotiff_origin_lon_deg"]) if v["geotiff_crs"] == "tmerc" else None
+        ),
     )

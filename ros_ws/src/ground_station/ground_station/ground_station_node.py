@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from haps_interfaces import topics
-from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.echo_codec import EchoMessageError, msg_to_blocks
 from haps_interfaces.environment import run_node
 from haps_interfaces.flow import FlowAcknowledger
 from haps_interfaces.ledger import PublicationLedger, log_info
@@ -48,9 +48,11 @@ from haps_interfaces.parameters import declare_parameters, parameter_values
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_interfaces.stamps import seconds_to_time, time_to_seconds
 from haps_model import schema
+from haps_model.coverage import CSAR_GATE
 from haps_model.params import ParameterError, from_flat
 from haps_model.scene import scene_from_parameters
 from haps_model.transitions import slot_start_times_s
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -60,10 +62,12 @@ from trajectory_msgs.msg import JointTrajectory
 from . import quality
 from .c8_monitor import C8Status
 from .config import NODE_SECTION, GroundStationConfig, config_from_parameters
+from .ring_station import RingStation
 from .station import GroundStation, StationResult
 
 _FINALIZE = object()  # the worker's job that forms the final products (last sub-aperture, multi-look)
 _WRITE = object()  # then the products on disk, with the flow released (the simulator flies on meanwhile)
+_RING_FINALIZE = object()  # the CTSSAR products once the mission's last echo block is in
 _STOP = object()
 LOG_THROTTLE_S = 5.0
 
@@ -89,6 +93,14 @@ class GroundStationNode(Node):
         self.config = config_from_parameters(schema.subtree(values, NODE_SECTION))
         self.station = GroundStation(params, scene, self.config)
         self.station.start_coherent_worker(self._publish_coherent)
+        self.ring = RingStation(
+            params,
+            schema.subtree(values, "scene"),
+            self.config.ring_tiles,
+            self.config.output_dir,
+            self.config.coverage_pixel_m,
+            self.config.geotiff_origin_deg,
+        )
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._lock = threading.Lock()  # the queue's stamps; the station has locks of its own
@@ -106,6 +118,11 @@ class GroundStationNode(Node):
         )
         self.image_pub = self.ledger.publisher(Image, topics.IMAGE, topics.QOS[topics.IMAGE])
         self.multilook_pub = self.ledger.publisher(Image, topics.MULTILOOK_IMAGE, topics.QOS[topics.MULTILOOK_IMAGE])
+        self.ring_tile_pub = self.ledger.publisher(Image, topics.RING_TILE_IMAGE, topics.QOS[topics.RING_TILE_IMAGE])
+        self._sweeps_reported = 0  # per-sweep streamed C8 statuses published so far
+        self._ring_expected_blocks: int | None = None  # generated - dropped by the mission's last telemetry
+        self._ring_finalize_queued = False
+        self.ring_tiles_published = 0
         self._plan_in_force_seen = False  # once the simulator says which plan it flies, C8 follows that one
         self.plans_applied = 0
         self._subs = [
@@ -124,6 +141,8 @@ class GroundStationNode(Node):
             JointTrajectory, topics.PLAN_IN_FORCE, self._on_plan_in_force, topics.QOS[topics.PLAN_IN_FORCE]
         )
         self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, topics.QOS[topics.CLOCK])
+        # the flown positions for the footprint (not a readiness condition: the map covers what was seen)
+        self.create_subscription(Odometry, topics.ODOM, self._on_odom, topics.QOS[topics.ODOM])
         self.flow = FlowAcknowledger(self, ready=self._ready)
         self._last_diag_s: float | None = None
         self._last_level: int | None = None
@@ -205,6 +224,7 @@ class GroundStationNode(Node):
         try:
             schedule = msg_to_schedule(msg, p.mission.num_sweeps, p.mission.slot_duration_s, p.energy.battery_initial_j)
             self.station.set_plan(schedule)
+            self.ring.set_plan(schedule)
             starts = slot_start_times_s(p, schedule)
             self._mission_end_s = float(starts[-1] + schedule.slot_duration_s)
         except ValueError as exc:
@@ -227,13 +247,18 @@ class GroundStationNode(Node):
             if self._last_diag_s is None or stamp - self._last_diag_s >= period or status.level != self._last_level:
                 self._publish_diagnostics(status, msg.header.stamp)
                 self._last_diag_s, self._last_level = stamp, status.level
+            self._publish_sweep_statuses(msg.header.stamp)
+            if self._ring_expected_blocks is None and stamp >= self._mission_end_s - 1e-6:
+                values = msg_to_link_state(msg)
+                generated, dropped = values.get("generated_blocks"), values.get("dropped_blocks", 0.0)
+                self._ring_expected_blocks = 0 if generated is None else int(round(generated - dropped))
             self._finalize_if_over()
         self.flow.ack(self._handled_s())
 
     def _on_echo(self, msg: PointCloud2) -> None:
         self.blocks_received += 1  # accepted or rejected: the sweep is over once all generated ones arrived
         try:
-            block, seq, raw_bits = msg_to_block(msg, max_bytes=self.config.max_echo_bytes)
+            blocks, seq, block_bits = msg_to_blocks(msg, max_bytes=self.config.max_echo_bytes)
         except EchoMessageError as exc:
             self.station.reject(str(exc))
             count = self.station.rejected
@@ -243,11 +268,18 @@ class GroundStationNode(Node):
             self._finalize_if_over()
             return
         stamp_s = time_to_seconds(msg.header.stamp)
-        self.station.account_block(seq, raw_bits * block.num_pulses, stamp_s)
-        with self._lock:
-            self._outstanding.append(stamp_s)
-        self._jobs.put((block, seq, raw_bits, stamp_s))
+        self.station.account_message(blocks, seq, block_bits, stamp_s)
+        csar = next((b for b in blocks if b.gate == CSAR_GATE), None)
+        tiles = [b for b in blocks if b.gate != CSAR_GATE]
+        if csar is not None or tiles:
+            with self._lock:
+                self._outstanding.append(stamp_s)
+            self._jobs.put((csar, tiles, seq, block_bits, stamp_s))
         self._finalize_if_over()
+
+    def _on_odom(self, msg: Odometry) -> None:
+        position = msg.pose.pose.position
+        self.ring.on_odom(time_to_seconds(msg.header.stamp), (position.x, position.y, position.z))
 
     def _finalize_if_over(self) -> None:
         if not self._finalize_queued and self.station.sweep_over(self.blocks_received):
@@ -255,6 +287,12 @@ class GroundStationNode(Node):
             with self._lock:  # held in the acknowledgement until the final images are out
                 self._outstanding.append(self._clock_s)
             self._jobs.put(_FINALIZE)
+        expected = self._ring_expected_blocks
+        if not self._ring_finalize_queued and expected is not None and self.blocks_received >= expected:
+            self._ring_finalize_queued = True  # after every queued block: the worker takes jobs in order
+            with self._lock:
+                self._outstanding.append(self._clock_s)
+            self._jobs.put(_RING_FINALIZE)
 
     # -------------------------------------------------------------- worker
     def _work(self) -> None:
@@ -267,6 +305,8 @@ class GroundStationNode(Node):
                     self._jobs.put(_WRITE)
                 elif job is _WRITE:
                     self.result = self.station.finalize()
+                elif job is _RING_FINALIZE:
+                    self._finalize_ring()
                 else:
                     self._image(*job)
             except Exception as exc:  # noqa: BLE001 - one bad job must not end imaging; say what it was
@@ -281,8 +321,55 @@ class GroundStationNode(Node):
                 self.flow.ack(self._handled_s())
         self._jobs.task_done()
 
-    def _image(self, block, seq: int, raw_bits: float, stamp_s: float) -> None:
-        self._publish_subapertures(self.station.image_block(block, seq, raw_bits, stamp_s), seconds_to_time(stamp_s))
+    def _image(self, csar, tiles, seq: int, block_bits: float, stamp_s: float) -> None:
+        if csar is not None:
+            results = self.station.image_block(csar, seq, block_bits, stamp_s)
+            self._publish_subapertures(results, seconds_to_time(stamp_s))
+        if tiles:
+            self._ring_blocks(tiles, seconds_to_time(stamp_s))
+
+    def _ring_blocks(self, tiles, stamp) -> None:
+        """Tile gates of one message to the ring former; publish the tiles whose pass is over."""
+        formed = []
+        for block in tiles:
+            try:
+                formed += self.ring.ingest(block)
+            except ValueError as exc:
+                self.station.reject(f"echo gate {block.gate}: {exc}")
+        self._publish_tiles(formed, stamp)
+
+    def _publish_tiles(self, results, stamp) -> None:
+        for result in results:
+            if result.image is not None and not self._closing:
+                image = self._image_msg(np.abs(result.image), stamp)
+                image.header.frame_id = f"ring_tile_{result.gate}"
+                self.ring_tile_pub.publish(image)
+                self.ring_tiles_published += 1
+            verdict = "passes" if result.passed else f"fails ({'; '.join(result.reasons)[:200]})"
+            log_info(self, f"ring tile {result.gate} at {np.round(result.centre_m[:2]).tolist()} m: {verdict}")
+
+    def _finalize_ring(self) -> dict:
+        """The tiles left, the flown footprint, the CTSSAR products (once; later calls return the report)."""
+        if self.ring.report is not None:
+            return self.ring.report
+        report, formed = self.ring.finalize()
+        stamp = seconds_to_time(self._clock_s)
+        self._publish_tiles(formed, stamp)
+        self._publish_sweep_statuses(stamp, final=True)
+        coverage = report.get("coverage", {})
+        log_info(
+            self,
+            f"CTSSAR: {report['tiles'].get('tiles_passing')} of {report['tiles'].get('tiles_formed')} ring tiles pass; "
+            f"flown coverage {coverage.get('measured_km2')} km^2 (plan {coverage.get('plan_km2')})",
+        )
+        return report
+
+    def _publish_sweep_statuses(self, stamp, final: bool = False) -> None:
+        """Each sweep's streamed C8 check on /diagnostics, once, when its window (+ a telemetry period) is past."""
+        statuses = self.station.sweep_statuses()
+        for status in statuses[self._sweeps_reported :]:
+            self._publish_diagnostics(status, stamp)
+        self._sweeps_reported = max(self._sweeps_reported, len(statuses))
 
     def _publish_subapertures(self, results, stamp) -> None:
         for result in results:
@@ -338,6 +425,8 @@ class GroundStationNode(Node):
             self._publish_subapertures(self.station.flush(), stamp)
         first = self.result is None
         self.result = self.station.finalize(write_outputs)  # later calls bring the C8 summary up to date
+        if write_outputs:
+            self.result.ctssar = self._finalize_ring()
         if first:
             if self.station.former.results and not self._closing:
                 self.multilook_pub.publish(self._image_msg(self.result.combined_image, stamp))
@@ -354,6 +443,7 @@ class GroundStationNode(Node):
         self._closing = not self.context.ok()
         self._stop_worker()
         self.result = self.station.finalize()
+        self.result.ctssar = self._finalize_ring()
 
     def _stop_worker(self) -> None:
         """The worker images what is queued, then ends."""

@@ -14,12 +14,13 @@ import sys
 from pathlib import Path
 
 from haps_interfaces import topics
-from haps_interfaces.echo_codec import EchoMessageError, msg_to_block
+from haps_interfaces.echo_codec import EchoMessageError, msg_to_blocks
 from haps_interfaces.environment import default_localhost_discovery
 from haps_interfaces.link_codec import msg_to_link_state
 from haps_interfaces.mcap_reader import McapBagReader
 from haps_interfaces.plan_codec import msg_to_schedule
 from haps_interfaces.stamps import time_to_seconds
+from haps_model.coverage import CSAR_GATE
 from haps_model.jsonio import dumps
 from haps_model.params import ModelParams, load_params
 from haps_model.scene import Scene, scene_from_parameters
@@ -91,11 +92,14 @@ def _feed(station: GroundStation, message, topic: str, params: ModelParams, conf
             print(f"link state rejected: {exc}", file=sys.stderr)
     else:
         try:
-            block, seq, raw_bits = msg_to_block(msg, max_bytes=config.max_echo_bytes)
+            blocks, seq, block_bits = msg_to_blocks(msg, max_bytes=config.max_echo_bytes)
         except EchoMessageError as exc:
             station.reject(str(exc))
             return
-        station.on_block(block, seq, raw_bits, stamp)
+        station.account_message(blocks, seq, block_bits, stamp)
+        for block in blocks:
+            if block.gate == CSAR_GATE:
+                station.image_block(block, seq, block_bits, stamp)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,19 +44,20 @@ class RingStation:
         config: RingTileConfig,
         output_dir: str = "",
         coverage_pixel_m: float = 25.0,
+        geotiff_origin_deg: tuple[float, float] | None = None,
     ):
         self.params = params
         self.scene_values = dict(scene)
         self.former = RingTileFormer(params.radar, self.scene_values, config)
         self.output_dir = output_dir
         self.coverage_pixel_m = float(coverage_pixel_m)
+        self.geotiff_origin_deg = geotiff_origin_deg  # (lat, lon): transverse Mercator there; None: map frame
         self.sweep_windows_s: list[tuple[float, float]] = []
         self.coverage_scene: coverage.CoverageScene | None = None
         self.plan_coverage_m2: float | None = None
         self.mission_end_s = math.inf
         self._odom_t: list[float] = []
         self._odom_p: list[tuple[float, float, float]] = []
-        self._latest_s = -math.inf
         self._lock = threading.Lock()
         self.report: dict[str, Any] | None = None
         self.outputs: dict[str, str] = {}
@@ -86,24 +87,21 @@ class RingStation:
     def on_odom(self, t_s: float, position_m: tuple[float, float, float]) -> None:
         with self._lock:
             self._odom_t.append(float(t_s))
-            self._odom_p.append(tuple(float(v) for v in position_m))
+            self._odom_p.append((float(position_m[0]), float(position_m[1]), float(position_m[2])))
 
     def ingest(self, block: EchoBlock) -> list[TileResult]:
         """A tile gate's pulses; returns the tiles whose pass is over (formed now)."""
         with self._lock:
             if self.report is not None:
                 return []
-            self.former.ingest(block)
-            self._latest_s = max(self._latest_s, float(block.t_s[-1]))
-            return self.former.form_ready(self._latest_s)
+            return self.former.ingest(block)
 
     def note_time(self, t_s: float) -> list[TileResult]:
         """Echo data of sim time ``t_s`` arrived without a tile gate: passes that ended before it are over."""
         with self._lock:
             if self.report is not None:
                 return []
-            self._latest_s = max(self._latest_s, float(t_s))
-            return self.former.form_ready(self._latest_s)
+            return self.former.form_ready(float(t_s))
 
     # -------------------------------------------------------------- finalize
     def finalize(self, write_outputs: bool = True) -> tuple[dict[str, Any], list[TileResult]]:
@@ -142,15 +140,19 @@ class RingStation:
         directory.mkdir(parents=True, exist_ok=True)
         paths: dict[str, str] = {}
         raster = self._raster_cache
-        images = self.former.tile_images()
+        images = tile_images(self.former.results())
         if raster is not None and self.coverage_scene is not None:
             paths["coverage_map_png"] = str(directory / CTSSAR_FILES["coverage_map_png"])
             coverage_map.write_coverage_png(paths["coverage_map_png"], raster, self.coverage_scene, images)
             paths["coverage_map_tif"] = str(directory / CTSSAR_FILES["coverage_map_tif"])
-            coverage_map.write_coverage_geotiff(paths["coverage_map_tif"], raster, images)
+            lat_lon = self.geotiff_origin_deg or (None, None)
+            written = coverage_map.write_coverage_geotiff(
+                paths["coverage_map_tif"], raster, images, origin_lat_deg=lat_lon[0], origin_lon_deg=lat_lon[1]
+            )
+            paths["coverage_map_tiles_tif"] = ", ".join(str(p) for p in written[1:])
         if images:
             paths["ring_tiles_png"] = str(directory / CTSSAR_FILES["ring_tiles_png"])
-            self.former.write_png(paths["ring_tiles_png"])
+            write_tiles_png(paths["ring_tiles_png"], self.former.results())
         path = directory / CTSSAR_FILES["ctssar_json"]
         paths["ctssar_json"] = str(path)
         assert self.report is not None
@@ -158,3 +160,56 @@ class RingStation:
         write_json(partial, {**self.report, "outputs": dict(paths)}, indent=2)
         os.replace(partial, path)  # last: it marks the CTSSAR products complete
         return paths
+
+
+def tile_images(results: list[TileResult]) -> list[coverage_map.TileImage]:
+    """The formed tiles as coverage-map insets: magnitude in dB of the tile's peak, axes about its centre."""
+    images = []
+    for r in results:
+        if r.image is None:
+            continue
+        n, d = r.grid.size_px, r.grid.spacing_m
+        axis = (np.arange(n) - (n - 1) / 2.0) * d
+        magnitude = np.abs(r.image)
+        peak = float(magnitude.max()) or 1.0
+        images.append(
+            coverage_map.TileImage(
+                gate=r.gate,
+                centre_m=np.asarray(r.centre_m, dtype=float),
+                east_m=axis,
+                north_m=axis[::-1],  # row 0 = north edge (grid.ImageGrid)
+                magnitude_db=20.0 * np.log10(np.maximum(magnitude / peak, 1e-6)),
+                label="pass" if r.passed else "FAIL",
+            )
+        )
+    return images
+
+
+def write_tiles_png(path: str, results: list[TileResult]) -> None:
+    """Every formed tile image (dB of its peak, 40 dB range) with its true targets marked, in gate order."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    formed = [r for r in results if r.image is not None]
+    cols = min(6, max(1, len(formed)))
+    rows = int(math.ceil(len(formed) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(2.6 * cols, 2.8 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, r in zip(axes.ravel(), formed):
+        assert r.image is not None
+        half = 0.5 * r.grid.size_px * r.grid.spacing_m
+        magnitude = np.abs(r.image)
+        db = 20.0 * np.log10(np.maximum(magnitude / (magnitude.max() or 1.0), 1e-6))
+        ax.imshow(db, cmap="gray", vmin=-40, vmax=0, extent=(-half, half, -half, half), origin="upper")
+        local = r.targets_map_m[:, :2] - r.centre_m[:2]
+        ax.plot(local[:, 0], local[:, 1], "r+", ms=6)
+        ax.set_title(f"gate {r.gate} {'pass' if r.passed else 'FAIL'}", fontsize=8)
+        ax.axis("on")
+        ax.tick_params(labelsize=6)
+    fig.suptitle("CTSSAR ring tiles (dB, east/north m about each tile centre; + true targets)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -70,6 +70,7 @@ class StationResult:
     rejected_blocks: int
     rejections: list[str] = field(default_factory=list)
     outputs: dict[str, str] = field(default_factory=dict)
+    ctssar: dict[str, Any] | None = None  # ring_station.RingStation's report (ring tiles, flown coverage)
 
 
 class GroundStation:
@@ -205,6 +206,16 @@ class GroundStation:
         window when the message states it); cheap, no imaging."""
         with self._monitor_lock:
             self.monitor.on_block(block_seq, bits, stamp_s, window_end_s)
+
+    def account_message(self, blocks: list[EchoBlock], block_seq: int, block_bits: float, stamp_s: float) -> None:
+        """The link accounting of one /downlink/echo message (its gates ``blocks``, possibly none): its raw
+        volume, and the end of its raw window estimated from its last presummed pulse (mean raw time + half a
+        presum span; C8's latency), then ``mark_time`` with its earliest pulse."""
+        prf = self.params.radar.prf_hz
+        ends = [float(b.t_s[-1]) + b.presum / (2.0 * prf) for b in blocks]
+        self.account_block(block_seq, block_bits, stamp_s, max(ends) if ends else None)
+        if blocks:
+            self.mark_time(min(float(b.t_s[0]) for b in blocks))
 
     def mark_time(self, t_s: float) -> None:
         """Echo data of sim time ``t_s`` arrived (any gate): at or after the CSAR window's end the sweep is over."""

@@ -247,10 +247,20 @@ class ProcessMission:
         deadline = time.monotonic() + self.options.timeout_s
         sim = self.by_name("platform_sim")
         quality = self.out_dir / "quality.json"
+        # the CTSSAR products are the station's last (after the mission's last echo block); a mission that ends
+        # early (brown-out) never sends that block, and the station writes them when it is stopped
+        ctssar = self.out_dir / "ctssar.json"
+        ctssar_deadline = math.inf
         watch = PlanWatch(self.domain_id, self.namespace)
         progress = ProgressLine(enabled=self.options.progress)
         try:
-            while sim.returncode is None or not quality.exists():
+            while (
+                sim.returncode is None
+                or not quality.exists()
+                or (not ctssar.exists() and time.monotonic() < ctssar_deadline)
+            ):
+                if sim.returncode == 0 and ctssar_deadline == math.inf:
+                    ctssar_deadline = time.monotonic() + 60.0
                 progress.update(watch.progress_fields)
                 self._check_alive(deadline)
                 if watch.planner_error and sim.returncode is None:
@@ -375,6 +385,7 @@ def recording_facts(mcap_path: Path, namespace: str = "/") -> dict[str, Any]:
 
 def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
     """summary.json (+ plan.json and the mission figures when the plan was recorded); returns the summary."""
+    from ground_station.ring_station import CTSSAR_FILES
     from ground_station.station import OUTPUT_FILES  # the station's products: key -> file name in the run folder
     from haps_interfaces.plan_codec import msg_to_schedule
     from haps_model.jsonio import read_json, write_json
@@ -389,11 +400,13 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         MissionSummary,
         c8_counts,
         count_mismatches,
+        ctssar_summary,
         image_summary,
     )
 
     out_dir = mission.out_dir
     quality = read_json(out_dir / "quality.json") if (out_dir / "quality.json").exists() else {}
+    ctssar = read_json(out_dir / "ctssar.json") if (out_dir / "ctssar.json").exists() else None
     facts = recording_facts(mission.mcap_path, mission.namespace) if mission.mcap_path.exists() else {"counts": {}}
     status, state = facts.get("plan_status", {}), facts.get("link_state", {})
     c8 = quality.get("c8", {})
@@ -438,6 +451,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
         N_star=int(status["N_star"]) if "N_star" in status else None,
         altitudes_m=altitudes_m,
         coverage_km2=float(status["coverage_km2"]) if "coverage_km2" in status else None,
+        coverage_measured_km2=((ctssar or {}).get("coverage") or {}).get("measured_km2"),
         coverage_paper_km2=float(status["coverage_paper_km2"]) if "coverage_paper_km2" in status else None,
         energy_Wh={"planned": float(status["energy_used_wh"]) if "energy_used_wh" in status else None},
         battery_final_ratio=facts.get("battery_ratio"),
@@ -451,7 +465,11 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
             downlink=None,
         ),
         image=image_summary(quality),
-        outputs={key: str(out_dir / name) for key, name in OUTPUT_FILES.items() if (out_dir / name).exists()},
+        outputs={
+            key: str(out_dir / name)
+            for key, name in {**OUTPUT_FILES, **CTSSAR_FILES}.items()
+            if (out_dir / name).exists()
+        },
         echo_rejected={
             "count": quality.get("rejected_blocks", 0),
             "reasons": list(quality.get("rejections", [])[:MAX_REJECTION_REASONS]),
@@ -464,6 +482,7 @@ def write_outputs(mission: ProcessMission, wall_s: float) -> dict[str, Any]:
             echo_generated=int(state.get("generated_blocks", 0)),
             echo_received_by_ground_station=c8.get("blocks_received"),
         ),
+        ctssar=ctssar_summary(ctssar),
         figures=figures,
         processes=processes,
         wall_s=wall_s,

@@ -13,6 +13,7 @@ from haps_model.jsonio import write_json
 
 WH = 3600.0
 MAX_REJECTION_REASONS = 20
+CONTROL_KEYS = ("name", "radius_m", "illuminated", "expected", "ok")
 
 
 @dataclass
@@ -49,6 +50,7 @@ class MissionSummary:
     N_star: int | None
     altitudes_m: list[float] | None
     coverage_km2: float | None
+    coverage_measured_km2: float | None  # union of the flown -3 dB footprints (ground station, from /odom)
     coverage_paper_km2: float | None
     energy_Wh: dict[str, Any]
     battery_final_ratio: float | None
@@ -59,6 +61,7 @@ class MissionSummary:
     outputs: dict[str, str]
     echo_rejected: dict[str, Any]  # /downlink/echo messages the station refused: count, first reasons
     messages: MessageSummary
+    ctssar: dict[str, Any] | None = None  # ring tiles, flown coverage, controls, C8 per sweep (ctssar_summary)
     figures: list[str] = field(default_factory=list)
     faults: dict[str, Any] | None = None  # haps_bringup.faults: what was injected and what the graph saw
     processes: dict[str, Any] | None = None  # per process: return code, signals, orphans (processes only)
@@ -81,8 +84,43 @@ def count_mismatches(published: dict[str, int], recorded: dict[str, int]) -> dic
 
 
 def c8_counts(c8: dict[str, Any]) -> dict[str, Any]:
-    """The C8 summary with its lists (spans, slots) replaced by their lengths."""
-    return {k: (len(v) if isinstance(v, list) else v) for k, v in c8.items()}
+    """The C8 summary with its lists (spans, slots) replaced by their lengths; the per-sweep reports kept."""
+    return {k: (len(v) if isinstance(v, list) and k != "per_sweep" else v) for k, v in c8.items()}
+
+
+def ctssar_summary(ctssar: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The ground station's CTSSAR report (ctssar.json) shortened: the flown coverage against the plan, the
+    controls, and per tile its verdict, arc and worst target errors (full detail stays in ctssar.json)."""
+    if not ctssar:
+        return None
+    tiles, cover = ctssar.get("tiles", {}), ctssar.get("coverage", {})
+    rows = []
+    for tile in tiles.get("tiles", []):
+        targets = tile.get("targets", [])
+        rows.append(
+            {
+                "gate": tile.get("gate"),
+                "centre_m": tile.get("centre_m"),
+                "pass": tile.get("passed"),
+                "arc_deg": (tile.get("arc") or {}).get("bearing_extent_deg"),
+                "position_error_cells_max": max(
+                    (math.hypot(t["error_range_cells"], t["error_cross_cells"]) for t in targets), default=None
+                ),
+                "reasons": tile.get("reasons", [])[:3],
+            }
+        )
+    keys = ("measured_km2", "plan_km2", "relative_difference", "relative_error_bound", "controls_ok")
+    return {
+        "tiles_formed": tiles.get("tiles_formed"),
+        "tiles_passing": tiles.get("tiles_passing"),
+        "tiles_failing": tiles.get("tiles_failing"),
+        "coverage": {k: cover.get(k) for k in keys},
+        "controls": [
+            {k: c.get(k) for k in ("name", "radius_m", "illuminated", "expected", "ok")}
+            for c in cover.get("controls", [])
+        ],
+        "tiles": rows,
+    }
 
 
 def energy_summary(plan_result, sim_summary: dict[str, Any]) -> dict[str, Any]:
@@ -217,6 +255,7 @@ def write_summary(
         N_star=result.n_star,
         altitudes_m=result.altitudes_m.tolist(),
         coverage_km2=result.coverage_km2,
+        coverage_measured_km2=((station.ctssar or {}).get("coverage") or {}).get("measured_km2") if station else None,
         coverage_paper_km2=result.coverage_paper_km2,
         energy_Wh=energy_summary(result, sim_summary),
         battery_final_ratio=battery["final_ratio"],
@@ -230,7 +269,7 @@ def write_summary(
             downlink=sim_summary["link"],
         ),
         image=image_summary(station.quality if station is not None else {}),
-        outputs=dict(station.outputs) if station is not None else {},
+        outputs={**station.outputs, **(station.ctssar or {}).get("outputs", {})} if station is not None else {},
         echo_rejected={
             "count": station.rejected_blocks if station is not None else 0,
             "reasons": list(station.rejections[:MAX_REJECTION_REASONS]) if station is not None else [],
@@ -243,6 +282,7 @@ def write_summary(
             echo_generated=sim_summary["link"].get("generated_blocks"),
             echo_received_by_ground_station=c8.get("blocks_received"),
         ),
+        ctssar=ctssar_summary(station.ctssar if station is not None else None),
         figures=figures,
         faults=faults,
         wall_s=wall_s,

@@ -38,6 +38,8 @@ SUBAPERTURE_IMAGE = "ground_station/subaperture_image"
 #: ground_station.coherent_image false, the running multi-look); the last one is the final product
 IMAGE = "ground_station/image"
 MULTILOOK_IMAGE = "ground_station/multilook_image"  # the final non-coherent multi-look, latched, once
+#: one CTSSAR ring tile image per tile as it is formed (frame_id ring_tile_<gate>: a grid about the tile centre)
+RING_TILE_IMAGE = "ground_station/ring_tile"
 
 #: The remap every node of the project adds for itself: rclpy's time source subscribes the absolute /clock;
 #: this points it at ``<namespace>/clock``, where the graph's simulator publishes (a no-op in the root
@@ -116,6 +118,7 @@ def _qos_table() -> dict[str, QoSProfile]:
         SUBAPERTURE_IMAGE: kept(40),  # 36 of 10 deg per CSAR circle (4 MB each at the default grid)
         IMAGE: kept(40),  # the CSAR image after each sub-aperture (4 MB each at the default grid)
         MULTILOOK_IMAGE: latched(),
+        RING_TILE_IMAGE: kept(100),  # 24 tiles by default (0.6 MB each at 384 px), all kept for a late subscriber
     }
 
 

@@ -171,6 +171,12 @@
       output_dir: ""                    # write final_image.png, subaperture.png, quality.json here ("" = do not write)
       csar_sweep: 1                     # sweep (1-based) imaged as the CSAR circle; its end triggers the final image
       diagnostics_period_s: 1.0         # sim-time period (s) of /diagnostics publication
+      ring_band_fraction: 0.95          # CTSSAR tile arc: keeps >= this of the band (incidence varies along a pass)
+      ring_max_arc_deg: 15.0            # CTSSAR tile arc: at most this bearing extent (0.6-0.7 m cross-range)
+      ring_image_size_px: 384           # ring-tile image: 384 x 0.25 m = 96 m about the tile centre
+      ring_pixel_spacing_m: 0.25
+      ring_presum_steered: true         # the simulator steers a tile's presum to its centre's Doppler (haps_sim.echo)
+      ring_pass_gap_s: 30.0             # a tile's pass is over once data 30 s later than its last pulse arrives
       coverage_pixel_m: 25.0            # flown-footprint raster cell (m): area error <= perimeter x cell (0.3 % by default)
       geotiff_crs: local                # coverage_map.tif: 'local' (map frame, origin = scene centre) or 'tmerc'
       geotiff_origin_lat_deg: 0.0       # geographic map origin for geotiff_crs tmerc (deg)

@@ -24,6 +24,13 @@ Echo model (docs/imaging.md):
   pulses form a geometric series, and the pulses whose chirp covers a sample form a contiguous run.
   Sub-groups are made short enough that the quadratic range term stays below ``phase_tolerance_rad``.
   ``exact_presum=True`` synthesises every raw pulse and averages (reference for tests).
+* Steered presum (``steer_presum``, the coverage tiles): before averaging, each raw pulse's carrier phase is
+  referred to the scene centre's (the frame origin's) range at the presummed pulse, i.e. multiplied by
+  exp(+j 2 pi f_c 2 (|apc(tau_k)| - |apc(0)|) / c): an azimuth prefilter centred on the scene centre's own
+  Doppler. A tile is seen squinted away from boresight (its centre's range rate reaches 6 m/s at the edges of a
+  pass), and a plain mean would null its echo there; steered, the presum passes the tile's own band about that
+  Doppler, and the bearing-rate presum rule of the CSAR circle applies. The range walk within a presum span is
+  not steered (the chirp envelope moves |dR/dt| presum / PRF, below 0.2 range cell within a ring tile's arc).
 """
 
 from __future__ import annotations
@@ -65,6 +72,7 @@ class EchoSynthesizer:
         range_margin_m: float = 20.0,
         phase_tolerance_rad: float = 1.0e-3,
         num_samples: int | None = None,
+        steer_presum: bool = False,
     ):
         for name, value, low in (("oversampling", oversampling, 1.2), ("presum_margin", presum_margin, 1.0)):
             if not (math.isfinite(value) and value >= low):
@@ -84,6 +92,7 @@ class EchoSynthesizer:
         self.chirp_rate_hz_per_s = radar.pulse_bandwidth_hz / radar.pulse_duration_s
         self.range_bin_m = C / (2.0 * self.sample_rate_hz)
         self.clutter_field = None if scene.clutter is None else ClutterField(scene.clutter)
+        self.steer_presum = bool(steer_presum)
         self._num_samples: int | None = None
         if num_samples is not None:
             needed = self.n_samples()
@@ -276,6 +285,11 @@ class EchoSynthesizer:
             tau = (kc - (presum - 1) / 2.0) / prf
             apc_g = apc + vel * tau + 0.5 * acc * tau**2
             vel_g = vel + acc * tau
+            steer_x, steer_phase = 0.0, 0.0  # carrier phase per raw pulse and of the sub-group (steer_presum)
+            if self.steer_presum:
+                slant_ref = np.linalg.norm(apc_g, axis=-1)
+                steer_x = (2.0 * math.pi * fc * 2.0 * np.sum(apc_g * vel_g, axis=-1) / (slant_ref * C * prf))[:, None]
+                steer_phase = (2.0 * math.pi * fc * 2.0 * (slant_ref - np.linalg.norm(apc, axis=-1)) / C)[:, None]
             for target in range(self.scene.num_targets):
                 slant, amp = self.target_amplitude(apc_g, aim, target, radar_power_w)
                 rdot = np.sum((apc_g - self.scene.positions_m[target]) * vel_g, axis=-1) / slant
@@ -291,11 +305,16 @@ class EchoSynthesizer:
                 k_lo = np.maximum(ka, np.ceil(np.minimum(lo, hi)))
                 k_hi = np.minimum(kb, np.floor(np.maximum(lo, hi)))
                 count = np.maximum(k_hi - k_lo + 1.0, 0.0)
-                x = -2.0 * math.pi * (fc + kr * u) * step[:, None]
+                x = -2.0 * math.pi * (fc + kr * u) * step[:, None] + steer_x
                 sin_half = np.sin(x / 2.0)
                 small = np.abs(sin_half) < 1e-12
                 dirichlet = np.where(small, count, np.sin(count * x / 2.0) / np.where(small, 1.0, sin_half))
-                phase = x * (0.5 * (k_lo + k_hi) - kc) + math.pi * kr * u**2 - 2.0 * math.pi * fc * delay[:, None]
+                phase = (
+                    x * (0.5 * (k_lo + k_hi) - kc)
+                    + math.pi * kr * u**2
+                    - 2.0 * math.pi * fc * delay[:, None]
+                    + steer_phase
+                )
                 values = ((amp[:, None] / presum) * dirichlet) * np.exp(1j * phase)
                 out[rows, n + pad] += values  # indices are distinct within a row
         return out[:, pad : pad + ns]
@@ -306,19 +325,24 @@ class EchoSynthesizer:
         tp, fc, kr = r.pulse_duration_s, r.carrier_frequency_hz, self.chirp_rate_hz_per_s
         fast = 2.0 * gate[:, None] / C + np.arange(ns)[None, :] / self.sample_rate_hz
         total = np.zeros((apc.shape[0], ns), dtype=complex)
+        centre = np.linalg.norm(apc, axis=-1)
         for k in range(presum):
             tau = (k - (presum - 1) / 2.0) / r.prf_hz
             apc_k = apc + vel * tau + 0.5 * acc * tau**2
+            pulse = np.zeros_like(total)
             for target in range(self.scene.num_targets):
                 slant, amp = self.target_amplitude(apc_k, aim, target, radar_power_w)
                 delay = 2.0 * slant[:, None] / C
                 u = fast - delay
                 inside = np.abs(u) <= tp / 2.0
-                total += np.where(
+                pulse += np.where(
                     inside, amp[:, None] * np.exp(1j * (math.pi * kr * u**2 - 2.0 * math.pi * fc * delay)), 0.0
                 )
             if noise:
-                total += self.receiver_noise(t + tau, total.shape, self.noise_power_w)
+                pulse += self.receiver_noise(t + tau, total.shape, self.noise_power_w)
+            if self.steer_presum:  # the scene centre's carrier phase at this raw pulse, referred to the presummed one
+                pulse *= np.exp(1j * 2.0 * math.pi * fc * 2.0 * (np.linalg.norm(apc_k, axis=-1) - centre) / C)[:, None]
+            total += pulse
         return total / presum  # clutter (if any) is added by synthesize at the presummed pulse
 
     def receiver_noise(self, t: NDArray, shape: tuple[int, int], power_w: float) -> NDArray:

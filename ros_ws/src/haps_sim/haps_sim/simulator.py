@@ -168,10 +168,11 @@ def coverage_for_plan(params: ModelParams, schedule: Schedule, scene: Mapping[st
 
 
 def default_tile_synthesizer(radar_params, tile: Tile, seed: int, num_samples: int | None) -> Synthesizer:
-    """The real synthesiser of a tile, in the tile's frame, seeded ``seed`` (the simulator passes seed + gate)."""
+    """The real synthesiser of a tile, in the tile's frame, seeded ``seed`` (the simulator passes seed + gate),
+    its presum steered to the tile centre's range history (echo.py: the tile is seen squinted)."""
     from .echo import EchoSynthesizer
 
-    own = EchoSynthesizer(radar_params, tile.scene, seed=seed)
+    own = EchoSynthesizer(radar_params, tile.scene, seed=seed, steer_presum=True)
     if num_samples is None or num_samples == own.n_samples():
         return own
     if num_samples < own.n_samples():
@@ -179,7 +180,7 @@ def default_tile_synthesizer(radar_params, tile: Tile, seed: int, num_samples: i
             f"scene.tile_diameter_m: a tile of {tile.scene.diameter_m!r} m needs {own.n_samples()} fast-time "
             f"samples, more than the {num_samples} of the CSAR scene's window its gate shares a message with"
         )
-    return EchoSynthesizer(radar_params, tile.scene, seed=seed, num_samples=num_samples)
+    return EchoSynthesizer(radar_params, tile.scene, seed=seed, num_samples=num_samples, steer_presum=True)
 
 
 class MissionSimulator:
