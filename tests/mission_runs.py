@@ -16,10 +16,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
 
 REDUCED_PARAMS = Path(__file__).resolve().parent / "data" / "reduced_mission.yaml"
+NO_TILES = Path(__file__).resolve().parent / "data" / "no_tiles.yaml"  # CSAR echoes only, no coverage tiles
+
+
+def merged_params(folder: Path, name: str, *paths: Path) -> Path:
+    """``paths`` merged in order (later wins) into ``folder/name``: one params file for a runner that takes one."""
+    import yaml
+    from haps_model.params import deep_merge, normalise_node_keys, read_yaml
+
+    merged: dict = {}
+    for path in paths:
+        merged = deep_merge(merged, normalise_node_keys(read_yaml(path)))
+    out = folder / name
+    out.write_text(yaml.safe_dump(merged, sort_keys=False))
+    return out
+
+
 REPLAYED_TOPICS = ["/plan/schedule", "/downlink/state", "/downlink/echo"]  # what the replay tests play back
 #: files every mission run folder has, from either runner (README "Outputs")
 RUN_OUTPUTS = (
@@ -38,6 +55,9 @@ RUN_OUTPUTS = (
     "subapertures.json",
     "mission_battery.png",
     "mission_downlink.png",
+    "ctssar.json",
+    "coverage_map.png",
+    "coverage_map.tif",
 )
 #: the planner's figures, written by the in-process runner (haps_planner.cli.write_plan_outputs)
 PLAN_FIGURES = (
@@ -129,3 +149,50 @@ def running_multilook(subapertures):
 
     power = np.cumsum([np.asarray(s, dtype=float) ** 2 for s in subapertures], axis=0)
     return np.sqrt(power / np.arange(1, len(subapertures) + 1)[:, None, None])
+
+
+def check_ctssar(run_dir: Path, summary: dict, ring_tiles_recorded: int | None = None) -> dict:
+    """The CTSSAR products of a run with coverage tiles, judged against an independent layout and the issue's
+    numbers; returns ctssar.json. The tiles and controls expected are laid out again here from the run's
+    parameters and the plan's altitudes (haps_model.coverage), the plan's coverage from C1-C4 directly."""
+    import math
+
+    import numpy as np
+    from haps_model import coverage, geometry
+    from haps_model.params import load_params, read_yaml
+
+    params = load_params(run_dir / "params.yaml")
+    scene = read_yaml(run_dir / "params.yaml")["/**"]["ros__parameters"]["scene"]
+    altitudes = np.asarray(summary["altitudes_m"], dtype=float)
+    layout = coverage.coverage_scene_from_parameters(scene, params.radar, altitudes)
+    ctssar = read_json(run_dir / "ctssar.json")
+    tiles = ctssar["tiles"]
+    assert tiles["tiles_formed"] == len(layout.tiles) > 0
+    assert tiles["tiles_passing"] == len(layout.tiles), tiles["tiles_failing"]
+    for tile, expected in zip(sorted(tiles["tiles"], key=lambda t: t["gate"]), layout.tiles):
+        assert tile["gate"] == expected.gate and np.allclose(tile["centre_m"], expected.centre_m, atol=1e-6)
+        theory = tile["theory"]
+        for target in tile["targets"]:
+            # the issue's bounds: within 0.1 resolution cell, -3 dB widths within 5 % of that arc's theory
+            assert math.hypot(target["error_range_cells"], target["error_cross_cells"]) <= 0.1, (tile["gate"], target)
+            assert abs(target["width_range_m"] / theory["width_range_m"] - 1.0) <= 0.05, (tile["gate"], target)
+            assert abs(target["width_cross_m"] / theory["width_cross_m"] - 1.0) <= 0.05, (tile["gate"], target)
+    cover = ctssar["coverage"]
+    plan_m2 = float(geometry.coverage_exact_m2(params.radar, altitudes))
+    assert cover["plan_km2"] == pytest.approx(plan_m2 / 1e6, rel=1e-9)
+    assert summary["coverage_km2"] == pytest.approx(plan_m2 / 1e6, rel=1e-9)
+    assert summary["coverage_measured_km2"] == cover["measured_km2"]
+    error = abs(cover["measured_km2"] * 1e6 - plan_m2) / plan_m2
+    assert error <= min(0.005, cover["relative_error_bound"]), cover  # the issue's 0.5 % and the raster bound
+    names = {c["name"]: c for c in cover["controls"]}
+    assert {c.name for c in layout.controls} == set(names)
+    for control in layout.controls:
+        assert names[control.name]["illuminated"] is control.expect_illuminated, names[control.name]
+    per_sweep = summary["link"]["c8"]["per_sweep"]
+    assert [s["sweep"] for s in per_sweep] == list(range(1, altitudes.size + 1))
+    for sweep in per_sweep:
+        assert sweep["streamed_c8_holds"] and sweep["blocks"] > 0 and sweep["missing_blocks"] == 0, sweep
+        assert 1.0 - sweep["largest_block_bits"] / sweep["raw_bits_required"] <= sweep["received_fraction"] <= 1.0
+    if ring_tiles_recorded is not None:  # one /ground_station/ring_tile image per tile
+        assert ring_tiles_recorded == len(layout.tiles)
+    return ctssar

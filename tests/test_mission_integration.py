@@ -12,7 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from haps_interfaces.stamps import time_to_seconds
-from mission_runs import FLOAT32_ROUNDING, PLAN_FIGURES, RUN_OUTPUTS, image_array, running_multilook
+from mission_runs import (
+    FLOAT32_ROUNDING,
+    PLAN_FIGURES,
+    RUN_OUTPUTS,
+    check_ctssar,
+    image_array,
+    running_multilook,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 INTERFACES_MD = ROOT / "docs" / "interfaces.md"
@@ -279,7 +286,7 @@ def test_every_interface_topic_is_recorded_with_its_type_and_qos(reduced_run):
 
     channels = read_channels(reduced_run.mcap)
     table = interface_table()
-    assert len(table) == 15  # with /platform_sim/plan, the plan the simulator flies
+    assert len(table) == 16  # with /platform_sim/plan (the plan the simulator flies), /ground_station/ring_tile
     # flow control is the one topic of the table that is never recorded (recorder_node)
     assert "/flow/ack" not in channels
     del table["/flow/ack"]
@@ -421,3 +428,28 @@ def test_coherent_image_of_the_circle_meets_the_j0_theory(reduced_run, messages)
     assert [e["index"] for e in listing] == [s["index"] for s in imaging["subapertures"]]
     array, geometry = read_complex(listing[-1]["sector_file"])
     assert array.shape == (geometry["size_px"], geometry["size_px"]) and "carrier_east_rad_m" in geometry
+
+
+def test_ctssar_ring_tiles_coverage_controls_and_c8_per_sweep(reduced_run):
+    """The reduced mission with the default coverage tiles: every tile of every ring focuses (0.1 cell, widths
+    within 5 % of its arc's theory), the flown footprint is the plan's exact coverage within 0.5 % (and within
+    the raster's own bound), the controls beyond the coverage are dark and those on the ring boundaries lit,
+    C8 holds on every sweep from the streamed echo data, one /ground_station/ring_tile image per tile."""
+    summary = reduced_run.summary
+    ctssar = check_ctssar(
+        reduced_run.out_dir, summary, summary["messages"]["recorded"].get("/ground_station/ring_tile", 0)
+    )
+    assert ctssar["outputs"]["coverage_map_tif"].endswith("coverage_map.tif")
+    assert summary["outputs"]["ring_tiles_png"].endswith("ring_tiles.png")
+    # every sweep carried echoes: the CSAR gate on ring 1, the tiles' gates on rings 2-3
+    rings = {t["gate"]: t for t in ctssar["tiles"]["tiles"]}
+    assert len(rings) == summary["ctssar"]["tiles_formed"]
+
+
+def test_ctssar_per_sweep_status_on_diagnostics(messages):
+    """One /diagnostics status per sweep with the streamed-data C8 check, each OK."""
+    statuses = [
+        s for _, array in messages["/diagnostics"] for s in array.status if " sweep " in s.name and "C8" in s.name
+    ]
+    assert [s.name.rsplit(" ", 1)[-1] for s in statuses] == ["1", "2", "3"]
+    assert all(int.from_bytes(s.level, "little") == 0 for s in statuses), [s.message for s in statuses]

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import private_domain
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, RUN_OUTPUTS, image_array
+from mission_runs import NO_TILES, REDUCED_PARAMS, RUN_OUTPUTS, check_ctssar, image_array, merged_params
 
 STAND_IN_BIN = Path(__file__).resolve().parent / "data" / "bin"
 GRAPHS = {"a": ("/m1", 0), "b": ("/m2", 0), "c": ("/m1", 1)}  # name: (namespace, which domain)
@@ -47,7 +47,13 @@ def runs(tmp_path_factory):
 
     def fly(name: str, namespace: str, domain: int) -> None:
         out_dir = tmp_path_factory.mktemp(f"multiprocess_{name}")
-        params = off_default_params(out_dir.parent) if name == "c" else REDUCED_PARAMS
+        # graphs a and b (two on one host) without the CTSSAR products (tests/data/no_tiles.yaml); graph c, the
+        # off-default scenario, with them: judged in separate processes below
+        params = (
+            off_default_params(out_dir.parent)
+            if name == "c"
+            else merged_params(out_dir.parent, f"reduced_{name}.yaml", REDUCED_PARAMS, NO_TILES)
+        )
         try:
             results[name] = (
                 out_dir,
@@ -254,3 +260,19 @@ def test_both_runners_write_one_summary_schema(run, reduced_run):
     for key in ("N_star", "altitudes_m", "coverage_km2", "coverage_paper_km2"):
         assert processes[key] == pytest.approx(one_process[key], rel=1e-6), key  # plan/status prints 6 decimals
     assert processes["image"]["subapertures_formed"] == one_process["image"]["subapertures_formed"]
+
+
+def test_off_default_graph_images_its_ring_tiles_and_maps_its_coverage(runs):
+    """Graph c (separate processes; base station off-centre, more battery and sun, larger and weaker tiles at
+    other azimuths, controls farther out): every ring tile focuses to its arc's theory, the flown coverage is
+    the plan's within 0.5 %, the controls are decided, C8 holds per sweep on the streamed data."""
+    from haps_interfaces.mcap_reader import McapBagReader
+
+    out_dir, summary = runs["c"]
+    assert summary["completed"] is True
+    counts: dict[str, int] = {}
+    for message in McapBagReader(out_dir / "mission.mcap").messages(topics=["/m1/ground_station/ring_tile"]):
+        counts[message.topic] = counts.get(message.topic, 0) + 1
+    ctssar = check_ctssar(out_dir, summary, counts.get("/m1/ground_station/ring_tile", 0))
+    assert all(t["grid"]["size_px"] > 0 for t in ctssar["tiles"]["tiles"])
+    assert summary["ctssar"]["tiles_passing"] == ctssar["tiles"]["tiles_formed"]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import domain_id
 from haps_model.jsonio import read_json
-from mission_runs import REDUCED_PARAMS, recorded_multilook_image
+from mission_runs import NO_TILES, REDUCED_PARAMS, recorded_multilook_image
 
 ENTRIES = {
     "recorder": ("haps_bringup", "recorder"),
@@ -38,6 +38,7 @@ def start(name: str, out_dir: Path, params: Path) -> subprocess.Popen:
     from haps_model.params import default_params_path
 
     args = [entry(name), "--ros-args", "--params-file", str(default_params_path()), "--params-file", str(params)]
+    args += ["--params-file", str(NO_TILES)]  # the CTSSAR products are checked elsewhere (tests/data/no_tiles.yaml)
     if name == "recorder":
         args += ["-p", f"output_path:={out_dir / 'mission.mcap'}"]
     if name == "ground_station":

@@ -23,8 +23,8 @@ def test_the_yaml_of_defaults_has_exactly_the_schema_keys_and_types():
     # planner: no coverage_form, transition_time_quantum_s, transition_iterations, + the closed loop's six;
     # sim: + scene.clutter_*, + the weather and efficiency faults (harvest_factor, _start_s, _end_s,
     # propulsion_factor, _start_s); both: + the planner's forecast of those faults (model.forecast.*, five);
-    # planner: + replan_trend_horizon_s
-    assert len(schema.node_fields("planner")) == 79 and len(schema.node_fields("platform_sim")) == 90
+    # planner: + replan_trend_horizon_s; sim: + the coverage tiles and controls (scene.tile_*, control_*: eleven)
+    assert len(schema.node_fields("planner")) == 79 and len(schema.node_fields("platform_sim")) == 101
     assert schema.field("model.energy.battery_capacity_wh").default == 1800.0
     assert schema.field("platform_sim.flow_consumers").default == ("ground_station", "recorder", "planner")
 

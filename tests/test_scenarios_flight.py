@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import domain_id
-from mission_runs import REDUCED_PARAMS
+from mission_runs import NO_TILES, REDUCED_PARAMS
 from scenario_runs import DATA, FEASIBLE, capacity_bps, fly, plan_scenario
 from test_sim_helpers import independent_raw_rate_bps
 
@@ -66,6 +66,7 @@ def off_default_run(tmp_path_factory):
     folder = tmp_path_factory.mktemp("offdefault_flight")
     merged = deep_merge(normalise_node_keys(read_yaml(REDUCED_PARAMS)), normalise_node_keys(read_yaml(OFF_DEFAULT)))
     merged = deep_merge(merged, normalise_node_keys(read_yaml(STRONG_SUN)))
+    merged = deep_merge(merged, normalise_node_keys(read_yaml(NO_TILES)))  # CTSSAR: graph c of the multiprocess test
     telemetry = {"platform_sim": {"ros__parameters": {"platform_sim": {"telemetry_period_s": TELEMETRY_PERIOD_S}}}}
     merged = deep_merge(merged, normalise_node_keys(telemetry))
     no_coherent = {"ground_station": {"ros__parameters": {"ground_station": {"coherent_image": False}}}}

@@ -15,3 +15,8 @@
       target_east_m: [-55.3, 12.9, 61.7, -20.4, 33.1]
       target_north_m: [40.2, -63.8, 8.6, -11.7, 57.9]
       target_rcs_m2: [2.0e+4, 5.0e+3, 1.0e+4, 3.0e+3, 8.0e+3]
+      # CTSSAR tiles unlike the defaults: larger, weaker, at other azimuths, controls farther out
+      tile_diameter_m: 80.0
+      tile_rcs_m2: 5.0e+3
+      tile_azimuths_deg: [75.0, 195.0, 300.0]
+      control_beyond_m: 500.0

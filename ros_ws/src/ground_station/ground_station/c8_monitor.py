@@ -97,6 +97,7 @@ class C8Monitor:
         self._blocks: list[tuple[int, float, float, float]] = []  # (seq, raw bits, stamp, latency or nan)
         self._last_stamp_s: float | None = None
         self.max_telemetry_interval_s = 0.0
+        self.stream_complete = False  # every block of the mission is in (mark_complete)
 
     def set_plan_altitudes(self, slot_altitudes_m: ArrayLike) -> None:
         """Per-slot altitudes z(n), n = 1..MN (from /plan/schedule): D_min(n) of eq. (17)."""
@@ -222,15 +223,17 @@ class C8Monitor:
         raise ValueError(f"/downlink/state slot {slot}: no plan altitude and no required_bps to compare D_c with")
 
     def sweep_reports(self) -> list[dict]:
-        """The streamed-data C8 check of every sweep whose end the telemetry has reached (the mission's last
-        sample is at the last sweep's end); see the module docstring. Empty before ``set_sweep_windows``."""
+        """The streamed-data C8 check of every sweep that is over (telemetry a period past its end, or
+        ``mark_complete``); see the module docstring. Empty before ``set_sweep_windows``."""
         reports: list[dict] = []
         if self.required_by_slot is None or not self.sweep_windows_s or self._last_stamp_s is None:
             return reports
         tolerance = self.max_telemetry_interval_s
         for m, (start, end) in enumerate(self.sweep_windows_s):
-            if self._last_stamp_s < end - 1e-6 * max(1.0, abs(end)):
-                break  # not over yet (its blocks are delivered by the telemetry sample at its end, or later)
+            # over once the telemetry is a period past its end (a block completed at the end is delivered in the
+            # step that ends it, but its message may arrive after that step's telemetry), or the stream complete
+            if not self.stream_complete and not (tolerance > 0.0 and self._last_stamp_s >= end + tolerance):
+                break
             slots = self.required_by_slot[m * self.slots_per_sweep : (m + 1) * self.slots_per_sweep]
             required_bits = float(np.sum(slots)) * self.slot_duration_s
             mine = [b for b in self._blocks if start <= b[2] <= end + tolerance]
@@ -261,6 +264,11 @@ class C8Monitor:
                 }
             )
         return reports
+
+    def mark_complete(self) -> None:
+        """Every block of the mission has arrived (the station saw the mission's last one): the last sweep,
+        which no later telemetry follows, can be reported."""
+        self.stream_complete = True
 
     def sweep_status(self, report: Mapping) -> C8Status:
         """One sweep's streamed check as a diagnostic status (name ``... sweep m``)."""

@@ -352,6 +352,10 @@ class GroundStationNode(Node):
         """The tiles left, the flown footprint, the CTSSAR products (once; later calls return the report)."""
         if self.ring.report is not None:
             return self.ring.report
+        if self._ring_finalize_queued:  # the mission's last block is in (not a Ctrl-C before it)
+            self.station.mark_stream_complete()
+            if self.result is not None:
+                self.result = self.station.finalize()  # the C8 summary with every sweep (quality.json rewritten)
         report, formed = self.ring.finalize()
         stamp = seconds_to_time(self._clock_s)
         self._publish_tiles(formed, stamp)
@@ -424,6 +428,8 @@ class GroundStationNode(Node):
         if self.result is None:  # the last sub-aperture is published like every other
             self._publish_subapertures(self.station.flush(), stamp)
         first = self.result is None
+        if write_outputs and threading.current_thread() is not self._worker:
+            self.station.mark_stream_complete()  # the runner calls this once the last blocks are in
         self.result = self.station.finalize(write_outputs)  # later calls bring the C8 summary up to date
         if write_outputs:
             self.result.ctssar = self._finalize_ring()

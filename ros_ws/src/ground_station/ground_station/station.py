@@ -222,6 +222,11 @@ class GroundStation:
         if self.sweep_window_s is not None and t_s >= self.sweep_window_s[1]:
             self.sweep_complete = True
 
+    def mark_stream_complete(self) -> None:
+        """Every echo block of the mission is in: the per-sweep C8 check can judge the last sweep too."""
+        with self._monitor_lock:
+            self.monitor.mark_complete()
+
     def sweep_statuses(self) -> list[C8Status]:
         """Diagnostic statuses of the per-sweep streamed C8 check, for the sweeps that are over."""
         with self._monitor_lock:
