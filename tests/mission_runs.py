@@ -192,7 +192,8 @@ def check_ctssar(run_dir: Path, summary: dict, ring_tiles_recorded: int | None =
     assert [s["sweep"] for s in per_sweep] == list(range(1, altitudes.size + 1))
     for sweep in per_sweep:
         assert sweep["streamed_c8_holds"] and sweep["blocks"] > 0 and sweep["missing_blocks"] == 0, sweep
-        assert 1.0 - sweep["largest_block_bits"] / sweep["raw_bits_required"] <= sweep["received_fraction"] <= 1.0
+        low = 1.0 - sweep["largest_block_bits"] / sweep["raw_bits_required"]
+        assert low <= sweep["received_fraction"] <= 1.0 + 1e-12, sweep  # (the sum of the blocks rounds)
     if ring_tiles_recorded is not None:  # one /ground_station/ring_tile image per tile
         assert ring_tiles_recorded == len(layout.tiles)
     return ctssar

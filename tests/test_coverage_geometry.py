@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from haps_model import coverage, geometry
+from haps_model import coverage, geometry, radar
 from haps_model.params import ParameterError, load_document, load_params
 
 PARAMS = load_params()
@@ -127,3 +127,44 @@ def test_explicit_tiles_and_controls_and_their_errors():
         )
     with pytest.raises(ParameterError, match="scene.tile_diameter_m"):
         coverage.coverage_scene_from_parameters({**SCENE, "tile_diameter_m": 1.0}, RADAR, DEFAULT_Z)
+
+
+@pytest.mark.parametrize("altitudes", [DEFAULT_Z, OTHER_Z], ids=["default", "four_rings"])
+def test_the_echo_gate_follows_the_swath_to_the_inner_and_outer_edge_of_every_ring(altitudes):
+    """A point just inside a ring's inner or outer beam edge (C1-C4) is in the beam on that ring, and the echo
+    gate a tile there gets (synthesised in the tile's frame, as haps_sim does) holds its slant range over the
+    whole pass; just outside the edge the ring never sees it."""
+    from haps_sim.echo import EchoSynthesizer
+
+    inner, outer = geometry.footprint_edges_m(RADAR, altitudes)
+    radii = geometry.ring_radii_m(RADAR, altitudes)
+    omega = 2.0 * math.pi / REVOLUTION_S
+    tile = coverage.coverage_scene_from_parameters(SCENE, RADAR, altitudes).tiles[0]
+    syn = EchoSynthesizer(RADAR, tile.scene)
+    half_window_m = syn.n_samples() * syn.range_bin_m
+    for m in range(1, altitudes.size):  # the CTSSAR rings (ring 1's inner edge is across the centre)
+        width = outer[m] - inner[m]
+        for edge, inward in ((inner[m], 1.0), (outer[m], -1.0)):
+            inside = np.array([edge + inward * 0.01 * width, 0.0, 0.0]) @ rotation_z(2.0)
+            outside = np.array([edge - inward * 0.01 * width, 0.0, 0.0]) @ rotation_z(2.0)
+            args = (RADAR, radii[m], altitudes[m], 0.0, REVOLUTION_S)
+            assert not coverage.ring_pass_intervals_s(*args, outside), (m, edge)
+            ((a, b),) = coverage.ring_pass_intervals_s(*args, inside)
+            t = np.linspace(a, b, 25)
+            apc = geometry.circle_motion(radii[m], altitudes[m], omega, t)[0]
+            local = apc - inside
+            gate = syn.range_gate_m(local)
+            slant = np.linalg.norm(local, axis=-1)
+            assert np.all(gate < slant) and np.all(slant < gate + half_window_m), (m, edge)
+            # the gate lies in the swath's slant-range span of eq. (18), at its far end for the inner edge and
+            # its near end for the outer one (where the point crosses the beam centre plane, mid-pass)
+            near, far = radar.slant_range_limits_m(RADAR, altitudes[m])
+            centre = slant[t.size // 2]
+            assert near <= centre <= far
+            assert abs(centre - (far if inward > 0 else near)) < 0.02 * (far - near), (m, edge, centre, near, far)
+
+
+def rotation_z(angle_rad: float) -> np.ndarray:
+    """Row-vector rotation about the vertical (points @ R)."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])

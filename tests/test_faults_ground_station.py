@@ -24,6 +24,7 @@ def test_restarted_station_resumes_with_the_latched_plan(run):
 
 
 def test_missing_span_reported_in_c8_summary_and_summary_json(run):
+    from haps_interfaces.echo_codec import msg_to_blocks
     from haps_interfaces.stamps import time_to_seconds
     from sensor_msgs.msg import PointCloud2
 
@@ -37,7 +38,7 @@ def test_missing_span_reported_in_c8_summary_and_summary_json(run):
     # delivered well inside the down time (one 20 s step away from either end) are among them.
     seqs, seqs_while_down = set(), []
     for _, msg in decoded(run.mcap, "/downlink/echo", PointCloud2):
-        seq = int.from_bytes(bytes(msg.data[56:60]), "little")  # block_seq of the first pulse (echo layout)
+        seq = msg_to_blocks(msg)[1]
         seqs.add(seq)
         stamp = time_to_seconds(msg.header.stamp)
         if 1020.0 < stamp < 1580.0:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from haps_model.coverage import TILE_KEYS
 from haps_model.params import ParameterError, load_document, ros_parameters
 from haps_model.scene import CLUTTER_KEYS, REQUIRED_KEYS, scene_from_parameters
 
@@ -15,7 +16,8 @@ def default_section() -> dict:
 
 def test_default_scene_is_the_nine_target_lattice():
     section = default_section()
-    assert set(section) == set(REQUIRED_KEYS) | set(CLUTTER_KEYS)
+    unset = {"tile_azimuths_deg", "tile_east_m", "tile_north_m", "control_east_m", "control_north_m"}  # not in the YAML
+    assert set(section) == set(REQUIRED_KEYS) | set(CLUTTER_KEYS) | set(TILE_KEYS) - unset
     scene = scene_from_parameters(section)
     assert scene.num_targets == 9 and scene.positions_m.shape == (9, 3) and scene.diameter_m == 220.0
     assert scene.clutter is None  # clutter_enabled: false
@@ -27,7 +29,8 @@ def test_scene_keys_are_the_schemas():
     declare; a key no node can receive (target_up_m, once accepted here) is unknown."""
     from haps_model import schema
 
-    assert {f.name for f in schema.fields("scene")} == {f"scene.{key}" for key in (*REQUIRED_KEYS, *CLUTTER_KEYS)}
+    keys = (*REQUIRED_KEYS, *CLUTTER_KEYS, *TILE_KEYS)  # TILE_KEYS: haps_model.coverage reads them
+    assert {f.name for f in schema.fields("scene")} == {f"scene.{key}" for key in keys}
     section = default_section() | {"target_up_m": [1.5] * 9}
     with pytest.raises(ParameterError, match=r"^scene\.target_up_m: unknown parameter \(value \[1\.5"):
         scene_from_parameters(section)

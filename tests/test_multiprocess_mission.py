@@ -184,7 +184,7 @@ def test_no_echo_block_lost_between_processes(run, recording):
 
 def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
     """Counts from the plan alone: one /clock per step, telemetry every telemetry period and at the end,
-    one setpoint per slot, one station diagnostic per link sample (+ the sim's final status), and the
+    one setpoint per slot, one station diagnostic per link sample and per sweep (+ the sim's final status), and the
     station's C8 monitor took every link sample."""
 
     _, summary = run
@@ -198,7 +198,8 @@ def test_recorder_and_station_kept_up_with_the_simulator(run, plan):
     assert recorded[topic("clock")] == steps
     assert recorded[topic("odom")] == recorded[topic("battery")] == recorded[topic("downlink/state")] == telemetry
     assert recorded[topic("plan/setpoint")] == schedule.num_slots
-    assert recorded[topic("diagnostics")] == telemetry + 1
+    # + one streamed-data C8 status per sweep (ground station)
+    assert recorded[topic("diagnostics")] == telemetry + 1 + schedule.num_sweeps
     assert recorded[topic("plan/schedule")] == recorded[topic("ground_station/multilook_image")] == 1
     assert summary["link"]["c8"]["telemetry_samples"] == telemetry
 
@@ -252,7 +253,9 @@ def test_both_runners_write_one_summary_schema(run, reduced_run):
         "coherent_png",
         "coherent_chips_png",
     }
-    assert set(processes["outputs"]) == set(one_process["outputs"]) == station_files
+    station_files |= {"ctssar_json", "coverage_map_png", "coverage_map_tif"}  # the flown coverage, tiles or not
+    assert set(processes["outputs"]) == station_files  # graph a flies no coverage tiles (tests/data/no_tiles.yaml)
+    assert set(one_process["outputs"]) == station_files | {"ring_tiles_png"}
     for summary in (processes, one_process):  # each listed product is in that run's own folder
         assert all(Path(path).parent == Path(summary["run_dir"]) for path in summary["outputs"].values())
         assert all(Path(path).is_file() for path in summary["outputs"].values()), summary["outputs"]

@@ -33,12 +33,13 @@ def entry(name: str) -> str:
     return str(Path(get_package_prefix(package)) / "lib" / package / executable)
 
 
-def start(name: str, out_dir: Path, params: Path) -> subprocess.Popen:
-    """As a user types it: the packaged defaults, then the scenario's partial file over them."""
+def start(name: str, out_dir: Path, params: Path, *more: Path) -> subprocess.Popen:
+    """As a user types it: the packaged defaults, then the scenario's partial file(s) over them."""
     from haps_model.params import default_params_path
 
     args = [entry(name), "--ros-args", "--params-file", str(default_params_path()), "--params-file", str(params)]
-    args += ["--params-file", str(NO_TILES)]  # the CTSSAR products are checked elsewhere (tests/data/no_tiles.yaml)
+    for path in more:
+        args += ["--params-file", str(path)]
     if name == "recorder":
         args += ["-p", f"output_path:={out_dir / 'mission.mcap'}"]
     if name == "ground_station":
@@ -111,6 +112,11 @@ def test_shuffled_start_gives_the_in_process_mission(by_hand, reduced_run):
     ref = read_json(reference.out_dir / "quality.json")["imaging"]
     assert live["subapertures_formed"] == ref["subapertures_formed"] == 36
     assert live["subapertures"] == ref["subapertures"] and live["combined"] == ref["combined"]
+    # and the CTSSAR products: the same ring tiles, measured alike; the same flown coverage
+    tiles, ref_tiles = (read_json(d / "ctssar.json") for d in (out_dir, reference.out_dir))
+    assert [t["targets"] for t in tiles["tiles"]["tiles"]] == [t["targets"] for t in ref_tiles["tiles"]["tiles"]]
+    assert tiles["tiles"]["tiles_passing"] == ref_tiles["tiles"]["tiles_formed"] > 0
+    assert tiles["coverage"]["measured_km2"] == ref_tiles["coverage"]["measured_km2"]
 
 
 def test_published_counts_equal_recorded_counts(by_hand):
@@ -132,12 +138,15 @@ def test_ctrl_c_at_any_moment_exits_zero(tmp_path):
     SIGTERM to the recorder: each exits 0 within seconds, without a traceback; the recording is complete."""
     from haps_interfaces.mcap_reader import McapBagReader
 
-    procs = {name: start(name, tmp_path, REDUCED_PARAMS) for name in ("recorder", "ground_station", "planner")}
+    # Ctrl-C mid-run: the CTSSAR products are not what this checks (tests/data/no_tiles.yaml keeps it quick)
+    procs = {
+        name: start(name, tmp_path, REDUCED_PARAMS, NO_TILES) for name in ("recorder", "ground_station", "planner")
+    }
     try:
         wait_for(lambda: "planning (start-up)" in (tmp_path / "planner.log").read_text(), 30.0, "the first solve")
         assert interrupt(procs["planner"], timeout_s=5.0) == 0  # a solve in progress does not hold it up
-        procs["planner"] = start("planner", tmp_path, REDUCED_PARAMS)
-        procs["platform_sim"] = start("platform_sim", tmp_path, REDUCED_PARAMS)
+        procs["planner"] = start("planner", tmp_path, REDUCED_PARAMS, NO_TILES)
+        procs["platform_sim"] = start("platform_sim", tmp_path, REDUCED_PARAMS, NO_TILES)
         wait_for(
             lambda: "sub-aperture 3 formed" in (tmp_path / "ground_station.log").read_text(),
             120.0,

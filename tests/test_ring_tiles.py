@@ -15,8 +15,9 @@ import math
 import numpy as np
 import pytest
 from ground_station import quality
-from ground_station.ring_tiles import RingTileConfig, RingTileFormer, TileResult, one_way_pattern, presum_gain
+from ground_station.ring_tiles import RingTileConfig, RingTileFormer, TileResult, presum_gain
 from haps_model import coverage
+from haps_model.coverage import one_way_pattern
 from haps_model.params import load_document
 from haps_sim import echo as sim_echo
 from ring_tile_data import DEFAULT_Z, TilePass, bearing_rate_presum, tile_pass
@@ -210,7 +211,11 @@ def test_pattern_and_presum_response_against_independent_forms():
     """one_way_pattern is the simulator's; presum_gain is the mean of the raw pulses' phasors."""
     psi = np.linspace(0.0, math.radians(10.0), 50)
     alpha = math.radians(15.0)
-    assert np.array_equal(one_way_pattern(psi, alpha), sim_echo.one_way_pattern(psi, alpha))
+    assert sim_echo.one_way_pattern is one_way_pattern  # one definition, haps_model.coverage
+    assert np.allclose(
+        one_way_pattern(psi, alpha),
+        (np.sin(np.pi * 0.886 * psi / alpha) / (np.pi * 0.886 * psi / alpha + 1e-300)) ** 2 + (psi == 0),
+    )
     assert one_way_pattern(alpha / 2.0, alpha) == pytest.approx(0.5, abs=1e-3)
     presum, prf, freq = 17, 1000.0, 2.0e9
     rate = np.array([0.0, 0.3, 1.1, 2.5])

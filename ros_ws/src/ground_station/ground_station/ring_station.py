@@ -146,10 +146,9 @@ class RingStation:
             coverage_map.write_coverage_png(paths["coverage_map_png"], raster, self.coverage_scene, images)
             paths["coverage_map_tif"] = str(directory / CTSSAR_FILES["coverage_map_tif"])
             lat_lon = self.geotiff_origin_deg or (None, None)
-            written = coverage_map.write_coverage_geotiff(
+            coverage_map.write_coverage_geotiff(  # + coverage_map_gate<k>.tif per tile image
                 paths["coverage_map_tif"], raster, images, origin_lat_deg=lat_lon[0], origin_lon_deg=lat_lon[1]
             )
-            paths["coverage_map_tiles_tif"] = ", ".join(str(p) for p in written[1:])
         if images:
             paths["ring_tiles_png"] = str(directory / CTSSAR_FILES["ring_tiles_png"])
             write_tiles_png(paths["ring_tiles_png"], self.former.results())

@@ -83,11 +83,6 @@ def presum_gain(range_rate_mps: ArrayLike, freq_hz: ArrayLike, presum: int, prf_
     return np.where(small, 1.0, np.sin(presum * half) / (presum * np.where(small, 1.0, np.sin(half))))
 
 
-def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:
-    """One-way power pattern sinc^2(0.886 psi / alpha), the simulator's (haps_sim.echo.one_way_pattern)."""
-    return np.sinc(0.886 * np.asarray(off_boresight_rad, dtype=float) / beamwidth_rad) ** 2
-
-
 @dataclass(frozen=True)
 class RingTileConfig:
     """Ring-tile imaging settings (module docstring)."""
@@ -714,7 +709,7 @@ class RingTileFormer:
         if not self.config.compensate_pattern:
             return np.ones((slant.size, freq_hz.size))
         off = coverage.off_boresight_rad(apc_t, aim_t, np.zeros(3))
-        pattern = one_way_pattern(off, math.radians(self.radar.beamwidth_deg))
+        pattern = coverage.one_way_pattern(off, math.radians(self.radar.beamwidth_deg))
         rate = np.gradient(slant_all, t_s)[rows]
         # within the arc the response is >= min_presum_gain; a guard pulse near a null is not blown up
         response = np.maximum(presum_gain(rate[:, None], freq_hz[None, :], presum, self.radar.prf_hz), 0.25)
@@ -726,11 +721,11 @@ class RingTileFormer:
         """Relative peak level per target after the compensation at the centre: RCS, the residual range and
         pattern difference to the centre, averaged over the arc's pulses."""
         alpha = math.radians(self.radar.beamwidth_deg)
-        ref = one_way_pattern(coverage.off_boresight_rad(apc_t, aim_t, np.zeros(3)), alpha)
+        ref = coverage.one_way_pattern(coverage.off_boresight_rad(apc_t, aim_t, np.zeros(3)), alpha)
         r_c = np.linalg.norm(apc_t, axis=-1)
         levels = []
         for position, rcs in zip(tile.scene.positions_m, tile.scene.rcs_m2):
-            pattern = one_way_pattern(coverage.off_boresight_rad(apc_t, aim_t, position), alpha)
+            pattern = coverage.one_way_pattern(coverage.off_boresight_rad(apc_t, aim_t, position), alpha)
             r_t = np.linalg.norm(apc_t - position, axis=-1)
             amplitude = float(np.mean(pattern / ref * (r_c / r_t) ** 2)) * math.sqrt(rcs)
             levels.append(20.0 * math.log10(amplitude))

@@ -107,12 +107,10 @@
       tile_diameter_m: 60.0             # tile (m): gate and presum; targets within 0.24 D of its centre
       tile_rcs_m2: 1.0e+4               # each tile target (a corner reflector, as the CSAR lattice)
       tile_clutter_enabled: true        # sigma_0 clutter over 0.8 of each tile (cell clutter_cell_m)
-      tile_azimuths_deg: []             # empty: three azimuths 120 deg apart, staggered by ring and position
-      tile_east_m: []                   # explicit tile centres (map frame, m); empty: the default layout
-      tile_north_m: []
+      # Not set here (an empty list has no type for rcl's YAML parser): tile_azimuths_deg (deg; unset: three 100 deg
+      # apart, staggered by ring and position), tile_east_m / tile_north_m (explicit tile centres, map frame, m).
       tile_edge_margin_fraction: 0.08   # inner / outer tiles this fraction of the swath width inside its edges
-      control_east_m: []                # explicit control targets; empty: beyond the edge and on ring boundaries
-      control_north_m: []
+      # control_east_m / control_north_m (not set: beyond the edge and on the ring boundaries) give explicit controls.
       control_beyond_m: 200.0           # the default beyond-coverage controls this far outside the outer edge
     # ---- platform_sim node (parameters prefixed 'platform_sim.', so a plain -p overrides them)
     platform_sim:

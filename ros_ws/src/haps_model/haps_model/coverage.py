@@ -118,8 +118,14 @@ def off_boresight_rad(apc_m: ArrayLike, aim_m: ArrayLike, points_m: ArrayLike) -
     return np.arccos(np.clip(cosine, -1.0, 1.0))
 
 
+def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:
+    """One-way power pattern sinc^2(0.886 psi / alpha) of the angle psi off boresight: 1 on boresight, 1/2 at
+    psi = alpha / 2 (the -3 dB beamwidth alpha); the echo amplitude carries one factor (two-way power)."""
+    return np.sinc(0.886 * np.asarray(off_boresight_rad) / beamwidth_rad) ** 2
+
+
 def in_beam(radar: RadarParams, apc_m: ArrayLike, aim_m: ArrayLike, points_m: ArrayLike) -> NDArray:
-    """Inside the one-way -3 dB beam: off boresight by at most alpha / 2 (haps_sim.echo.one_way_pattern)."""
+    """Inside the one-way -3 dB beam: off boresight by at most alpha / 2 (one_way_pattern 1/2 there)."""
     return off_boresight_rad(apc_m, aim_m, points_m) <= 0.5 * math.radians(radar.beamwidth_deg)
 
 

@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 from haps_model import radar as radar_model
+from haps_model.coverage import one_way_pattern
 from haps_model.echo_block import EchoBlock
 from haps_model.params import SPEED_OF_LIGHT_MPS, ParameterError, RadarParams, db_to_linear
 from haps_model.scene import Scene, scene_from_parameters
@@ -51,11 +52,6 @@ from .clutter import ClutterField, chirp_spectrum, fft_length
 
 C = SPEED_OF_LIGHT_MPS
 CLUTTER_CHUNK_PULSES = 64
-
-
-def one_way_pattern(off_boresight_rad: ArrayLike, beamwidth_rad: float) -> NDArray:
-    """One-way power pattern sinc^2(0.886 psi / alpha): 1 on boresight, 1/2 at psi = alpha / 2."""
-    return np.sinc(0.886 * np.asarray(off_boresight_rad) / beamwidth_rad) ** 2
 
 
 class EchoSynthesizer:
