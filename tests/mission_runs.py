@@ -171,7 +171,16 @@ def check_ctssar(run_dir: Path, summary: dict, ring_tiles_recorded: int | None =
     assert tiles["tiles_passing"] == len(layout.tiles), tiles["tiles_failing"]
     for tile, expected in zip(sorted(tiles["tiles"], key=lambda t: t["gate"]), layout.tiles):
         assert tile["gate"] == expected.gate and np.allclose(tile["centre_m"], expected.centre_m, atol=1e-6)
-        theory = tile["theory"]
+        theory, arc = tile["theory"], tile["arc"]
+        # the arc's theory against the formulas (docs/imaging.md): range 0.886 c / (2 B sin theta), widened by at
+        # most 1 / band_fraction (the inscribed rectangle keeps that share of the band); cross-range
+        # 0.886 lambda / (4 sin theta sin(dphi / 2)), the rectangle's lower k edge 2.5 % below the centre's
+        c, radar_p = 299792458.0, params.radar
+        rho_r = 0.886 * c / (2.0 * radar_p.pulse_bandwidth_hz * arc["sin_theta"])
+        half = math.radians(arc["bearing_extent_deg"]) / 2.0
+        rho_x = 0.886 * radar_p.wavelength_m / (4.0 * arc["sin_theta"] * math.sin(half))
+        assert rho_r <= theory["width_range_m"] * (1 + 1e-9) <= rho_r / scene_band_fraction(run_dir) * (1 + 1e-9)
+        assert abs(theory["width_cross_m"] / rho_x - 1.0) <= 0.05, (tile["gate"], theory, rho_x)
         for target in tile["targets"]:
             # the issue's bounds: within 0.1 resolution cell, -3 dB widths within 5 % of that arc's theory
             assert math.hypot(target["error_range_cells"], target["error_cross_cells"]) <= 0.1, (tile["gate"], target)
@@ -197,3 +206,11 @@ def check_ctssar(run_dir: Path, summary: dict, ring_tiles_recorded: int | None =
     if ring_tiles_recorded is not None:  # one /ground_station/ring_tile image per tile
         assert ring_tiles_recorded == len(layout.tiles)
     return ctssar
+
+
+def scene_band_fraction(run_dir: Path) -> float:
+    """ground_station.ring_band_fraction of the run."""
+    from haps_model.params import read_yaml
+
+    section = read_yaml(run_dir / "params.yaml")["/**"]["ros__parameters"]["ground_station"]
+    return float(section["ring_band_fraction"])

@@ -39,19 +39,27 @@ def tile_pass(
     pulses_per_block: int = 64,
     revolution_s: float = REVOLUTION_S,
     presum: int | None = None,
+    steered: bool = False,
 ) -> TilePass:
     """The pass of ``tile`` on ring ``ring`` (0-based) flown uniformly from azimuth 0: its pulse grid (presum
     ``doppler_presum`` unless given), the
     arc the former will select, and echoes synthesised in the tile frame for that arc, its guards and
     ``margin_pulses`` more each side only; blocks carry map-frame positions, gate and reference as the
-    simulator's."""
+    simulator's. ``steered``: as the simulator streams tiles, the presum steered to the tile centre
+    (haps_sim.echo ``steer_presum``) at the simulator's bearing-rate presum (``tile_presum_factor``) unless given."""
     config = config or RingTileConfig()
     x, z = float(geometry.ring_radii_m(radar, altitudes_m)[ring]), float(altitudes_m[ring])
     omega = 2.0 * math.pi / revolution_s
     centre = tile.centre_m
     ((t0, t1),) = coverage.ring_pass_intervals_s(radar, x, z, 0.0, revolution_s, centre)
-    syn = EchoSynthesizer(radar, tile.scene, seed)
-    if presum is None:
+    syn = EchoSynthesizer(radar, tile.scene, seed, steer_presum=steered)
+    if presum is None and steered:
+        from haps_sim.echo_stream import tile_presum_factor
+
+        samples = np.linspace(t0, t1, 65)
+        sample_apc, sample_velocity, _ = geometry.circle_motion(x, z, omega, samples)
+        presum = tile_presum_factor(syn, sample_apc, sample_velocity, centre)
+    elif presum is None:
         presum = doppler_presum(radar, syn, x, z, omega, centre, (t0, t1), config)
     t = syn.pulse_times(t0, t1 - t0, presum)
     apc, velocity, acceleration = geometry.circle_motion(x, z, omega, t)

@@ -122,3 +122,61 @@ def test_link_state_decoder_rejects_bad_input():
     assert list(decoded) == list(LINK_STATE_NAMES) and math.isnan(decoded["buffer_capacity_bits"])
     with pytest.raises(ValueError, match="warn_fraction"):
         C8Monitor(None, 20.0, warn_fraction=-1.0)
+
+
+# ------------------------------------------------------------------------------ C8 per sweep, streamed data
+
+SLOT_S, SLOTS, BLOCK_S, TELEMETRY_S = 20.0, 4, 5.0, 5.0  # two sweeps of 80 s, 100 s apart; 5 s blocks
+
+
+def stream(model_params, *, delay_s=None, lose=(), sweeps_with_echo=(0, 1)):
+    """A monitor fed as the simulator and the link would: blocks of BLOCK_S raw windows carrying D_min x window,
+    each delivered at its window's end (+ ``delay_s[seq]``), telemetry every TELEMETRY_S with the blocks generated
+    so far; ``lose``: block_seq never delivered. Returns the sweep reports with the stream complete."""
+    m = C8Monitor(model_params.radar, SLOT_S)
+    m.set_plan_altitudes(np.full(2 * SLOTS, ALTITUDE_M))
+    windows = [(0.0, SLOTS * SLOT_S), (SLOTS * SLOT_S + 100.0, 2 * SLOTS * SLOT_S + 100.0)]
+    m.set_sweep_windows(windows, SLOTS)
+    rate = float(radar_model.raw_data_rate_bps(model_params.radar, ALTITUDE_M))
+    blocks, seq = [], 0
+    for sweep, (start, end) in enumerate(windows):
+        if sweep not in sweeps_with_echo:
+            continue
+        for t in np.arange(start, end, BLOCK_S):
+            blocks.append((seq, rate * BLOCK_S, t + BLOCK_S, t + BLOCK_S + (delay_s or {}).get(seq, 0.0)))
+            seq += 1
+    events = [(stamp, "block", b) for b in blocks for stamp in [b[3]] if b[0] not in lose]
+    end = windows[-1][1] + 2 * TELEMETRY_S
+    events += [(t, "state", None) for t in np.arange(0.0, end + TELEMETRY_S / 2, TELEMETRY_S)]
+    for stamp, kind, block in sorted(events, key=lambda e: (e[0], e[1] == "state")):
+        if kind == "block":
+            m.on_block(block[0], block[1], stamp, block[2])
+        else:
+            generated = sum(1 for b in blocks if b[2] <= stamp + 1e-9)
+            m.on_link_state({"slot": 1.0, "capacity_bps": 2 * rate, "generated_blocks": float(generated)}, stamp)
+    m.mark_complete()
+    return m.sweep_reports()
+
+
+def test_per_sweep_streamed_c8_holds_when_every_block_arrives_in_time(model_params):
+    reports = stream(model_params)
+    assert [r["streamed_c8_holds"] for r in reports] == [True, True]
+    assert all(r["received_fraction"] == pytest.approx(1.0, rel=1e-12) and r["missing_blocks"] == 0 for r in reports)
+
+
+def test_per_sweep_streamed_c8_fails_on_a_backlog_a_lost_block_or_a_lost_last_block(model_params):
+    # 30 s late from block 3 on in sweep 1 (a backlog: D_c < D_min for 30 s, then the link catches up)
+    late = stream(model_params, delay_s={k: 30.0 for k in range(3, 16)})
+    assert late[0]["streamed_c8_holds"] is False and late[1]["streamed_c8_holds"] is True
+    assert late[0]["max_shortfall_bits"] > late[0]["shortfall_bound_bits"]
+    # one block lost mid-sweep; the last block of sweep 1 lost (seen from sweep 2's first block)
+    for lost in (7, 15):
+        reports = stream(model_params, lose={lost})
+        assert reports[0]["missing_blocks"] == 1 and reports[0]["streamed_c8_holds"] is False, lost
+
+
+def test_a_sweep_without_echoes_is_not_checked_and_not_an_error(model_params):
+    reports = stream(model_params, sweeps_with_echo=(0,))
+    assert reports[0]["streamed_c8_holds"] is True and reports[1]["streamed_c8_holds"] is None
+    status = C8Monitor(model_params.radar, SLOT_S).sweep_status(reports[1])
+    assert status.level == OK and "not checked" in status.message

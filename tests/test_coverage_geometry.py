@@ -82,8 +82,9 @@ def test_flown_footprint_union_is_the_planned_coverage_and_decides_the_controls(
     pixel = 25.0
     raster = coverage.footprint_union(RADAR, np.concatenate(ring_positions(DEFAULT_Z)), 23000.0, pixel)
     exact = float(geometry.coverage_exact_m2(RADAR, DEFAULT_Z))
-    # cells are counted by their centre: the boundary's error is at most its length x one cell
-    bound = 2.0 * math.pi * scene.outer_edges_m[-1] * pixel
+    # cells are counted by their centre: only cells the boundary crosses can be miscounted, at most its L1
+    # length (8 R for a disc) x one cell (coverage_map.coverage_report's rigorous bound)
+    bound = 8.0 * scene.outer_edges_m[-1] * pixel
     assert abs(raster.area_m2 - exact) < bound
     assert bound / exact < 0.005  # so the 0.5 % can be judged at this cell size
     for control in scene.controls:
@@ -155,12 +156,13 @@ def test_the_echo_gate_follows_the_swath_to_the_inner_and_outer_edge_of_every_ri
             local = apc - inside
             gate = syn.range_gate_m(local)
             slant = np.linalg.norm(local, axis=-1)
-            assert np.all(gate < slant) and np.all(slant < gate + half_window_m), (m, edge)
-            # the gate lies in the swath's slant-range span of eq. (18), at its far end for the inner edge and
-            # its near end for the outer one (where the point crosses the beam centre plane, mid-pass)
+            # the gate (in the tile's frame it brackets the tile by construction) lies in the swath's slant-range
+            # span of eq. (18): at its far end for the inner edge, its near end for the outer one, where the point
+            # crosses the beam's centre plane (mid-pass). The point sits 1 % of the ground swath inside the edge,
+            # i.e. within 1 % x sin(look at the edge) / mean sin(look) < 1.3 % of the slant span from it: 2 % bound
             near, far = radar.slant_range_limits_m(RADAR, altitudes[m])
             centre = slant[t.size // 2]
-            assert near <= centre <= far
+            assert near <= gate[t.size // 2] < centre < gate[t.size // 2] + half_window_m and centre <= far
             assert abs(centre - (far if inward > 0 else near)) < 0.02 * (far - near), (m, edge, centre, near, far)
 
 

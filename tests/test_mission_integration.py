@@ -441,9 +441,8 @@ def test_ctssar_ring_tiles_coverage_controls_and_c8_per_sweep(reduced_run):
     )
     assert ctssar["outputs"]["coverage_map_tif"].endswith("coverage_map.tif")
     assert summary["outputs"]["ring_tiles_png"].endswith("ring_tiles.png")
-    # every sweep carried echoes: the CSAR gate on ring 1, the tiles' gates on rings 2-3
-    rings = {t["gate"]: t for t in ctssar["tiles"]["tiles"]}
-    assert len(rings) == summary["ctssar"]["tiles_formed"]
+    # every sweep carried echoes (check_ctssar: blocks on every sweep), ring 1 the CSAR gate as well
+    assert all(s["blocks_generated"] > 0 for s in summary["link"]["c8"]["per_sweep"])
 
 
 def test_ctssar_per_sweep_status_on_diagnostics(messages):

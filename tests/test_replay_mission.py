@@ -139,3 +139,9 @@ def test_offline_reprocessing_matches_the_live_run(reduced_run, reduced_live_ima
     assert_same_image(result.combined_image, reduced_live_image)
     assert_same_metrics(result.quality, live_quality)
     assert result.c8["blocks_received"] == reduced_run.summary["messages"]["published"]["echo"]
+    # the CTSSAR products from the recording: the same ring tiles, measured alike, and the same flown coverage
+    live = read_json(reduced_run.out_dir / "ctssar.json")
+    assert result.ctssar is not None
+    assert [t["targets"] for t in result.ctssar["tiles"]["tiles"]] == [t["targets"] for t in live["tiles"]["tiles"]]
+    assert result.ctssar["coverage"]["measured_km2"] == live["coverage"]["measured_km2"]
+    assert [s["streamed_c8_holds"] for s in result.c8["per_sweep"]] == [True, True, True]

@@ -111,6 +111,21 @@ def test_default_ring_tiles_focus(model_params, formed, case):
     )
 
 
+@pytest.mark.parametrize("case", [(1, "middle"), (2, "outer")], ids=ids)
+def test_tiles_as_the_simulator_streams_them_focus(model_params, layout, case):
+    """The simulator's tile gates: presum steered to the tile centre at the bearing-rate presum (150-230 on rings
+    2-3), formed with the station's defaults (ground_station.ring_presum_steered: no presum compensation, no
+    presum limit); the arc is then limited by the band, as with the Doppler presum, and the tile focuses."""
+    ring, position = case
+    tile = next(t for t in layout.tiles_of_ring(ring) if t.position == position)
+    steered = dataclasses.replace(CONFIG, compensate_presum=False)
+    data = tile_pass(model_params.radar, tile, ring, config=steered, seed=tile.gate, steered=True)
+    assert data.presum > 100  # the bearing-rate presum, far above the Doppler presum's 8-26
+    result = form_shuffled(model_params.radar, SCENE, data, config=steered)
+    assert_focused(result, data, steered, model_params.radar)
+    assert result.arc.limited_by == "band"
+
+
 def test_a_wrong_reference_point_fails(model_params, formed):
     """The same ring-2 blocks with reference_m (and so the expected targets) 0.5 cross-range cells off along the
     arc's cross-range axis: the image is focused but every target sits 0.5 cell from where it should."""

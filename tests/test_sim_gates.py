@@ -288,7 +288,8 @@ def test_steered_presum_matches_every_raw_pulse_and_keeps_a_squinted_tile():
         syn = EchoSynthesizer(radar, point_tile, steer_presum=steer)
         fast = syn.synthesize(t, local, 2.0, presum, **kwargs)
         exact = syn.synthesize(t, local, 2.0, presum, exact_presum=True, **kwargs)
-        # against the echo's own level (a plain mean nulls most of it: relative to that the error would grow)
+        # against the echo's own level (a plain mean nulls most of it: relative to that the error would grow);
+        # -60 dB: the fast path's sub-groups keep the neglected quadratic range phase below 1e-3 rad
         error = np.linalg.norm(fast.iq - exact.iq) / np.linalg.norm(single.iq)
         assert 20 * math.log10(error) < -60.0, (steer, error)
         blocks[steer] = fast

@@ -10,12 +10,14 @@ and the received echo blocks (raw_bits they stand for, block_seq for gaps). Leve
 * OK otherwise.
 Each status is DiagnosticArray-ready (name, level, message, key/value strings).
 
-Per sweep (``set_sweep_windows``), C8 is also checked on the streamed echo data alone: the raw volume the
-received blocks stand for, by their delivery stamps within the sweep's window (plus one telemetry period,
-the latest a block completed at the window's end can be delivered when D_c >= D_min keeps the buffer empty),
-must reach the volume the plan's D_min generates over the sweep, less one block (the raw pulses after the last
-whole presummed pulse travel in no block); no block of it may be missing, and with the blocks' raw windows
-known none may arrive later than that period after its window closed (a backlog, i.e. D_c < D_min for a while).
+Per sweep (``set_sweep_windows``), C8 is also checked on the streamed echo data alone. With D_c >= D_min the
+on-board buffer stays empty and a block is delivered in the step its raw window ends, so at every delivery the
+raw volume D_min has generated since the sweep's start exceeds what has arrived by less than one block plus one
+telemetry period of D_min; a backlog (D_c < D_min for a while) makes that shortfall grow past the bound. The
+sweep holds when no shortfall exceeds it, the blocks delivered by the window's end plus one telemetry period
+carry the plan's D_min volume less at most one block (the raw pulses after the last whole presummed pulse
+travel in none), and no block near the sweep is missing in sequence. A sweep on which the simulator generated
+no block (``platform_sim.echo_sweeps``) is reported as not checked. Resolution: one block (about 5 s of data).
 """
 
 from __future__ import annotations
@@ -98,6 +100,7 @@ class C8Monitor:
         self._last_stamp_s: float | None = None
         self.max_telemetry_interval_s = 0.0
         self.stream_complete = False  # every block of the mission is in (mark_complete)
+        self._generated: list[tuple[float, float]] = []  # (stamp, generated_blocks) of the telemetry
 
     def set_plan_altitudes(self, slot_altitudes_m: ArrayLike) -> None:
         """Per-slot altitudes z(n), n = 1..MN (from /plan/schedule): D_min(n) of eq. (17)."""
@@ -151,6 +154,8 @@ class C8Monitor:
         if self._last_stamp_s is not None:
             self.max_telemetry_interval_s = max(self.max_telemetry_interval_s, float(stamp_s) - self._last_stamp_s)
         self._last_stamp_s = float(stamp_s)
+        if "generated_blocks" in values:
+            self._generated.append((float(stamp_s), float(values["generated_blocks"])))
         if self.first_telemetry_stamp_s is None:
             self.first_telemetry_stamp_s = float(stamp_s)
         slot = int(round(values["slot"]))
@@ -234,36 +239,68 @@ class C8Monitor:
             # step that ends it, but its message may arrive after that step's telemetry), or the stream complete
             if not self.stream_complete and not (tolerance > 0.0 and self._last_stamp_s >= end + tolerance):
                 break
-            slots = self.required_by_slot[m * self.slots_per_sweep : (m + 1) * self.slots_per_sweep]
-            required_bits = float(np.sum(slots)) * self.slot_duration_s
-            mine = [b for b in self._blocks if start <= b[2] <= end + tolerance]
-            seqs = sorted({b[0] for b in mine})
-            missing = sum(b - a - 1 for a, b in zip(seqs, seqs[1:]) if b > a + 1)
-            received = sum(b[1] for b in mine)
-            largest = max((b[1] for b in mine), default=0.0)
-            latencies = [b[3] for b in mine if math.isfinite(b[3])]
-            late = sum(1 for value in latencies if value > tolerance)
-            first_slot, last_slot = m * self.slots_per_sweep + 1, (m + 1) * self.slots_per_sweep
-            violations = sorted(s for s in self.slots_in_violation if first_slot <= s <= last_slot)
-            holds = bool(mine) and missing == 0 and late == 0 and received >= required_bits - largest
-            reports.append(
-                {
-                    "sweep": m + 1,
-                    "window_s": [start, end],
-                    "blocks": len(mine),
-                    "missing_blocks": missing,
-                    "raw_bits_received": received,
-                    "raw_bits_required": required_bits,
-                    "received_fraction": received / required_bits if required_bits > 0 else None,
-                    "largest_block_bits": largest,
-                    "max_latency_s": max(latencies) if latencies else None,
-                    "late_blocks": late,
-                    "latency_bound_s": tolerance,
-                    "telemetry_slots_in_violation": violations,
-                    "streamed_c8_holds": holds,
-                }
-            )
+            reports.append(self._sweep_report(m, start, end, tolerance))
         return reports
+
+    def _sweep_report(self, m: int, start: float, end: float, tolerance: float) -> dict:
+        assert self.required_by_slot is not None
+        rates = self.required_by_slot[m * self.slots_per_sweep : (m + 1) * self.slots_per_sweep]
+        required_bits = float(np.sum(rates)) * self.slot_duration_s
+        mine = sorted((b for b in self._blocks if start <= b[2] <= end + tolerance), key=lambda b: b[2])
+        generated = self._generated_between(start, end + tolerance)
+        first_slot, last_slot = m * self.slots_per_sweep + 1, (m + 1) * self.slots_per_sweep
+        report: dict = {
+            "sweep": m + 1,
+            "window_s": [start, end],
+            "blocks": len(mine),
+            "blocks_generated": generated,
+            "telemetry_slots_in_violation": sorted(s for s in self.slots_in_violation if first_slot <= s <= last_slot),
+        }
+        if generated == 0 and not mine:  # no echo stream on this sweep (platform_sim.echo_sweeps)
+            return report | {"streamed_c8_holds": None, "why": "no echo block generated on this sweep"}
+        stamps = np.array([b[2] for b in mine])
+        delivered = np.cumsum([b[1] for b in mine])
+        # the raw volume D_min generated from the sweep's start to each delivery, against what had arrived by then:
+        # with D_c >= D_min a block is delivered in the step its window ends, so the shortfall stays below one
+        # block plus one telemetry period of D_min; a backlog (D_c < D_min for a while) makes it grow
+        elapsed = np.clip(stamps[:, None] - start - self.slot_duration_s * np.arange(rates.size)[None, :], 0.0, None)
+        owed = np.minimum(elapsed, self.slot_duration_s) @ rates
+        largest = max((b[1] for b in mine), default=0.0)
+        shortfall_bound = largest + float(np.max(rates)) * tolerance
+        shortfall = float(np.max(owed - delivered)) if mine else required_bits
+        received = float(delivered[-1]) if mine else 0.0
+        missing = self._missing_near(start, end + tolerance)
+        latencies = [b[3] for b in mine if math.isfinite(b[3])]
+        holds = bool(mine) and missing == 0 and shortfall <= shortfall_bound and received >= required_bits - largest
+        return report | {
+            "missing_blocks": missing,
+            "raw_bits_received": received,
+            "raw_bits_required": required_bits,
+            "received_fraction": received / required_bits if required_bits > 0 else None,
+            "largest_block_bits": largest,
+            "max_shortfall_bits": shortfall,
+            "shortfall_bound_bits": shortfall_bound,
+            "max_latency_s": max(latencies) if latencies else None,  # from the last pulse: up to a block early
+            "streamed_c8_holds": holds,
+        }
+
+    def _generated_between(self, start: float, end: float) -> int | None:
+        """Blocks the simulator generated between the telemetry samples at start and end (None: not reported)."""
+        inside = [g for t, g in self._generated if start - 1e-9 <= t <= end + 1e-9]
+        before = [g for t, g in self._generated if t < start - 1e-9]
+        if not inside:
+            return None
+        return int(round(max(inside) - (before[-1] if before else min(inside))))
+
+    def _missing_near(self, start: float, end: float) -> int:
+        """Blocks never received whose neighbours in sequence (the received blocks just before and after the gap)
+        include one delivered within [start, end]: a block lost at the sweep's start or end counts too."""
+        ordered = sorted(self._blocks, key=lambda b: b[0])
+        count = 0
+        for before, after in zip(ordered, ordered[1:]):
+            if after[0] > before[0] + 1 and (start <= before[2] <= end or start <= after[2] <= end):
+                count += after[0] - before[0] - 1
+        return count
 
     def mark_complete(self) -> None:
         """Every block of the mission has arrived (the station saw the mission's last one): the last sweep,
@@ -272,13 +309,17 @@ class C8Monitor:
 
     def sweep_status(self, report: Mapping) -> C8Status:
         """One sweep's streamed check as a diagnostic status (name ``... sweep m``)."""
+        values = {k: f"{v:.12g}" if isinstance(v, float) else str(v) for k, v in report.items()}
+        name = f"{self.NAME} sweep {report['sweep']}"
+        if report["streamed_c8_holds"] is None:
+            return C8Status(name, OK, f"sweep {report['sweep']}: not checked, {report['why']}", 0, values)
         holds = report["streamed_c8_holds"] and not report["telemetry_slots_in_violation"]
         message = (
             f"sweep {report['sweep']}: streamed {100 * (report['received_fraction'] or 0):.3f} % of D_min's volume, "
-            f"{report['missing_blocks']} missing, {report['late_blocks']} late blocks"
+            f"{report['missing_blocks']} missing, largest shortfall {report['max_shortfall_bits']:.4g} bit "
+            f"(bound {report['shortfall_bound_bits']:.4g})"
         )
-        values = {k: f"{v:.12g}" if isinstance(v, float) else str(v) for k, v in report.items()}
-        return C8Status(f"{self.NAME} sweep {report['sweep']}", OK if holds else ERROR, message, 0, values)
+        return C8Status(name, OK if holds else ERROR, message, 0, values)
 
     def summary(self) -> dict:
         return {

@@ -120,6 +120,7 @@ class GroundStationNode(Node):
         self.multilook_pub = self.ledger.publisher(Image, topics.MULTILOOK_IMAGE, topics.QOS[topics.MULTILOOK_IMAGE])
         self.ring_tile_pub = self.ledger.publisher(Image, topics.RING_TILE_IMAGE, topics.QOS[topics.RING_TILE_IMAGE])
         self._sweeps_reported = 0  # per-sweep streamed C8 statuses published so far
+        self._sweep_lock = threading.Lock()
         self._ring_expected_blocks: int | None = None  # generated - dropped by the mission's last telemetry
         self._ring_finalize_queued = False
         self.ring_tiles_published = 0
@@ -251,7 +252,8 @@ class GroundStationNode(Node):
             if self._ring_expected_blocks is None and stamp >= self._mission_end_s - 1e-6:
                 values = msg_to_link_state(msg)
                 generated, dropped = values.get("generated_blocks"), values.get("dropped_blocks", 0.0)
-                self._ring_expected_blocks = 0 if generated is None else int(round(generated - dropped))
+                if generated is not None:  # else: the products wait for finalize() or shutdown
+                    self._ring_expected_blocks = int(round(generated - dropped))
             self._finalize_if_over()
         self.flow.ack(self._handled_s())
 
@@ -271,10 +273,9 @@ class GroundStationNode(Node):
         self.station.account_message(blocks, seq, block_bits, stamp_s)
         csar = next((b for b in blocks if b.gate == CSAR_GATE), None)
         tiles = [b for b in blocks if b.gate != CSAR_GATE]
-        if csar is not None or tiles:
-            with self._lock:
-                self._outstanding.append(stamp_s)
-            self._jobs.put((csar, tiles, seq, block_bits, stamp_s))
+        with self._lock:  # every message: the ring former closes the passes that ended before it
+            self._outstanding.append(stamp_s)
+        self._jobs.put((csar, tiles, seq, block_bits, stamp_s))
         self._finalize_if_over()
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -288,7 +289,9 @@ class GroundStationNode(Node):
                 self._outstanding.append(self._clock_s)
             self._jobs.put(_FINALIZE)
         expected = self._ring_expected_blocks
-        if not self._ring_finalize_queued and expected is not None and self.blocks_received >= expected:
+        # blocks accounted on the link (decoded: an injected malformed message does not count as the simulator's)
+        accounted = self.station.monitor.blocks_received
+        if not self._ring_finalize_queued and expected is not None and accounted >= expected:
             self._ring_finalize_queued = True  # after every queued block: the worker takes jobs in order
             with self._lock:
                 self._outstanding.append(self._clock_s)
@@ -325,18 +328,19 @@ class GroundStationNode(Node):
         if csar is not None:
             results = self.station.image_block(csar, seq, block_bits, stamp_s)
             self._publish_subapertures(results, seconds_to_time(stamp_s))
-        if tiles:
-            self._ring_blocks(tiles, seconds_to_time(stamp_s))
+        self._ring_blocks(tiles, stamp_s)
 
-    def _ring_blocks(self, tiles, stamp) -> None:
-        """Tile gates of one message to the ring former; publish the tiles whose pass is over."""
+    def _ring_blocks(self, tiles, stamp_s: float) -> None:
+        """Tile gates of one message to the ring former, then its time (a delivery stamp is never earlier than
+        the data it carries): publish the tiles whose pass is over."""
         formed = []
         for block in tiles:
             try:
                 formed += self.ring.ingest(block)
             except ValueError as exc:
                 self.station.reject(f"echo gate {block.gate}: {exc}")
-        self._publish_tiles(formed, stamp)
+        formed += self.ring.note_time(stamp_s)
+        self._publish_tiles(formed, seconds_to_time(stamp_s))
 
     def _publish_tiles(self, results, stamp) -> None:
         for result in results:
@@ -359,7 +363,7 @@ class GroundStationNode(Node):
         report, formed = self.ring.finalize()
         stamp = seconds_to_time(self._clock_s)
         self._publish_tiles(formed, stamp)
-        self._publish_sweep_statuses(stamp, final=True)
+        self._publish_sweep_statuses(stamp)
         coverage = report.get("coverage", {})
         log_info(
             self,
@@ -368,12 +372,15 @@ class GroundStationNode(Node):
         )
         return report
 
-    def _publish_sweep_statuses(self, stamp, final: bool = False) -> None:
-        """Each sweep's streamed C8 check on /diagnostics, once, when its window (+ a telemetry period) is past."""
-        statuses = self.station.sweep_statuses()
-        for status in statuses[self._sweeps_reported :]:
-            self._publish_diagnostics(status, stamp)
-        self._sweeps_reported = max(self._sweeps_reported, len(statuses))
+    def _publish_sweep_statuses(self, stamp) -> None:
+        """Each sweep's streamed C8 check on /diagnostics, once, when it is over (executor and worker both call)."""
+        if self._closing:
+            return
+        with self._sweep_lock:
+            statuses = self.station.sweep_statuses()
+            for status in statuses[self._sweeps_reported :]:
+                self._publish_diagnostics(status, stamp)
+            self._sweeps_reported = max(self._sweeps_reported, len(statuses))
 
     def _publish_subapertures(self, results, stamp) -> None:
         for result in results:

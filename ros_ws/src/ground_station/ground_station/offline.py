@@ -1,8 +1,9 @@
 """Form the image again from a recorded MCAP (no ROS graph): the node's code, fed from the file.
 
-Reads /plan/schedule (if recorded), /downlink/state and /downlink/echo in log-time order with the
+Reads /plan/schedule (if recorded), /downlink/state, /downlink/echo and /odom in log-time order with the
 project's reader (haps_interfaces.mcap_reader) and decodes the CDR payloads with
-rclpy.serialization (no rclpy context is needed).
+rclpy.serialization (no rclpy context is needed). The CSAR products (GroundStation) and the CTSSAR ones (ring
+tiles from the tile gates, the flown coverage from /odom: ring_station.RingStation) are formed as live.
 
     python -m ground_station.offline run.mcap [--output-dir DIR] [--params user.yaml]
 """
@@ -24,14 +25,21 @@ from haps_model.coverage import CSAR_GATE
 from haps_model.jsonio import dumps
 from haps_model.params import ModelParams, load_params
 from haps_model.scene import Scene, scene_from_parameters
+from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState, PointCloud2
 from trajectory_msgs.msg import JointTrajectory
 
 from .config import GroundStationConfig, config_from_parameters, default_node_parameters, default_scene
+from .ring_station import RingStation
 from .station import GroundStation, StationResult
 
-_TYPES = {topics.DOWNLINK_ECHO: PointCloud2, topics.DOWNLINK_STATE: JointState, topics.PLAN_SCHEDULE: JointTrajectory}
+_TYPES = {
+    topics.DOWNLINK_ECHO: PointCloud2,
+    topics.DOWNLINK_STATE: JointState,
+    topics.PLAN_SCHEDULE: JointTrajectory,
+    topics.ODOM: Odometry,
+}
 
 
 def _relative(recorded_topic: str, namespace: str) -> str:
@@ -53,15 +61,28 @@ def form_image_from_mcap(
     scene = scene or scene_from_parameters(default_scene(params_file))
     config = config or config_from_parameters(default_node_parameters(params_file))
     station = GroundStation(params, scene, config)
+    ring = RingStation(
+        params,
+        default_scene(params_file),
+        config.ring_tiles,
+        config.output_dir,
+        config.coverage_pixel_m,
+        config.geotiff_origin_deg,
+    )
     # The project's reader: a foreign file is refused naming it, a truncated one (crashed recorder)
     # is read up to its last complete chunk with a warning naming the byte offset.
     wanted = [topics.absolute(name, namespace) for name in _TYPES]
     for message in McapBagReader(path).messages(topics=wanted, log_time_order=True):
-        _feed(station, message, _relative(message.topic, namespace), params, config)
-    return station.finalize()
+        _feed(station, ring, message, _relative(message.topic, namespace), params, config)
+    station.mark_stream_complete()  # the whole recording has been read
+    result = station.finalize()
+    result.ctssar = ring.finalize()[0]
+    return result
 
 
-def _feed(station: GroundStation, message, topic: str, params: ModelParams, config: GroundStationConfig) -> None:
+def _feed(
+    station: GroundStation, ring: RingStation, message, topic: str, params: ModelParams, config: GroundStationConfig
+) -> None:
     """One recorded message (``topic`` relative) into the station, as the node's callbacks would hand it over."""
     try:
         msg = deserialize_message(message.data, _TYPES[topic])
@@ -75,16 +96,16 @@ def _feed(station: GroundStation, message, topic: str, params: ModelParams, conf
     stamp = time_to_seconds(msg.header.stamp)
     if topic == topics.PLAN_SCHEDULE:
         try:
-            station.set_plan(
-                msg_to_schedule(
-                    msg,
-                    params.mission.num_sweeps,
-                    params.mission.slot_duration_s,
-                    params.energy.battery_initial_j,
-                )
+            schedule = msg_to_schedule(
+                msg, params.mission.num_sweeps, params.mission.slot_duration_s, params.energy.battery_initial_j
             )
+            station.set_plan(schedule)
+            ring.set_plan(schedule)
         except ValueError as exc:
             print(f"plan rejected: {exc}", file=sys.stderr)
+    elif topic == topics.ODOM:
+        position = msg.pose.pose.position
+        ring.on_odom(stamp, (position.x, position.y, position.z))
     elif topic == topics.DOWNLINK_STATE:
         try:
             station.on_link_state(msg_to_link_state(msg), stamp)
@@ -100,6 +121,11 @@ def _feed(station: GroundStation, message, topic: str, params: ModelParams, conf
         for block in blocks:
             if block.gate == CSAR_GATE:
                 station.image_block(block, seq, block_bits, stamp)
+            else:
+                try:
+                    ring.ingest(block)
+                except ValueError as exc:
+                    station.reject(f"echo gate {block.gate}: {exc}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         dumps(
             {
                 "subapertures": result.quality["subapertures_formed"],
+                "ring_tiles_passing": (result.ctssar or {}).get("tiles", {}).get("tiles_passing"),
+                "coverage_measured_km2": (result.ctssar or {}).get("coverage", {}).get("measured_km2"),
                 "c8": result.c8,
                 "rejected_blocks": result.rejected_blocks,
                 "outputs": result.outputs,

@@ -58,7 +58,8 @@ class RingStation:
         self.mission_end_s = math.inf
         self._odom_t: list[float] = []
         self._odom_p: list[tuple[float, float, float]] = []
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the former and finalize (tile formation takes ~0.5 s: not for /odom)
+        self._odom_lock = threading.Lock()
         self.report: dict[str, Any] | None = None
         self.outputs: dict[str, str] = {}
         self.errors: list[str] = []
@@ -85,7 +86,7 @@ class RingStation:
             self.planned_altitudes_m = np.asarray(schedule.sweep_altitudes_m, dtype=float)
 
     def on_odom(self, t_s: float, position_m: tuple[float, float, float]) -> None:
-        with self._lock:
+        with self._odom_lock:
             self._odom_t.append(float(t_s))
             self._odom_p.append((float(position_m[0]), float(position_m[1]), float(position_m[2])))
 
@@ -117,14 +118,14 @@ class RingStation:
             return self.report, formed
 
     def _raster(self) -> coverage.FootprintRaster | None:
-        if not self._odom_t or not self.sweep_windows_s:
+        with self._odom_lock:
+            t, p = np.asarray(self._odom_t), np.asarray(self._odom_p)
+        if t.size < 2 or not self.sweep_windows_s:
             return None
+        # bridge the telemetry's own spacing (platform_sim.telemetry_period_s), not a longer outage of /odom
+        gap_s = max(coverage_map.DEFAULT_MAX_GAP_S, 3.0 * float(np.median(np.diff(np.sort(t)))))
         return coverage_map.flown_footprint(
-            self.params.radar,
-            np.asarray(self._odom_t),
-            np.asarray(self._odom_p),
-            self.sweep_windows_s,
-            pixel_m=self.coverage_pixel_m,
+            self.params.radar, t, p, self.sweep_windows_s, pixel_m=self.coverage_pixel_m, max_gap_s=gap_s
         )
 
     def _report(self) -> dict[str, Any]:

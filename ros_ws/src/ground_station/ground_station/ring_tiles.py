@@ -23,8 +23,10 @@ inscribed in the whole pass would lose most of the range band. Each tile is ther
    at the tile centre (psi from the antenna, its aim point and the centre: the echo amplitude carries one factor
    of it) and by the presum response at each frequency, and multiplied by (R_p / R_c)^2 (amplitude ~ 1 / R^2),
    so the k-space support is flat and the rectangular-window PSF theory holds. The tile is seen squinted away
-   from the centre pulse (the beam looks at the ring centre): its centre's Doppler is not zero there, and the
-   mean of ``presum`` raw pulses attenuates it (docs/imaging.md "CTSSAR ring tiles").
+   from the centre pulse (the beam looks at the ring centre): its centre's Doppler is not zero there, and a plain
+   mean of ``presum`` raw pulses attenuates it (docs/imaging.md "CTSSAR ring tiles"). The simulator steers its
+   tile presums to the tile centre, so the response is 1 and the station runs with ``compensate_presum`` off
+   (``ground_station.ring_presum_steered``); the class default (on) is for plainly presummed data.
 4. Ground presum (``decimate``): after the tile-centre reference the centre has zero Doppler, so groups of
    ``decimation`` pulses are averaged (odd, centred on the arc's centre pulse), keeping ``decimation_margin`` x
    the tile's azimuth Nyquist rate; PFA then interpolates a few hundred pulses instead of thousands.

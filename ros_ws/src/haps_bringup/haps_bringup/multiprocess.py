@@ -259,7 +259,7 @@ class ProcessMission:
                 or not quality.exists()
                 or (not ctssar.exists() and time.monotonic() < ctssar_deadline)
             ):
-                if sim.returncode == 0 and ctssar_deadline == math.inf:
+                if sim.returncode is not None and ctssar_deadline == math.inf:
                     ctssar_deadline = time.monotonic() + 60.0
                 progress.update(watch.progress_fields)
                 self._check_alive(deadline)

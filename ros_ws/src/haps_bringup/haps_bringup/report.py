@@ -115,10 +115,7 @@ def ctssar_summary(ctssar: dict[str, Any] | None) -> dict[str, Any] | None:
         "tiles_passing": tiles.get("tiles_passing"),
         "tiles_failing": tiles.get("tiles_failing"),
         "coverage": {k: cover.get(k) for k in keys},
-        "controls": [
-            {k: c.get(k) for k in ("name", "radius_m", "illuminated", "expected", "ok")}
-            for c in cover.get("controls", [])
-        ],
+        "controls": [{k: c.get(k) for k in CONTROL_KEYS} for c in cover.get("controls", [])],
         "tiles": rows,
     }
 

@@ -745,7 +745,7 @@ _FIELDS: tuple[Field, ...] = (
                 B,
                 "",
                 None,
-                "tile gates are presummed steered to the tile centre (haps_sim); false: a plain mean, compensated",
+                "the data's tile presum is steered to the tile centre (haps_sim always is); false: plain-mean data",
             ),
             (
                 "ring_pass_gap_s",
