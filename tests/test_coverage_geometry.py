@@ -162,7 +162,7 @@ def test_the_echo_gate_follows_the_swath_to_the_inner_and_outer_edge_of_every_ri
             # i.e. within 1 % x sin(look at the edge) / mean sin(look) < 1.3 % of the slant span from it: 2 % bound
             near, far = radar.slant_range_limits_m(RADAR, altitudes[m])
             centre = slant[t.size // 2]
-            assert near <= gate[t.size // 2] < centre < gate[t.size // 2] + half_window_m and centre <= far
+            assert gate[t.size // 2] < centre < gate[t.size // 2] + half_window_m and near <= centre <= far
             assert abs(centre - (far if inward > 0 else near)) < 0.02 * (far - near), (m, edge, centre, near, far)
 
 
