@@ -86,7 +86,8 @@ def by_hand(tmp_path_factory):
             procs[name] = start(name, out_dir, REDUCED_PARAMS)
             time.sleep(random.Random(seed + len(procs)).uniform(0.0, 1.5))
         assert procs["platform_sim"].wait(timeout=240.0) == 0
-        wait_for(lambda: (out_dir / "quality.json").exists(), 60.0, "quality.json")
+        # the station's products: the CTSSAR ones last (after the mission's last echo block), on its own
+        wait_for(lambda: (out_dir / "ctssar.json").exists(), 60.0, "ctssar.json")
         codes = {name: interrupt(procs[name]) for name in ("planner", "ground_station")}
         time.sleep(1.0)  # the station's last diagnostics reach the recorder
         codes["recorder"] = interrupt(procs["recorder"])

@@ -99,11 +99,14 @@ def replayed(reduced_run):
         wall_s = time.monotonic() - started
         assert replayer.done, f"replay not done after {REPLAY_TIMEOUT_S} s: {replayer.progress_fields()}"
         assert replayer.error is None, replayer.error
-        # the replay's last flow window may still be in flight (echoes run to the mission's end): let it land
+        # the replay's last flow window may still be in flight (echoes run to the mission's end; on a loaded
+        # machine the station takes them slowly): wait while they keep arriving, up to 30 s without one
         expected = reduced_run.summary["messages"]["recorded"]["/downlink/echo"]
-        deadline = time.monotonic() + 60.0
-        while station.node.blocks_received < expected and time.monotonic() < deadline:
-            time.sleep(0.05)
+        seen, last_change = station.node.blocks_received, time.monotonic()
+        while station.node.blocks_received < expected and time.monotonic() - last_change < 30.0:
+            time.sleep(0.1)
+            if station.node.blocks_received != seen:
+                seen, last_change = station.node.blocks_received, time.monotonic()
         assert station.node.wait_idle(60.0)
         fired = station.node.result is not None  # the end-of-sweep trigger, before anyone calls finalize()
         return {"result": station.node.finalize(), "fired": fired, "replayer": replayer, "wall_s": wall_s}

@@ -227,6 +227,15 @@ class C8Monitor:
             return float(values["required_bps"]), "telemetry"
         raise ValueError(f"/downlink/state slot {slot}: no plan altitude and no required_bps to compare D_c with")
 
+    def sweeps_over(self) -> int:
+        """How many sweeps, from the first, are over (what ``sweep_reports`` would report; cheap)."""
+        if self.required_by_slot is None or not self.sweep_windows_s or self._last_stamp_s is None:
+            return 0
+        if self.stream_complete:
+            return len(self.sweep_windows_s)
+        tolerance = self.max_telemetry_interval_s
+        return sum(1 for _, end in self.sweep_windows_s if tolerance > 0.0 and self._last_stamp_s >= end + tolerance)
+
     def sweep_reports(self) -> list[dict]:
         """The streamed-data C8 check of every sweep that is over (telemetry a period past its end, or
         ``mark_complete``); see the module docstring. Empty before ``set_sweep_windows``."""

@@ -377,10 +377,9 @@ class GroundStationNode(Node):
         if self._closing:
             return
         with self._sweep_lock:
-            statuses = self.station.sweep_statuses()
-            for status in statuses[self._sweeps_reported :]:
+            for status in self.station.sweep_statuses(self._sweeps_reported):
                 self._publish_diagnostics(status, stamp)
-            self._sweeps_reported = max(self._sweeps_reported, len(statuses))
+                self._sweeps_reported += 1
 
     def _publish_subapertures(self, results, stamp) -> None:
         for result in results:

@@ -227,10 +227,13 @@ class GroundStation:
         with self._monitor_lock:
             self.monitor.mark_complete()
 
-    def sweep_statuses(self) -> list[C8Status]:
-        """Diagnostic statuses of the per-sweep streamed C8 check, for the sweeps that are over."""
+    def sweep_statuses(self, already: int = 0) -> list[C8Status]:
+        """Diagnostic statuses of the per-sweep streamed C8 check for the sweeps that are over, after the first
+        ``already`` of them (called at every telemetry sample: nothing is computed until a new sweep is over)."""
         with self._monitor_lock:
-            return [self.monitor.sweep_status(r) for r in self.monitor.sweep_reports()]
+            if self.monitor.sweeps_over() <= already:
+                return []
+            return [self.monitor.sweep_status(r) for r in self.monitor.sweep_reports()[already:]]
 
     def _c8_summary(self) -> dict[str, Any]:
         with self._monitor_lock:
