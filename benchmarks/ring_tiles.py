@@ -20,11 +20,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from ground_station.config import default_node_parameters, default_scene
+from ground_station.config import config_from_parameters, default_node_parameters, default_scene
 from ground_station.grid import ImageGrid
 from ground_station.pfa import form_pfa
 from ground_station.rangecomp import phase_history
-from ground_station.ring_tiles import RingTileConfig, RingTileFormer
+from ground_station.ring_tiles import RingTileFormer
 from haps_model import coverage, geometry
 from haps_model.jsonio import read_json, write_json
 from haps_model.params import load_params
@@ -94,14 +94,7 @@ def main() -> None:
     radar = params.radar
     revolution = SLOTS * params.mission.slot_duration_s
     powers = np.asarray(least_powers(params, list(ALTITUDES_M), SLOTS)["p_rad_w"], dtype=float)  # per slot
-    gs = default_node_parameters()
-    config = RingTileConfig(
-        band_fraction=gs["ring_band_fraction"],
-        max_arc_deg=gs["ring_max_arc_deg"],
-        image_size_px=gs["ring_image_size_px"],
-        pixel_spacing_m=gs["ring_pixel_spacing_m"],
-        compensate_presum=not gs["ring_presum_steered"],
-    )
+    config = config_from_parameters(default_node_parameters()).ring_tiles  # the station's, from its parameters
     layout = coverage.coverage_scene_from_parameters(default_scene(), radar, ALTITUDES_M)
     radii = geometry.ring_radii_m(radar, ALTITUDES_M)
     rows, seen = [], set()

@@ -93,14 +93,7 @@ class GroundStationNode(Node):
         self.config = config_from_parameters(schema.subtree(values, NODE_SECTION))
         self.station = GroundStation(params, scene, self.config)
         self.station.start_coherent_worker(self._publish_coherent)
-        self.ring = RingStation(
-            params,
-            schema.subtree(values, "scene"),
-            self.config.ring_tiles,
-            self.config.output_dir,
-            self.config.coverage_pixel_m,
-            self.config.geotiff_origin_deg,
-        )
+        self.ring = RingStation.from_config(params, schema.subtree(values, "scene"), self.config)
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._lock = threading.Lock()  # the queue's stamps; the station has locks of its own

@@ -61,14 +61,7 @@ def form_image_from_mcap(
     scene = scene or scene_from_parameters(default_scene(params_file))
     config = config or config_from_parameters(default_node_parameters(params_file))
     station = GroundStation(params, scene, config)
-    ring = RingStation(
-        params,
-        default_scene(params_file),
-        config.ring_tiles,
-        config.output_dir,
-        config.coverage_pixel_m,
-        config.geotiff_origin_deg,
-    )
+    ring = RingStation.from_config(params, default_scene(params_file), config)
     # The project's reader: a foreign file is refused naming it, a truncated one (crashed recorder)
     # is read up to its last complete chunk with a warning naming the byte offset.
     wanted = [topics.absolute(name, namespace) for name in _TYPES]

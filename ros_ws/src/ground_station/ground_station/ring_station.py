@@ -26,6 +26,7 @@ from haps_model.schedule import Schedule
 from haps_model.transitions import slot_start_times_s
 
 from . import coverage_map
+from .config import GroundStationConfig
 from .ring_tiles import RingTileConfig, RingTileFormer, TileResult
 
 CTSSAR_FILES = {
@@ -63,6 +64,13 @@ class RingStation:
         self.report: dict[str, Any] | None = None
         self.outputs: dict[str, str] = {}
         self.errors: list[str] = []
+
+    @classmethod
+    def from_config(cls, params: ModelParams, scene: Mapping[str, Any], config: GroundStationConfig) -> RingStation:
+        """The ring station of a ground station's configuration (the node and the offline reprocessing)."""
+        return cls(
+            params, scene, config.ring_tiles, config.output_dir, config.coverage_pixel_m, config.geotiff_origin_deg
+        )
 
     @property
     def enabled(self) -> bool:
